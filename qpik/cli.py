@@ -1,0 +1,212 @@
+"""The ``qpik`` command.
+
+Exit status: 0 when a run reached its end or a reported failure (the JSON's ``success`` says which),
+2 for bad input (one line on stderr, no traceback), 1 for an internal error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from qpik.exceptions import InputError, QpikError
+
+log = logging.getLogger("qpik")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (exit 2) instead of a usage dump."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"qpik: error: {message} (see 'qpik {self.prog.split()[-1]} --help')\n")
+
+
+def _split_settings(pairs: Sequence[str]) -> dict[str, str]:
+    settings: dict[str, str] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key.strip():
+            raise InputError(f"--set expects key=value, got {pair!r}")
+        settings[key.strip()] = value.strip()
+    return settings
+
+
+def prepare_run(
+    scenario_name: str, controller: str | None, solver: str | None, settings: dict[str, Any]
+) -> tuple[Any, Any]:
+    """Load the scenario, apply ``--set`` settings and build the controller; returns (scenario, controller)."""
+    from qpik.controllers import controller_class
+    from qpik.exceptions import UnknownNameError
+    from qpik.scenarios import SCENARIO_PARAMS, load_scenario
+
+    scenario = load_scenario(scenario_name)
+    defaults = dict(scenario.controller)
+    name = controller or defaults.pop("type", None) or "pinv"
+    if controller is not None and defaults.get("type", name) != name:
+        defaults = {}
+    defaults.pop("type", None)
+    solver = solver or defaults.pop("solver", None)
+    defaults.pop("solver", None)
+    cls = controller_class(name)
+    fields = {f.name for f in dataclasses.fields(cls.Params)}
+    scenario_settings = {k: v for k, v in settings.items() if k in SCENARIO_PARAMS and k not in fields}
+    controller_settings = {k: v for k, v in settings.items() if k not in scenario_settings}
+    for key in controller_settings:
+        if key not in fields:
+            raise UnknownNameError(
+                f"parameter of controller {name!r} or scenario setting",
+                key,
+                sorted(fields | set(SCENARIO_PARAMS)),
+            )
+    if scenario_settings:
+        scenario = scenario.with_settings(scenario_settings)
+    controller_obj = cls(scenario, {**defaults, **controller_settings}, solver)
+    return scenario, controller_obj
+
+
+def _write_json(obj: Any, target: str) -> None:
+    text = json.dumps(obj, indent=2)
+    if target == "-":
+        sys.stdout.write(text + "\n")
+    else:
+        Path(target).write_text(text + "\n")
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from qpik.metrics import compute_metrics
+    from qpik.simulation import simulate
+
+    scenario, controller = prepare_run(args.scenario, args.controller, args.solver, _split_settings(args.set))
+    viewer = None
+    if args.view:
+        from qpik.viewer import LiveViewer
+
+        viewer = LiveViewer(scenario)
+        print(f"meshcat viewer at {viewer.url}", file=sys.stderr)
+    traj = simulate(controller, scenario, steps=args.steps, progress=True, callback=viewer.update if viewer else None)
+    metrics = compute_metrics(traj).to_dict()
+    if args.json:
+        _write_json(metrics, args.json)
+    if args.json != "-":
+        _print_summary(metrics)
+    if args.save:
+        saved = traj.save(args.save)
+        log.info("trajectory saved to %s", saved)
+    if args.plot:
+        from qpik.plots import plot_run
+
+        plot_run(scenario, traj, args.plot)
+    if args.html:
+        from qpik.viewer import export_html
+
+        export_html(scenario, [traj], args.html)
+    if viewer is not None:
+        viewer.wait_for_interrupt()
+    return 0
+
+
+def _print_summary(m: dict[str, Any]) -> None:
+    verdict = "success" if m["success"] else f"FAILED ({m['failure_reason']})"
+    cp = m["min_clearance_control_points"]
+    print(
+        f"{m['scenario']} / {m['controller']}: {m['completed_steps']}/{m['steps']} samples, {verdict}\n"
+        f"  arc {m['arc_deg']:.1f} deg, tracking error max {m['tracking_error_max']:.3e} m "
+        f"rms {m['tracking_error_rms']:.3e} m\n"
+        f"  min clearance links {m['min_clearance_links']:.4f} m"
+        + (f", control points {cp:.4f} m" if cp is not None else "")
+        + f", penetration samples {m['penetration_steps']}\n"
+        f"  joint path {m['joint_path_length']:.3f} rad, max step {m['max_joint_step']:.4f} rad, "
+        f"step time median {m['step_time_median_us']:.1f} us p95 {m['step_time_p95_us']:.1f} us, "
+        f"iterations mean {m['iterations_mean']:.1f} max {m['iterations_max']}"
+    )
+
+
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    from qpik.scenarios import BUILTIN
+
+    for name, factory in BUILTIN.items():
+        doc = (factory.__doc__ or "").strip().splitlines()[0]
+        print(f"{name:20s} {doc}")
+    return 0
+
+
+def cmd_solvers(args: argparse.Namespace) -> int:
+    from qpik.solvers import solver_table
+
+    for row in solver_table():
+        print(row)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="qpik", description="Redundant-arm control around obstacles: GPM, EJM and QP controllers.")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log progress")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser)
+
+    run = sub.add_parser("run", help="run one controller on a scenario")
+    run.add_argument("scenario", help="built-in scenario name (see 'qpik scenarios') or a .toml file")
+    run.add_argument("--controller", "-c", help="pinv, gpm, ejm, ejm-newton, qp, hqp")
+    run.add_argument("--solver", help="QP backend (see 'qpik solvers')")
+    run.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="set a controller parameter or scenario setting (repeatable)",
+    )
+    run.add_argument("--steps", type=int, help="run only the first N samples")
+    run.add_argument("--json", metavar="PATH", help="write the metrics as JSON ('-' for stdout)")
+    run.add_argument("--save", metavar="TRAJ.npz", help="save the trajectory (.npz + .json)")
+    run.add_argument("--plot", metavar="FILE.png", help="draw the arm around the path and the clearance")
+    run.add_argument("--html", metavar="FILE.html", help="write a standalone HTML animation")
+    run.add_argument("--view", action="store_true", help="show the run live in meshcat")
+    run.set_defaults(func=cmd_run)
+
+    sc = sub.add_parser("scenarios", help="list the built-in scenarios")
+    sc.set_defaults(func=cmd_scenarios)
+    so = sub.add_parser("solvers", help="list the QP backends found")
+    so.set_defaults(func=cmd_solvers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit status."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING, format="qpik: %(message)s", stream=sys.stderr
+    )
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 0
+    try:
+        return args.func(args)
+    except QpikError as err:
+        print(f"qpik: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("qpik: interrupted", file=sys.stderr)
+        return 130
+    except Exception as err:
+        if args.debug:
+            raise
+        print(
+            f"qpik: internal error: {type(err).__name__}: {err} (run with --debug for a traceback)",
+            file=sys.stderr,
+        )
+        return 1
+
+
+def entry_point() -> None:
+    """Console-script entry point."""
+    sys.exit(main())

@@ -1,0 +1,135 @@
+"""Robot↔obstacle distances with their gradients, for every pair of robot primitive and obstacle.
+
+A :class:`DistanceModel` pairs robot primitives (link segments or points, fixed to joint frames) with
+obstacles. ``evaluate(state)`` returns a :class:`DistanceSet`: for each pair the signed distance d
+[m], the witness points, the unit normal n (obstacle → robot) and the distance row
+
+    ∂d/∂q = nᵀ J_p(q)        (1×nv, [m]/[rad])
+
+where J_p is the Jacobian of the robot's witness point taken as fixed to its link (the envelope
+theorem: the witness point's motion along the link does not change d to first order).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from qpik.geometry import Obstacle
+from qpik.robot import BodyPoint, Segment
+from qpik.state import KinematicState
+
+
+@dataclass(frozen=True)
+class DistanceSet:
+    """Distances of P robot-primitive × obstacle pairs at one configuration.
+
+    Attributes:
+        names: pair names "body/obstacle" (P).
+        d: signed distances (P,) [m].
+        p_robot: witness points on the robot (P, 3) [m].
+        p_obstacle: witness points on the obstacles (P, 3) [m].
+        normal: unit normals from obstacle to robot (P, 3).
+        rows: distance gradients nᵀJ_p (P, nv) [m/rad]; empty (P, 0) when not asked for.
+        obstacle_velocity: velocity of each pair's obstacle (P, 3) [m/s].
+    """
+
+    names: tuple[str, ...]
+    d: np.ndarray
+    p_robot: np.ndarray
+    p_obstacle: np.ndarray
+    normal: np.ndarray
+    rows: np.ndarray
+    obstacle_velocity: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def min(self) -> float:
+        """Smallest distance [m] (+inf when there is no pair)."""
+        return float(self.d.min()) if len(self.d) else float("inf")
+
+
+def _as_segments(primitives: Sequence[Segment | BodyPoint]) -> list[Segment]:
+    out = []
+    for p in primitives:
+        if isinstance(p, BodyPoint):
+            out.append(Segment(p.name, p.joint, p.local, p.local))
+        else:
+            out.append(p)
+    return out
+
+
+class DistanceModel:
+    """All pairs of robot primitives (segments or points) and obstacles, evaluated analytically.
+
+    Args:
+        primitives: robot link segments or body points.
+        obstacles: the obstacles (their shape gives the distance function).
+    """
+
+    def __init__(self, primitives: Sequence[Segment | BodyPoint], obstacles: Sequence[Obstacle]):
+        self.segments = _as_segments(primitives)
+        self.obstacles = list(obstacles)
+        self._joints = np.array([s.joint for s in self.segments], dtype=int)
+        self._a = np.array([s.a for s in self.segments]).reshape(-1, 3)
+        self._b = np.array([s.b for s in self.segments]).reshape(-1, 3)
+        self.names = tuple(f"{s.name}/{o.name}" for o in self.obstacles for s in self.segments)
+
+    def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
+        """Replace the obstacles (same number and names keep the pair order)."""
+        self.obstacles = list(obstacles)
+        self.names = tuple(f"{s.name}/{o.name}" for o in self.obstacles for s in self.segments)
+
+    def world_segments(self, state: KinematicState) -> tuple[np.ndarray, np.ndarray]:
+        """Segment end points in the world frame, (K, 3) each [m]."""
+        oMi = state.data.oMi
+        a = np.empty_like(self._a)
+        b = np.empty_like(self._b)
+        for k, j in enumerate(self._joints):
+            M = oMi[int(j)]
+            R, t = M.rotation, M.translation
+            a[k] = R @ self._a[k] + t
+            b[k] = R @ self._b[k] + t
+        return a, b
+
+    def evaluate(self, state: KinematicState, with_rows: bool = True) -> DistanceSet:
+        """Distances (and, with ``with_rows``, their gradients) for every pair at ``state``."""
+        nv = state.model.nv
+        if not self.segments or not self.obstacles:
+            empty = np.zeros((0, 3))
+            return DistanceSet((), np.zeros(0), empty, empty, empty, np.zeros((0, nv)), empty)
+        a, b = self.world_segments(state)
+        parts = [o.segment_distance(a, b) for o in self.obstacles]
+        d = np.concatenate([p.d for p in parts])
+        p_robot = np.concatenate([p.p_robot for p in parts])
+        normal = np.concatenate([p.normal for p in parts])
+        p_obstacle = np.concatenate([p.p_obstacle for p in parts])
+        velocity = np.concatenate([np.tile(_velocity3(o), (len(self.segments), 1)) for o in self.obstacles])
+        rows = np.zeros((len(d), nv if with_rows else 0))
+        if with_rows:
+            joints = np.tile(self._joints, len(self.obstacles))
+            rows = distance_rows(state, joints, p_robot, normal)
+        return DistanceSet(self.names, d, p_robot, p_obstacle, normal, rows, velocity)
+
+
+def _velocity3(obstacle: Obstacle) -> np.ndarray:
+    v = np.asarray(getattr(obstacle, "velocity", np.zeros(3)), dtype=float)
+    return np.concatenate([v, np.zeros(3 - v.size)]) if v.size < 3 else v[:3]
+
+
+def distance_rows(state: KinematicState, joints: np.ndarray, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """Rows nᵀJ_p (P, nv) for points (P, 3) fixed to ``joints`` with normals (P, 3).
+
+    With J_p = J_v − [r]× J_ω and r = p − o_joint:  nᵀJ_p = nᵀJ_v + (r × n)ᵀ J_ω.
+    """
+    rows = np.empty((len(joints), state.model.nv))
+    oMi = state.data.oMi
+    for k, j in enumerate(joints):
+        j = int(j)
+        J = state.joint_jacobian(j)
+        r = points[k] - oMi[j].translation
+        rows[k] = normals[k] @ J[:3] + np.cross(r, normals[k]) @ J[3:]
+    return rows

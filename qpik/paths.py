@@ -1,0 +1,184 @@
+"""Reference paths for the end-effector: a circle in any plane, or a polyline of waypoints.
+
+A path is sampled at k = 0..samples; sample 0 is where the motion starts and samples 1..samples are
+the references the controller tracks, one per control step of ``dt`` seconds. Orientation, where a
+task needs one, is the start orientation turned about the circle's axis by the same angle as the
+position (``rotates = True``) or held fixed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from qpik.exceptions import InputError
+
+
+@dataclass(frozen=True)
+class Reference:
+    """The reference of one sample.
+
+    Attributes:
+        k: sample index (1-based for control steps, 0 for the start).
+        t: time [s].
+        position: reference position of the end-effector (3,) [m].
+        angle: path angle α at this sample [rad] (circles; the arc length fraction times 2π otherwise).
+        rotation: rotation of the reference frame relative to the start (3×3).
+    """
+
+    k: int
+    t: float
+    position: np.ndarray
+    angle: float
+    rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
+
+
+def _check_samples(samples, dt) -> tuple[int, float]:
+    if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
+        raise InputError(f"path samples must be a positive integer, got {samples!r}")
+    try:
+        dt = float(dt)
+    except (TypeError, ValueError):
+        raise InputError(f"path dt must be a number of seconds, got {dt!r}") from None
+    if not np.isfinite(dt) or dt <= 0:
+        raise InputError(f"path dt must be a positive finite number of seconds, got {dt!r}")
+    return int(samples), dt
+
+
+def _vector(value, size: int, what: str) -> np.ndarray:
+    try:
+        arr = np.array(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise InputError(f"{what} must be {size} numbers, got {value!r}") from None
+    if arr.size != size or not np.all(np.isfinite(arr)):
+        raise InputError(f"{what} must be {size} finite numbers, got {value!r}")
+    return arr
+
+
+def _rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rodrigues' rotation matrix for a unit ``axis`` and ``angle`` [rad]."""
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
+@dataclass(frozen=True)
+class CirclePath:
+    """p(α) = c + R (cos α · u + sin α · v), α = start_angle + k · arc / samples.
+
+    ``normal`` is the rotation axis (motion is counter-clockwise about it for a positive ``arc``);
+    u is the world x axis projected on the circle's plane (the y axis when x is along the normal) and
+    v = normal × u, so that for normal = +z, u = x and v = y (the paper's eq. 4.2).
+
+    Attributes:
+        center: circle centre (3,) [m].
+        radius: [m].
+        normal: rotation axis (3,), normalised on construction.
+        start_angle: α0 [rad].
+        arc: total signed arc [rad] (2π for a full CCW turn).
+        samples: number of control steps.
+        dt: sample time [s].
+        rotates: whether the reference orientation turns with α about ``normal``.
+    """
+
+    center: np.ndarray
+    radius: float
+    normal: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
+    start_angle: float = 0.0
+    arc: float = 2 * np.pi
+    samples: int = 360
+    dt: float = 0.01
+    rotates: bool = False
+
+    def __post_init__(self):
+        object.__setattr__(self, "center", _vector(self.center, 3, "circle path center"))
+        normal = _vector(self.normal, 3, "circle path normal")
+        if np.linalg.norm(normal) < 1e-12:
+            raise InputError("circle path normal must be a non-zero vector")
+        object.__setattr__(self, "normal", normal / np.linalg.norm(normal))
+        for name in ("radius", "start_angle", "arc"):
+            value = getattr(self, name)
+            try:
+                value = float(value)
+            except (TypeError, ValueError):
+                raise InputError(f"circle path {name} must be a number, got {value!r}") from None
+            if not np.isfinite(value):
+                raise InputError(f"circle path {name} must be finite, got {value!r}")
+            object.__setattr__(self, name, value)
+        if self.radius <= 0:
+            raise InputError(f"circle path radius must be positive, got {self.radius}")
+        samples, dt = _check_samples(self.samples, self.dt)
+        object.__setattr__(self, "samples", samples)
+        object.__setattr__(self, "dt", dt)
+
+    @property
+    def basis(self) -> tuple[np.ndarray, np.ndarray]:
+        """The in-plane unit vectors (u, v)."""
+        n = self.normal
+        x = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        u = x - (x @ n) * n
+        u /= np.linalg.norm(u)
+        return u, np.cross(n, u)
+
+    @property
+    def step_angle(self) -> float:
+        """Δα = arc / samples [rad]."""
+        return self.arc / self.samples
+
+    def reference(self, k: int) -> Reference:
+        """The reference of sample k (0..samples)."""
+        u, v = self.basis
+        delta = k * self.step_angle
+        alpha = self.start_angle + delta
+        p = self.center + self.radius * (np.cos(alpha) * u + np.sin(alpha) * v)
+        rotation = _rotation_about(self.normal, delta) if self.rotates else np.eye(3)
+        return Reference(k=k, t=k * self.dt, position=p, angle=alpha, rotation=rotation)
+
+    def arc_deg(self, k: int) -> float:
+        """Arc travelled after k samples [deg] (absolute value)."""
+        return float(abs(np.degrees(k * self.step_angle)))
+
+
+@dataclass(frozen=True)
+class WaypointsPath:
+    """A polyline through ``points`` (W×3 [m]), sampled uniformly in arc length at samples + 1 points."""
+
+    points: np.ndarray
+    samples: int = 100
+    dt: float = 0.01
+    rotates: bool = False
+
+    def __post_init__(self):
+        try:
+            pts = np.array(self.points, dtype=float)
+        except (TypeError, ValueError):
+            raise InputError(f"waypoints must be a list of [x, y, z] points, got {self.points!r}") from None
+        if pts.ndim != 2 or pts.shape[0] < 2 or pts.shape[1] not in (2, 3):
+            raise InputError(f"waypoints must be at least two [x, y] or [x, y, z] points, got shape {pts.shape}")
+        if pts.shape[1] == 2:
+            pts = np.column_stack([pts, np.zeros(len(pts))])
+        if not np.all(np.isfinite(pts)):
+            raise InputError("waypoints must be finite")
+        object.__setattr__(self, "points", pts)
+        samples, dt = _check_samples(self.samples, self.dt)
+        object.__setattr__(self, "samples", samples)
+        object.__setattr__(self, "dt", dt)
+
+    @property
+    def _cumulative(self) -> np.ndarray:
+        return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(self.points, axis=0), axis=1))])
+
+    def reference(self, k: int) -> Reference:
+        """The reference of sample k (0..samples)."""
+        cum = self._cumulative
+        s = cum[-1] * k / self.samples
+        p = np.array([np.interp(s, cum, self.points[:, i]) for i in range(3)])
+        fraction = k / self.samples
+        return Reference(k=k, t=k * self.dt, position=p, angle=2 * np.pi * fraction)
+
+    def arc_deg(self, k: int) -> float:
+        """Fraction of the path done after k samples, as degrees of a full turn."""
+        return 360.0 * k / self.samples
+
+
+Path = CirclePath | WaypointsPath

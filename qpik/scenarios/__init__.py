@@ -1,0 +1,31 @@
+"""Scenarios: the built-in scenes by name, and TOML scenario files."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+from qpik.exceptions import UnknownNameError
+from qpik.scenarios.base import SCENARIO_PARAMS, Scenario
+from qpik.scenarios.files import load_scenario_file
+from qpik.scenarios.paper import paper, paper_g2, paper_g3
+
+#: built-in scene name → factory
+BUILTIN: dict[str, Callable[[], Scenario]] = {
+    "paper": paper,
+    "paper-g2": paper_g2,
+    "paper-g3": paper_g3,
+}
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """A built-in scene by name, or a scenario file (a path ending in .toml)."""
+    text = str(name_or_path)
+    if text in BUILTIN:
+        return BUILTIN[text]()
+    if text.endswith(".toml") or Path(text).is_file():
+        return load_scenario_file(text)
+    raise UnknownNameError("scenario", text, BUILTIN)
+
+
+__all__ = ["BUILTIN", "SCENARIO_PARAMS", "Scenario", "load_scenario", "load_scenario_file"]

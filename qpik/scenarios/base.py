@@ -1,0 +1,126 @@
+"""Scenario: robot + start configuration + obstacles + reference path + sample time.
+
+A scenario is everything a controller needs besides its own parameters; every controller runs on
+the same scenario and is judged by the same metrics (:mod:`qpik.metrics`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from qpik.distances import DistanceModel
+from qpik.exceptions import InputError, UnknownNameError
+from qpik.geometry import Obstacle
+from qpik.paths import CirclePath, Path, WaypointsPath
+from qpik.robot import BodyPoint, Robot, Segment
+from qpik.tasks import TASK_TYPES, FrameTask, make_frame_task
+
+#: scenario settings that ``--set`` may change, with their meaning
+SCENARIO_PARAMS = {
+    "samples": "number of control steps of the path",
+    "dt": "sample time [s]",
+    "tolerance": "tracking error allowed for success [m]",
+    "arc": "signed arc of a circle path [rad]",
+}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A robot, its start, the obstacles and the end-effector's reference path.
+
+    Attributes:
+        name: the scenario's name.
+        description: one paragraph on what it is (and what is reconstructed).
+        robot: the arm.
+        q0: start configuration (nq,) [rad].
+        end_effector: name of the tracked frame.
+        task_type: one of TASK_TYPES.
+        path: the reference path (sampled at k = 0..samples).
+        obstacles: the obstacles.
+        links: the robot's link segments: distances and clearance metrics use them.
+        control_points: the points GPM and EJM act on (the paper's J3 and J4).
+        tolerance: largest tracking error [m] that still counts as success.
+        controller: default controller settings (``type``, ``solver``, parameters).
+        source: the file it came from, if any.
+    """
+
+    name: str
+    description: str
+    robot: Robot
+    q0: np.ndarray
+    end_effector: str
+    task_type: str
+    path: Path
+    obstacles: tuple[Obstacle, ...]
+    links: tuple[Segment, ...]
+    control_points: tuple[BodyPoint, ...]
+    tolerance: float = 5e-3
+    controller: Mapping[str, Any] = field(default_factory=dict)
+    source: str | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "q0", self.robot.check_configuration(self.q0, f"scenario {self.name!r} q0"))
+        self.robot.frame_id(self.end_effector)
+        if self.task_type not in TASK_TYPES:
+            raise UnknownNameError("task type", self.task_type, TASK_TYPES)
+        if not (np.isfinite(self.tolerance) and self.tolerance > 0):
+            raise InputError(f"scenario tolerance must be a positive number of metres, got {self.tolerance}")
+
+    @property
+    def samples(self) -> int:
+        """Number of control steps."""
+        return self.path.samples
+
+    @property
+    def dt(self) -> float:
+        """Sample time [s]."""
+        return self.path.dt
+
+    @property
+    def planar(self) -> bool:
+        """True when the task lives in the xy-plane."""
+        return self.task_type in ("position2d", "pose2d")
+
+    def task(self) -> FrameTask:
+        """A fresh end-effector task for this scenario."""
+        return make_frame_task(self.robot, self.task_type, self.end_effector, self.q0)
+
+    def link_distances(self) -> DistanceModel:
+        """Distances of every link segment to every obstacle."""
+        return DistanceModel(self.links, self.obstacles)
+
+    def control_point_distances(self) -> DistanceModel:
+        """Distances of the control points to every obstacle."""
+        return DistanceModel(self.control_points, self.obstacles)
+
+    def with_settings(self, settings: Mapping[str, Any]) -> Scenario:
+        """A copy with SCENARIO_PARAMS changed (values may be strings from the command line)."""
+        path_changes: dict[str, Any] = {}
+        changes: dict[str, Any] = {}
+        for key, value in settings.items():
+            if key not in SCENARIO_PARAMS:
+                raise UnknownNameError("scenario setting", key, SCENARIO_PARAMS)
+            try:
+                number = float(value)
+            except (TypeError, ValueError):
+                raise InputError(f"scenario setting {key!r} expects a number, got {value!r}") from None
+            if key == "samples":
+                if not number.is_integer():
+                    raise InputError(f"samples must be a whole number, got {value!r}")
+                path_changes["samples"] = int(number)
+            elif key == "arc":
+                if not isinstance(self.path, CirclePath):
+                    raise InputError("arc applies to circle paths only")
+                path_changes["arc"] = number
+            elif key == "dt":
+                path_changes["dt"] = number
+            else:
+                changes["tolerance"] = number
+        if path_changes and isinstance(self.path, (CirclePath, WaypointsPath)):
+            changes["path"] = dataclasses.replace(self.path, **path_changes)
+        return dataclasses.replace(self, **changes)

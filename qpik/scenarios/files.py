@@ -1,0 +1,158 @@
+"""Scenario files (TOML). Paths inside a file are relative to the file.
+
+    name = "..."                       description, tolerance [m] (optional)
+    [robot]   urdf, package_dirs (optional), end_effector (frame), q0 (rad),
+              control_points (frames, optional), links (pairs of frames, optional), locked_joints
+    [task]    type = "position2d" | "position" | "pose" | "pose2d"     (default "position")
+    [[obstacles]]  type = "circle": center [x, y], radius | "sphere": center [x, y, z], radius;
+                   optional name, velocity
+    [path]    type = "circle": center [x, y, z], radius, normal [x, y, z], start_angle (rad),
+              arc (rad, signed), samples, dt (s), rotates;  type = "waypoints": points, samples, dt
+    [controller]  type, solver, and the method's parameters by name
+
+Every unknown key is an error that names the key and suggests the closest valid one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from collections.abc import Mapping
+from pathlib import Path as FilePath
+from typing import Any
+
+from qpik.exceptions import ScenarioError, UnknownNameError, suggestion
+from qpik.geometry import Circle, Obstacle, Sphere
+from qpik.paths import CirclePath, WaypointsPath
+from qpik.robot import Robot
+from qpik.scenarios.base import Scenario
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+#: obstacle type name → class; the keys of a table are the class's fields (except ``name``: optional)
+OBSTACLE_TYPES: dict[str, type[Obstacle]] = {"circle": Circle, "sphere": Sphere}
+PATH_TYPES = {"circle": CirclePath, "waypoints": WaypointsPath}
+TOP_KEYS = {"name", "description", "tolerance", "robot", "task", "obstacles", "path", "controller"}
+ROBOT_KEYS = {"urdf", "package_dirs", "end_effector", "q0", "control_points", "links", "locked_joints"}
+TASK_KEYS = {"type"}
+
+
+def _check_keys(table: Mapping[str, Any], allowed: set[str], where: str) -> None:
+    for key in table:
+        if key not in allowed:
+            raise ScenarioError(
+                f"unknown key {key!r} in {where}{suggestion(key, allowed)}; valid keys: {', '.join(sorted(allowed))}"
+            )
+
+
+def _table(data: Mapping[str, Any], key: str, required: bool = True) -> dict[str, Any]:
+    value = data.get(key)
+    if value is None:
+        if required:
+            raise ScenarioError(f"scenario file has no [{key}] table")
+        return {}
+    if not isinstance(value, dict):
+        raise ScenarioError(f"[{key}] must be a table, got {type(value).__name__}")
+    return value
+
+
+def _obstacle(spec: Mapping[str, Any], index: int) -> Obstacle:
+    if not isinstance(spec, dict):
+        raise ScenarioError(f"obstacle {index} must be a table, got {spec!r}")
+    kind = spec.get("type")
+    if kind not in OBSTACLE_TYPES:
+        raise UnknownNameError("obstacle type", str(kind), OBSTACLE_TYPES)
+    cls = OBSTACLE_TYPES[kind]
+    fields = {f.name for f in dataclasses.fields(cls)}
+    _check_keys(spec, fields | {"type"}, f"obstacle {index} ({kind})")
+    kwargs = {k: v for k, v in spec.items() if k != "type"}
+    kwargs.setdefault("name", f"{kind}{index}")
+    return cls(**kwargs)
+
+
+def _path(spec: Mapping[str, Any]):
+    kind = spec.get("type", "circle")
+    if kind not in PATH_TYPES:
+        raise UnknownNameError("path type", str(kind), PATH_TYPES)
+    cls = PATH_TYPES[kind]
+    fields = {f.name for f in dataclasses.fields(cls)}
+    _check_keys(spec, fields | {"type"}, f"[path] ({kind})")
+    missing = [
+        f.name
+        for f in dataclasses.fields(cls)
+        if f.name not in spec and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+    ]
+    if missing:
+        raise ScenarioError(f"[path] ({kind}) lacks {', '.join(missing)}")
+    return cls(**{k: v for k, v in spec.items() if k != "type"})
+
+
+def load_scenario_file(path: str | FilePath) -> Scenario:
+    """Read a scenario from a TOML file.
+
+    Raises:
+        ScenarioError: missing file, TOML syntax error (with its line), unknown or missing keys.
+        QpikError: any invalid value (robot, frame, obstacle, path) found while building it.
+    """
+    file = FilePath(path)
+    if not file.is_file():
+        raise ScenarioError(f"scenario file not found: {file}")
+    try:
+        data = tomllib.loads(file.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as err:
+        raise ScenarioError(f"TOML syntax error in {file}: {err}") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(f"scenario file {file} is not UTF-8 text") from None
+    _check_keys(data, TOP_KEYS, "the scenario file")
+    base = file.resolve().parent
+
+    robot_spec = _table(data, "robot")
+    _check_keys(robot_spec, ROBOT_KEYS, "[robot]")
+    for key in ("urdf", "end_effector", "q0"):
+        if key not in robot_spec:
+            raise ScenarioError(f"[robot] lacks {key!r}")
+    package_dirs = [str(base / d) for d in robot_spec.get("package_dirs", [])]
+    robot = Robot.from_urdf(
+        base / str(robot_spec["urdf"]), package_dirs, locked_joints=robot_spec.get("locked_joints", ())
+    )
+    end_effector = str(robot_spec["end_effector"])
+    robot.frame_id(end_effector)
+
+    task_spec = _table(data, "task", required=False)
+    _check_keys(task_spec, TASK_KEYS, "[task]")
+
+    obstacles = data.get("obstacles", [])
+    if not isinstance(obstacles, list):
+        raise ScenarioError("obstacles must be an array of tables ([[obstacles]])")
+
+    links_spec = robot_spec.get("links")
+    if links_spec is None:
+        links = robot.chain_segments(end_effector)
+    else:
+        links = [robot.segment(str(a), str(b)) for a, b in links_spec]
+
+    controller = dict(_table(data, "controller", required=False))
+    return Scenario(
+        name=str(data.get("name", file.stem)),
+        description=str(data.get("description", f"scenario file {file.name}")),
+        robot=robot,
+        q0=robot_spec["q0"],
+        end_effector=end_effector,
+        task_type=str(task_spec.get("type", "position")),
+        path=_path(_table(data, "path")),
+        obstacles=tuple(_obstacle(o, i) for i, o in enumerate(obstacles)),
+        links=tuple(links),
+        control_points=tuple(robot.body_point(str(f)) for f in robot_spec.get("control_points", [])),
+        tolerance=_number(data.get("tolerance", 5e-3), "tolerance"),
+        controller=controller,
+        source=str(file),
+    )
+
+
+def _number(value: Any, what: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ScenarioError(f"{what} must be a number, got {value!r}")
+    return float(value)

@@ -1,0 +1,97 @@
+"""KinematicState: one configuration of a robot and everything computed from it.
+
+``update(q)`` runs forward kinematics, the joint Jacobians and the frame placements once per sample;
+tasks, constraints and controllers only read from the state afterwards. Jacobians are expressed in
+the world frame (``LOCAL_WORLD_ALIGNED``: linear rows are the velocity of the point in world axes,
+angular rows the angular velocity in world axes), as matrices of shape (rows, nv) mapping a joint
+displacement Δq [rad] to a displacement [m] or rotation [rad].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from qpik.robot import BodyPoint, Robot
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """The cross-product matrix [v]× with [v]× w = v × w."""
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+class KinematicState:
+    """Kinematics of ``robot`` at one configuration.
+
+    Attributes:
+        robot: the robot described.
+        data: Pinocchio data, valid for the last ``update``.
+    """
+
+    def __init__(self, robot: Robot, q: np.ndarray | None = None):
+        self.robot = robot
+        self.model = robot.model
+        self.data = robot.model.createData()
+        self._q = pin.neutral(robot.model)
+        self._joint_jacobians: dict[int, np.ndarray] = {}
+        self.update(self._q if q is None else q)
+
+    @property
+    def q(self) -> np.ndarray:
+        """The configuration of the last update (a read-only copy)."""
+        return self._q
+
+    def update(self, q: np.ndarray) -> None:
+        """Compute forward kinematics, joint Jacobians and frame placements at ``q`` (nq)."""
+        q = np.array(q, dtype=float)
+        q.setflags(write=False)
+        self._q = q
+        pin.computeJointJacobians(self.model, self.data, q)
+        pin.updateFramePlacements(self.model, self.data)
+        self._joint_jacobians.clear()
+
+    # ----------------------------------------------------------------- placements
+    def frame_placement(self, frame_id: int) -> pin.SE3:
+        """World placement T_world_frame of frame ``frame_id``."""
+        return self.data.oMf[frame_id]
+
+    def frame_position(self, frame_id: int) -> np.ndarray:
+        """World position of frame ``frame_id`` [m] (a copy)."""
+        return np.array(self.data.oMf[frame_id].translation)
+
+    def joint_placement(self, joint: int) -> pin.SE3:
+        """World placement T_world_joint."""
+        return self.data.oMi[joint]
+
+    def point_position(self, point: BodyPoint) -> np.ndarray:
+        """World position of a point fixed to a joint frame [m]."""
+        return self.data.oMi[point.joint].act(point.local)
+
+    # ----------------------------------------------------------------- Jacobians
+    def joint_jacobian(self, joint: int) -> np.ndarray:
+        """6×nv Jacobian of joint ``joint``'s origin, LOCAL_WORLD_ALIGNED (cached per update)."""
+        J = self._joint_jacobians.get(joint)
+        if J is None:
+            J = pin.getJointJacobian(self.model, self.data, joint, _LWA)
+            self._joint_jacobians[joint] = J
+        return J
+
+    def point_jacobian(self, joint: int, p_world: np.ndarray) -> np.ndarray:
+        """3×nv Jacobian of the world point ``p_world`` [m] moving rigidly with joint ``joint``.
+
+        v_p = v_o + ω × (p − o), so J_p = J_v − [p − o]× J_ω.
+        """
+        J = self.joint_jacobian(joint)
+        r = p_world - self.data.oMi[joint].translation
+        return J[:3] - skew(r) @ J[3:]
+
+    def frame_jacobian(self, frame_id: int, reference: pin.ReferenceFrame = _LWA) -> np.ndarray:
+        """6×nv Jacobian of frame ``frame_id`` (linear rows first), LOCAL_WORLD_ALIGNED by default."""
+        return pin.getFrameJacobian(self.model, self.data, frame_id, reference)
+
+    def frame_position_jacobian(self, frame_id: int) -> np.ndarray:
+        """3×nv Jacobian of the origin of frame ``frame_id`` in world axes."""
+        f = self.model.frames[frame_id]
+        return self.point_jacobian(f.parentJoint, self.data.oMf[frame_id].translation)
