@@ -34,6 +34,7 @@ class DistanceSet:
         normal: unit normals from obstacle to robot (P, 3).
         rows: distance gradients nᵀJ_p (P, nv) [m/rad]; empty (P, 0) when not asked for.
         obstacle_velocity: velocity of each pair's obstacle (P, 3) [m/s].
+        body_index: index of each pair's robot body in the model's ``body_names`` (P,).
     """
 
     names: tuple[str, ...]
@@ -43,6 +44,7 @@ class DistanceSet:
     normal: np.ndarray
     rows: np.ndarray
     obstacle_velocity: np.ndarray
+    body_index: np.ndarray
 
     def __len__(self) -> int:
         return len(self.names)
@@ -50,6 +52,12 @@ class DistanceSet:
     def min(self) -> float:
         """Smallest distance [m] (+inf when there is no pair)."""
         return float(self.d.min()) if len(self.d) else float("inf")
+
+    def per_body_min(self, bodies: int) -> np.ndarray:
+        """Smallest distance of each of ``bodies`` robot bodies (+inf for a body without pair) [m]."""
+        out = np.full(bodies, np.inf)
+        np.minimum.at(out, self.body_index, self.d)
+        return out
 
 
 def _as_segments(primitives: Sequence[Segment | BodyPoint]) -> list[Segment]:
@@ -65,6 +73,10 @@ def _as_segments(primitives: Sequence[Segment | BodyPoint]) -> list[Segment]:
 class DistanceModel:
     """All pairs of robot primitives (segments or points) and obstacles, evaluated analytically.
 
+    Any distance model (this one, or one built on coal for URDF collision geometry) offers the same
+    interface: ``body_names``, ``obstacles``, ``set_obstacles(obstacles)`` and
+    ``evaluate(state, with_rows) -> DistanceSet``.
+
     Args:
         primitives: robot link segments or body points.
         obstacles: the obstacles (their shape gives the distance function).
@@ -77,6 +89,7 @@ class DistanceModel:
         self._a = np.array([s.a for s in self.segments]).reshape(-1, 3)
         self._b = np.array([s.b for s in self.segments]).reshape(-1, 3)
         self.names = tuple(f"{s.name}/{o.name}" for o in self.obstacles for s in self.segments)
+        self.body_names = tuple(s.name for s in self.segments)
 
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
         """Replace the obstacles (same number and names keep the pair order)."""
@@ -100,7 +113,7 @@ class DistanceModel:
         nv = state.model.nv
         if not self.segments or not self.obstacles:
             empty = np.zeros((0, 3))
-            return DistanceSet((), np.zeros(0), empty, empty, empty, np.zeros((0, nv)), empty)
+            return DistanceSet((), np.zeros(0), empty, empty, empty, np.zeros((0, nv)), empty, np.zeros(0, int))
         a, b = self.world_segments(state)
         parts = [o.segment_distance(a, b) for o in self.obstacles]
         d = np.concatenate([p.d for p in parts])
@@ -112,7 +125,8 @@ class DistanceModel:
         if with_rows:
             joints = np.tile(self._joints, len(self.obstacles))
             rows = distance_rows(state, joints, p_robot, normal)
-        return DistanceSet(self.names, d, p_robot, p_obstacle, normal, rows, velocity)
+        body_index = np.tile(np.arange(len(self.segments)), len(self.obstacles))
+        return DistanceSet(self.names, d, p_robot, p_obstacle, normal, rows, velocity, body_index)
 
 
 def _velocity3(obstacle: Obstacle) -> np.ndarray:

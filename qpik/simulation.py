@@ -56,6 +56,7 @@ class Trajectory:
         link_names: names of the link segments.
         clearance_per_link: clearance of each link per sample (completed + 1, links) [m].
         stop_reason: why the run ended before ``steps`` ('' when it did not).
+        scenario_ref: what ``load_scenario`` needs to rebuild the scenario (built-in name or file path).
     """
 
     scenario: str
@@ -77,6 +78,7 @@ class Trajectory:
     link_names: tuple[str, ...] = ()
     clearance_per_link: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     stop_reason: str = ""
+    scenario_ref: str = ""
 
     @property
     def completed_steps(self) -> int:
@@ -110,6 +112,7 @@ class Trajectory:
         "tolerance",
         "link_names",
         "stop_reason",
+        "scenario_ref",
     )
 
     def save(self, path: str | Path) -> Path:
@@ -158,10 +161,7 @@ def _jsonable(value: Any) -> Any:
 
 
 def _clearances(scenario: Scenario, link_model, cp_model, state: KinematicState) -> tuple[np.ndarray, float]:
-    per_link = np.full(len(scenario.links), np.inf)
-    if len(link_model.obstacles):
-        d = link_model.evaluate(state, with_rows=False).d.reshape(len(scenario.obstacles), -1)
-        per_link = d.min(axis=0)
+    per_link = link_model.evaluate(state, with_rows=False).per_body_min(len(link_model.body_names))
     cp = np.nan
     if scenario.control_points and scenario.obstacles:
         cp = cp_model.evaluate(state, with_rows=False).min()
@@ -279,7 +279,8 @@ def simulate(
         iterations=np.array(iterations, dtype=int),
         step_time=np.array(times),
         info={k: np.array(v) for k, v in info.items()},
-        link_names=tuple(s.name for s in scenario.links),
+        link_names=tuple(link_model.body_names),
+        scenario_ref=scenario.source or scenario.name,
         clearance_per_link=per_link_arr,
         stop_reason=stop_reason,
     )
