@@ -1,0 +1,30 @@
+"""Packaging: the URDFs ship inside the wheel, so a non-editable install finds them."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_wheel_contains_the_urdfs(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-w", str(tmp_path), str(ROOT)],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    wheel = next(tmp_path.glob("qpik-*.whl"))
+    names = zipfile.ZipFile(wheel).namelist()
+    assert "qpik/urdf/planar4.urdf" in names
+    assert "qpik/urdf/planar4_textbook.urdf" in names
+    assert "qpik/cli.py" in names
+
+
+def test_builtin_urdf_resolves():
+    from qpik.robot import builtin_urdf
+
+    assert builtin_urdf("planar4.urdf").is_file()

@@ -1,0 +1,114 @@
+"""Simulation and metrics: the pinv baseline on the paper scene, save/load, consistency."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from qpik.controllers import make_controller
+from qpik.controllers.pinv import damped_pinv
+from qpik.metrics import compute_metrics
+from qpik.simulation import Trajectory, simulate
+
+
+@pytest.fixture(scope="module")
+def pinv_run():
+    from qpik.scenarios import load_scenario
+
+    scenario = load_scenario("paper")
+    return scenario, simulate(make_controller("pinv", scenario))
+
+
+def test_pinv_tracks_and_collides(pinv_run):
+    _, traj = pinv_run
+    m = compute_metrics(traj)
+    assert m.completed_steps == 360
+    assert m.tracking_error_max < 1e-3
+    assert m.penetration_steps > 0
+    assert m.success is False
+    assert m.first_failure_step is not None and 0 < m.arc_deg < 360
+    assert "penetrates" in m.failure_reason
+
+
+def test_metrics_consistent_with_trajectory(pinv_run):
+    _, traj = pinv_run
+    m = compute_metrics(traj)
+    dq = np.diff(traj.q, axis=0)
+    assert m.joint_path_length == pytest.approx(np.abs(dq).sum())
+    assert m.max_joint_step == pytest.approx(np.abs(dq).max())
+    errors = np.linalg.norm(traj.x_ref - traj.x, axis=1)[1:]
+    assert m.tracking_error_rms == pytest.approx(np.sqrt(np.mean(errors**2)))
+    assert m.penetration_steps == int(np.sum(traj.clearance_links[1:] < 0))
+    assert m.min_clearance_links == pytest.approx(traj.clearance_per_link.min())
+    # the first failing sample is the first penetrating one (tracking stays within tolerance)
+    assert traj.clearance_links[m.first_failure_step] < 0
+    assert np.all(traj.clearance_links[: m.first_failure_step] >= 0)
+    assert m.arc_deg == pytest.approx(m.first_failure_step - 1)
+
+
+def test_reference_is_the_paper_circle(pinv_run):
+    _scenario, traj = pinv_run
+    c = np.array([2 * np.sqrt(3), 2.0, 0.0])
+    np.testing.assert_allclose(np.linalg.norm(traj.x_ref - c, axis=1), 2.0)
+    # counter-clockwise: the angle of x_ref − C increases by 1° per sample
+    ang = np.unwrap(np.arctan2(traj.x_ref[:, 1] - c[1], traj.x_ref[:, 0] - c[0]))
+    np.testing.assert_allclose(np.diff(np.degrees(ang)), 1.0)
+
+
+def test_first_pinv_step_is_the_pseudoinverse(paper, paper_state):
+    controller = make_controller("pinv", paper)
+    result = controller.step(paper_state, paper.path.reference(1))
+    J = paper.task().jacobian(paper_state)
+    e = paper.path.reference(1).position[:2] - paper_state.frame_position(paper.robot.frame_id("M_E"))[:2]
+    np.testing.assert_allclose(result.dq, np.linalg.pinv(J) @ e, atol=1e-12)
+    assert result.ok
+
+
+def test_damped_pinv_tends_to_pinv(rng):
+    J = rng.normal(size=(2, 4))
+    np.testing.assert_allclose(damped_pinv(J, 1e-8), np.linalg.pinv(J), atol=1e-8)
+    assert np.linalg.norm(damped_pinv(J, 1.0)) < np.linalg.norm(np.linalg.pinv(J))
+
+
+def test_save_and_load_roundtrip(pinv_run, tmp_path):
+    _, traj = pinv_run
+    path = traj.save(tmp_path / "run.npz")
+    back = Trajectory.load(path)
+    np.testing.assert_array_equal(back.q, traj.q)
+    np.testing.assert_array_equal(back.status, traj.status)
+    assert back.params == dict(traj.params)
+    assert back.scenario_ref == "paper"
+    assert compute_metrics(back).to_dict() == compute_metrics(traj).to_dict()
+
+
+def test_steps_limit_and_stop_on_failure(paper):
+    traj = simulate(make_controller("pinv", paper), steps=30)
+    assert traj.completed_steps == 30
+    stopped = simulate(make_controller("pinv", paper), stop_on_failure=True)
+    m = compute_metrics(stopped)
+    assert stopped.completed_steps == m.first_failure_step < 360
+    assert not m.success
+
+
+def test_moving_obstacle_moves(paper):
+    import dataclasses
+
+    from qpik.geometry import Circle
+
+    moving = dataclasses.replace(
+        paper, obstacles=(Circle("c", center=(2 * np.sqrt(3), 2), radius=1.0, velocity=(1.0, 0.0)),)
+    )
+    traj = simulate(make_controller("pinv", moving), steps=50)
+    still = simulate(make_controller("pinv", paper), steps=50)
+    np.testing.assert_allclose(traj.q, still.q)  # pinv ignores obstacles
+    assert not np.allclose(traj.clearance_links, still.clearance_links)
+
+
+def test_singular_jacobian_is_a_status(paper):
+    from qpik.state import KinematicState
+
+    state = KinematicState(paper.robot, np.zeros(4))  # stretched straight up: J_E has rank 1
+    result = make_controller("pinv", paper).step(state, paper.path.reference(1))
+    assert result.status == "singular" and np.all(result.dq == 0)
+    damped = make_controller("pinv", paper, {"damping": 0.1}).step(state, paper.path.reference(1))
+    assert damped.ok and np.all(np.isfinite(damped.dq))
