@@ -127,6 +127,24 @@ def _print_summary(m: dict[str, Any]) -> None:
     )
 
 
+def cmd_compare(args: argparse.Namespace) -> int:
+    from qpik.compare import compare, summary_table, write_report
+
+    names = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    scenario, runs = compare(args.scenario, names, _split_settings(args.set), args.solver, args.steps)
+    print(summary_table(runs), end="")
+    if args.out:
+        written = write_report(scenario, runs, args.out, html=True)
+        print(f"wrote {len(written)} files to {args.out}")
+    if args.html:
+        from qpik.viewer import export_html
+
+        export_html(scenario, [r.trajectory for r in runs], args.html)
+    if args.json:
+        _write_json([r.metrics for r in runs], args.json)
+    return 0
+
+
 def cmd_scenarios(args: argparse.Namespace) -> int:
     from qpik.scenarios import BUILTIN
 
@@ -168,6 +186,23 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--html", metavar="FILE.html", help="write a standalone HTML animation")
     run.add_argument("--view", action="store_true", help="show the run live in meshcat")
     run.set_defaults(func=cmd_run)
+
+    cmp = sub.add_parser("compare", help="run several controllers on one scenario and compare them")
+    cmp.add_argument("scenario", nargs="?", default="paper", help="built-in scenario or .toml file (default: paper)")
+    cmp.add_argument("--controllers", default="pinv,gpm,ejm,ejm-newton,qp,hqp", help="comma-separated names")
+    cmp.add_argument("--solver", help="QP backend for the QP controllers")
+    cmp.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="set a parameter for every controller that has it",
+    )
+    cmp.add_argument("--steps", type=int, help="run only the first N samples")
+    cmp.add_argument("--out", metavar="DIR", help="write summary.json, summary.md, figures and animation.html")
+    cmp.add_argument("--html", metavar="FILE.html", help="write the animation of all arms to FILE")
+    cmp.add_argument("--json", metavar="PATH", help="write the list of metrics as JSON ('-' for stdout)")
+    cmp.set_defaults(func=cmd_compare)
 
     sc = sub.add_parser("scenarios", help="list the built-in scenarios")
     sc.set_defaults(func=cmd_scenarios)

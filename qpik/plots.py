@@ -99,3 +99,118 @@ def plot_run(scenario: Scenario, traj: Trajectory, path: str | Path) -> Path:
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
+
+
+def _alpha(traj: Trajectory) -> np.ndarray:
+    return np.arange(len(traj.q)) * traj.step_angle_deg
+
+
+def _grid(n: int) -> tuple[int, int]:
+    cols = min(3, n)
+    return (n + cols - 1) // cols, cols
+
+
+def comparison_figures(scenario: Scenario, trajs: list[Trajectory], out: str | Path) -> list[Path]:
+    """The comparison's figures, written into ``out``; returns their paths.
+
+    arms.png (Fig. 4.2 style, one panel per controller), clearance.png (links and control points
+    against α), joints.png (joint angles against α), tracking.png (tracking error against α),
+    step_time.png (time per sample per controller), singularities.png (EJM indicators, when recorded).
+    """
+    out = Path(out)
+    written = []
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+
+    rows, cols = _grid(len(trajs))
+    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 4.8 * rows), squeeze=False)
+    for ax, traj in zip(axes.flat, trajs, strict=False):
+        draw_scene(ax, scenario, traj)
+        ok = "success" if _success(traj) else "failed"
+        ax.set_title(f"{traj.controller} ({ok})")
+    for ax in list(axes.flat)[len(trajs) :]:
+        ax.axis("off")
+    fig.suptitle(f"{scenario.name}: the arm every {360 // 12}° of the path")
+    fig.tight_layout()
+    written.append(_save(fig, out / "arms.png"))
+
+    fig, (ax_l, ax_c) = plt.subplots(1, 2, figsize=(13, 4.8), sharey=True)
+    for i, traj in enumerate(trajs):
+        ax_l.plot(_alpha(traj), traj.clearance_links, color=colors[i % len(colors)], label=traj.controller)
+        if np.any(np.isfinite(traj.clearance_control_points)):
+            ax_c.plot(_alpha(traj), traj.clearance_control_points, color=colors[i % len(colors)], label=traj.controller)
+    for ax, title in ((ax_l, "links (min over links)"), (ax_c, "control points (min)")):
+        ax.axhline(0, color="k", lw=0.8)
+        ax.set_xlabel("α [deg]")
+        ax.set_title(title)
+        ax.grid(True, alpha=0.3)
+    ax_l.set_ylabel("clearance [m]")
+    ax_l.legend(fontsize=8)
+    fig.tight_layout()
+    written.append(_save(fig, out / "clearance.png"))
+
+    nq = trajs[0].q.shape[1]
+    fig, axes = plt.subplots(1, nq, figsize=(3.6 * nq, 3.6), squeeze=False)
+    for j, ax in enumerate(axes.flat):
+        for i, traj in enumerate(trajs):
+            ax.plot(_alpha(traj), np.degrees(traj.q[:, j]), color=colors[i % len(colors)], label=traj.controller)
+        ax.set_title(f"joint {j + 1}")
+        ax.set_xlabel("α [deg]")
+        ax.grid(True, alpha=0.3)
+    axes.flat[0].set_ylabel("θ [deg]")
+    axes.flat[0].legend(fontsize=7)
+    fig.tight_layout()
+    written.append(_save(fig, out / "joints.png"))
+
+    fig, ax = plt.subplots(figsize=(8, 4.2))
+    for i, traj in enumerate(trajs):
+        ax.semilogy(
+            _alpha(traj)[1:],
+            np.maximum(traj.tracking_error[1:], 1e-12),
+            color=colors[i % len(colors)],
+            label=traj.controller,
+        )
+    ax.axhline(trajs[0].tolerance, color="k", ls=":", lw=1, label="tolerance")
+    ax.set_xlabel("α [deg]")
+    ax.set_ylabel("tracking error [m]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    written.append(_save(fig, out / "tracking.png"))
+
+    fig, ax = plt.subplots(figsize=(8, 4.2))
+    ax.boxplot([traj.step_time * 1e6 for traj in trajs], showfliers=False)
+    ax.set_xticks(range(1, len(trajs) + 1), [t.controller for t in trajs])
+    ax.set_yscale("log")
+    ax.set_ylabel("time per sample [µs]")
+    ax.grid(True, which="both", axis="y", alpha=0.3)
+    fig.tight_layout()
+    written.append(_save(fig, out / "step_time.png"))
+
+    with_indicators = [t for t in trajs if t.info]
+    names = sorted({k for t in with_indicators for k in t.info})
+    if names:
+        fig, axes = plt.subplots(1, len(names), figsize=(4.4 * len(names), 3.8), squeeze=False)
+        for ax, name in zip(axes.flat, names, strict=True):
+            for i, traj in enumerate(trajs):
+                if name in traj.info:
+                    ax.plot(_alpha(traj)[1:], traj.info[name], color=colors[i % len(colors)], label=traj.controller)
+            ax.axhline(0, color="k", lw=0.8)
+            ax.set_title(name)
+            ax.set_xlabel("α [deg]")
+            ax.grid(True, alpha=0.3)
+        axes.flat[0].legend(fontsize=8)
+        fig.tight_layout()
+        written.append(_save(fig, out / "indicators.png"))
+    return written
+
+
+def _success(traj: Trajectory) -> bool:
+    from qpik.metrics import compute_metrics
+
+    return compute_metrics(traj).success
+
+
+def _save(fig, path: Path) -> Path:
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

@@ -1,0 +1,117 @@
+"""Compare controllers on one scenario: the same robot, scene, reference and metrics for each.
+
+``compare(scenario, controllers)`` runs every controller in turn (one process, one after the other,
+so that step times are not disturbed by each other) and returns their trajectories and metrics;
+``write_report`` writes ``summary.json`` (a list of the DESIGN §2 JSON objects), ``summary.md`` (a
+table), the figures and, when the viewer is available, an HTML animation of all the arms.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from qpik.exceptions import QpikError
+from qpik.metrics import compute_metrics
+from qpik.simulation import Trajectory, simulate
+
+log = logging.getLogger(__name__)
+
+DEFAULT_CONTROLLERS = ("pinv", "gpm", "ejm", "ejm-newton", "qp", "hqp")
+
+
+@dataclass(frozen=True)
+class ComparisonRun:
+    """One controller's run: its trajectory and its metrics (the JSON object)."""
+
+    controller: str
+    trajectory: Trajectory
+    metrics: dict[str, Any]
+
+
+def compare(
+    scenario_name: str,
+    controllers: Sequence[str] = DEFAULT_CONTROLLERS,
+    settings: Mapping[str, str] | None = None,
+    solver: str | None = None,
+    steps: int | None = None,
+) -> tuple[Any, list[ComparisonRun]]:
+    """Run ``controllers`` on the scenario; ``settings`` apply to each where the name exists.
+
+    Returns:
+        (scenario, runs) in the order of ``controllers``.
+    """
+    from qpik.cli import prepare_run
+    from qpik.controllers import controller_class
+    from qpik.scenarios import SCENARIO_PARAMS
+
+    settings = dict(settings or {})
+    runs = []
+    scenario = None
+    for name in controllers:
+        cls = controller_class(name)
+        own = {f for f in cls.Params.__dataclass_fields__}
+        chosen = {k: v for k, v in settings.items() if k in own or k in SCENARIO_PARAMS}
+        scenario, controller = prepare_run(scenario_name, name, solver if cls.uses_solver else None, chosen)
+        log.info("compare: running %s", name)
+        traj = simulate(controller, scenario, steps=steps)
+        runs.append(ComparisonRun(name, traj, compute_metrics(traj).to_dict()))
+    unknown = [k for k in settings if not any(k in r.metrics["params"] for r in runs) and k not in SCENARIO_PARAMS]
+    if unknown:
+        raise QpikError(f"--set {unknown[0]!r} is a parameter of none of the compared controllers")
+    return scenario, runs
+
+
+def summary_table(runs: Sequence[ComparisonRun]) -> str:
+    """A Markdown table of the main metrics, one row per controller."""
+    head = (
+        "| controller | success | arc [deg] | e_max [m] | e_rms [m] | min clear. links [m] | min clear. CP [m] "
+        "| penetration | Σ‖Δθ‖₁ [rad] | max Δθ [rad] | t median [µs] | t p95 [µs] | iter. mean |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n"
+    )
+    rows = []
+    for r in runs:
+        m = r.metrics
+        cp = m["min_clearance_control_points"]
+        rows.append(
+            f"| {m['controller']} | {'yes' if m['success'] else 'no'} | {m['arc_deg']:.0f} "
+            f"| {m['tracking_error_max']:.2e} | {m['tracking_error_rms']:.2e} | {m['min_clearance_links']:.4f} "
+            f"| {'' if cp is None else f'{cp:.4f}'} | {m['penetration_steps']} | {m['joint_path_length']:.3f} "
+            f"| {m['max_joint_step']:.4f} | {m['step_time_median_us']:.1f} | {m['step_time_p95_us']:.1f} "
+            f"| {m['iterations_mean']:.1f} |"
+        )
+    return head + "\n".join(rows) + "\n"
+
+
+def write_report(scenario, runs: Sequence[ComparisonRun], out: str | Path, html: bool = True) -> list[Path]:
+    """Write summary.json, summary.md, the figures and (if possible) animation.html into ``out``."""
+    from qpik import plots
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    summary = out / "summary.json"
+    summary.write_text(json.dumps([r.metrics for r in runs], indent=2) + "\n")
+    written.append(summary)
+    md = out / "summary.md"
+    failures = [f"- {r.controller}: {r.metrics['failure_reason']}" for r in runs if r.metrics["failure_reason"]]
+    md.write_text(
+        f"# Comparison on `{scenario.name}`\n\n{scenario.description}\n\n"
+        + summary_table(runs)
+        + ("\nFailures:\n\n" + "\n".join(failures) + "\n" if failures else "")
+    )
+    written.append(md)
+    trajs = [r.trajectory for r in runs]
+    written += plots.comparison_figures(scenario, trajs, out)
+    if html:
+        try:
+            from qpik.viewer import export_html
+        except ImportError as err:  # the viewer needs meshcat
+            log.warning("no HTML animation: %s", err)
+        else:
+            written.append(Path(export_html(scenario, trajs, out / "animation.html")))
+    return written
