@@ -162,6 +162,18 @@ def cmd_solvers(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from qpik.sweep import main_sweep
+
+    return main_sweep(args, _split_settings(args.set))
+
+
+def cmd_campaign(args: argparse.Namespace) -> int:
+    from qpik.campaign import main_campaign
+
+    return main_campaign(args, _split_settings(args.set))
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="qpik", description="Redundant-arm control around obstacles: GPM, EJM and QP controllers.")
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress")
@@ -208,6 +220,69 @@ def build_parser() -> argparse.ArgumentParser:
     sc.set_defaults(func=cmd_scenarios)
     so = sub.add_parser("solvers", help="list the QP backends found")
     so.set_defaults(func=cmd_solvers)
+    swp = sub.add_parser(
+        "sweep",
+        help="run one controller over a grid of parameters (heatmaps, CSV, JSON)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Run SCENARIO once per point of a grid over controller parameters and scenario settings.\n"
+        "Each --grid NAME=VALUES adds an axis; VALUES is a list v1,v2,... or linspace:START:STOP:N or\n"
+        "logspace:START:STOP:N (N geometric steps from START to STOP, both > 0). NAME is a parameter as\n"
+        "named in the run JSON's params, or a scenario setting (samples, dt, tolerance, arc).",
+        epilog="example:\n  qpik sweep paper --controller gpm --grid eta=0.05,0.1,0.2,0.5,1 "
+        "--grid rho0=0.8,1.0,1.5,2.0,2.5 --workers 2 --out sweep-gpm\n"
+        "writes sweep-gpm/sweep.json (a list of run objects, each with its grid point), sweep.csv and\n"
+        "heatmap_{success,min_clearance,joint_path_length,step_time}.png (2-D grids).",
+    )
+    swp.add_argument("scenario", nargs="?", default="paper", help="built-in scenario or .toml file (default: paper)")
+    swp.add_argument("--controller", "-c", help="pinv, gpm, ejm, ejm-newton, qp, hqp")
+    swp.add_argument("--solver", help="QP backend (see 'qpik solvers')")
+    swp.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        metavar="NAME=VALUES",
+        help="a grid axis: NAME=v1,v2,... | NAME=linspace:A:B:N | NAME=logspace:A:B:N (repeatable)",
+    )
+    swp.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="a fixed setting for every point (repeatable)"
+    )
+    swp.add_argument("--steps", type=int, help="run only the first N samples of each point")
+    swp.add_argument("--workers", type=int, default=1, help="local worker processes (default 1; 0 = one per CPU)")
+    swp.add_argument(
+        "--scheduler", metavar="ADDRESS", help="run on a Dask distributed scheduler (e.g. tcp://host:8786)"
+    )
+    swp.add_argument("--out", metavar="DIR", help="write sweep.json, sweep.csv and heatmaps into DIR")
+    swp.add_argument("--json", metavar="PATH", help="write the list of run objects as JSON ('-' for stdout)")
+    swp.add_argument("--no-figures", action="store_true", help="with --out, skip the PNG heatmaps")
+    swp.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    swp.set_defaults(func=cmd_sweep)
+
+    cpg = sub.add_parser(
+        "campaign",
+        help="randomised scenes on the planar arm: success rates with Wilson intervals",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Draw random scenes around the planar arm (circle centre, radius, start angle alpha0 and a\n"
+        "self-motion of q0 that keeps M_E on the start of the path), classify each as reachable or not by a\n"
+        "geometric test, run every controller on the reachable ones, and report the success rate per\n"
+        "controller with a 95% Wilson interval and the medians of the metrics.",
+        epilog="example:\n  qpik campaign --controllers pinv,gpm --scenes 200 --seed 1 --workers 2 --out campaign",
+    )
+    cpg.add_argument("scenario", nargs="?", default="paper", help="planar base scene (default: paper)")
+    cpg.add_argument("--controllers", default="pinv,gpm,ejm,ejm-newton,qp,hqp", help="comma-separated names")
+    cpg.add_argument("--scenes", type=int, default=200, help="number of random scenes (default 200)")
+    cpg.add_argument("--seed", type=int, default=2026, help="random seed (default 2026)")
+    cpg.add_argument("--solver", help="QP backend for the QP controllers")
+    cpg.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="a parameter for every controller that has it"
+    )
+    cpg.add_argument("--steps", type=int, help="run only the first N samples of each scene")
+    cpg.add_argument("--run-infeasible", action="store_true", help="also run the scenes classified unreachable")
+    cpg.add_argument("--workers", type=int, default=1, help="local worker processes (default 1; 0 = one per CPU)")
+    cpg.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask distributed scheduler")
+    cpg.add_argument("--out", metavar="DIR", help="write scenes.json, runs.json, summary.json/.md, figures")
+    cpg.add_argument("--json", metavar="PATH", help="write the summary as JSON ('-' for stdout)")
+    cpg.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    cpg.set_defaults(func=cmd_campaign)
     return parser
 
 
