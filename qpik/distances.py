@@ -20,6 +20,7 @@ import numpy as np
 from qpik.geometry import Obstacle
 from qpik.robot import BodyPoint, Segment
 from qpik.state import KinematicState
+from qpik.vecmath import cross_rows
 
 
 @dataclass(frozen=True)
@@ -84,29 +85,31 @@ class DistanceModel:
 
     def __init__(self, primitives: Sequence[Segment | BodyPoint], obstacles: Sequence[Obstacle]):
         self.segments = _as_segments(primitives)
-        self.obstacles = list(obstacles)
         self._joints = np.array([s.joint for s in self.segments], dtype=int)
-        self._a = np.array([s.a for s in self.segments]).reshape(-1, 3)
-        self._b = np.array([s.b for s in self.segments]).reshape(-1, 3)
-        self.names = tuple(f"{s.name}/{o.name}" for o in self.obstacles for s in self.segments)
+        self._unique_joints, self._joint_slot = np.unique(self._joints, return_inverse=True)
+        # end points in homogeneous coordinates, (K, 4)
+        self._a = np.array([[*s.a, 1.0] for s in self.segments]).reshape(-1, 4)
+        self._b = np.array([[*s.b, 1.0] for s in self.segments]).reshape(-1, 4)
         self.body_names = tuple(s.name for s in self.segments)
+        self.set_obstacles(obstacles)
 
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
         """Replace the obstacles (same number and names keep the pair order)."""
         self.obstacles = list(obstacles)
         self.names = tuple(f"{s.name}/{o.name}" for o in self.obstacles for s in self.segments)
+        self._pair_joints = np.tile(self._joints, len(self.obstacles))
+        self._pair_bodies = np.tile(np.arange(len(self.segments)), len(self.obstacles))
+        self._velocity_cache = None
+
+    def _velocities(self) -> np.ndarray:
+        if self._velocity_cache is None:
+            self._velocity_cache = np.array([_velocity3(o) for o in self.obstacles]).reshape(-1, 3)
+        return self._velocity_cache
 
     def world_segments(self, state: KinematicState) -> tuple[np.ndarray, np.ndarray]:
         """Segment end points in the world frame, (K, 3) each [m]."""
-        oMi = state.data.oMi
-        a = np.empty_like(self._a)
-        b = np.empty_like(self._b)
-        for k, j in enumerate(self._joints):
-            M = oMi[int(j)]
-            R, t = M.rotation, M.translation
-            a[k] = R @ self._a[k] + t
-            b[k] = R @ self._b[k] + t
-        return a, b
+        T = state.joint_transforms(self._unique_joints)[self._joint_slot, :3]  # (K, 3, 4)
+        return np.einsum("kij,kj->ki", T, self._a), np.einsum("kij,kj->ki", T, self._b)
 
     def evaluate(self, state: KinematicState, with_rows: bool = True) -> DistanceSet:
         """Distances (and, with ``with_rows``, their gradients) for every pair at ``state``."""
@@ -120,12 +123,11 @@ class DistanceModel:
         p_robot = np.concatenate([p.p_robot for p in parts])
         normal = np.concatenate([p.normal for p in parts])
         p_obstacle = np.concatenate([p.p_obstacle for p in parts])
-        velocity = np.concatenate([np.tile(_velocity3(o), (len(self.segments), 1)) for o in self.obstacles])
+        velocity = np.repeat(self._velocities(), len(self.segments), axis=0)
         rows = np.zeros((len(d), nv if with_rows else 0))
         if with_rows:
-            joints = np.tile(self._joints, len(self.obstacles))
-            rows = distance_rows(state, joints, p_robot, normal)
-        body_index = np.tile(np.arange(len(self.segments)), len(self.obstacles))
+            rows = distance_rows(state, self._pair_joints, p_robot, normal)
+        body_index = self._pair_bodies
         return DistanceSet(self.names, d, p_robot, p_obstacle, normal, rows, velocity, body_index)
 
 
@@ -137,13 +139,9 @@ def _velocity3(obstacle: Obstacle) -> np.ndarray:
 def distance_rows(state: KinematicState, joints: np.ndarray, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
     """Rows nᵀJ_p (P, nv) for points (P, 3) fixed to ``joints`` with normals (P, 3).
 
-    With J_p = J_v − [r]× J_ω and r = p − o_joint:  nᵀJ_p = nᵀJ_v + (r × n)ᵀ J_ω.
+    With the world-frame Jacobian J = [J_v; J_ω] (linear part at the origin), J_p = J_v − [p]× J_ω on the
+    joints supporting the point, so nᵀJ_p = nᵀJ_v + (p × n)ᵀ J_ω, masked by the support of each joint.
     """
-    rows = np.empty((len(joints), state.model.nv))
-    oMi = state.data.oMi
-    for k, j in enumerate(joints):
-        j = int(j)
-        J = state.joint_jacobian(j)
-        r = points[k] - oMi[j].translation
-        rows[k] = normals[k] @ J[:3] + np.cross(r, normals[k]) @ J[3:]
-    return rows
+    J = state.data.J
+    rows = normals @ J[:3] + cross_rows(points, normals) @ J[3:]
+    return rows * state.robot.support_mask[joints]

@@ -56,6 +56,10 @@ def _vector(value, size: int, what: str) -> np.ndarray:
     return arr
 
 
+_IDENTITY = np.eye(3)
+_IDENTITY.setflags(write=False)
+
+
 def _rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
     """Rodrigues' rotation matrix for a unit ``axis`` and ``angle`` [rad]."""
     K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
@@ -110,6 +114,12 @@ class CirclePath:
         samples, dt = _check_samples(self.samples, self.dt)
         object.__setattr__(self, "samples", samples)
         object.__setattr__(self, "dt", dt)
+        u, v = self.basis
+        k = np.arange(samples + 1)
+        alpha = self.start_angle + k * self.step_angle
+        positions = self.center + self.radius * (np.cos(alpha)[:, None] * u + np.sin(alpha)[:, None] * v)
+        positions.setflags(write=False)
+        object.__setattr__(self, "_positions", positions)
 
     @property
     def basis(self) -> tuple[np.ndarray, np.ndarray]:
@@ -127,12 +137,15 @@ class CirclePath:
 
     def reference(self, k: int) -> Reference:
         """The reference of sample k (0..samples)."""
-        u, v = self.basis
         delta = k * self.step_angle
-        alpha = self.start_angle + delta
-        p = self.center + self.radius * (np.cos(alpha) * u + np.sin(alpha) * v)
-        rotation = _rotation_about(self.normal, delta) if self.rotates else np.eye(3)
-        return Reference(k=k, t=k * self.dt, position=p, angle=alpha, rotation=rotation)
+        if 0 <= k <= self.samples:
+            p = self._positions[k]
+        else:
+            u, v = self.basis
+            alpha = self.start_angle + delta
+            p = self.center + self.radius * (np.cos(alpha) * u + np.sin(alpha) * v)
+        rotation = _rotation_about(self.normal, delta) if self.rotates else _IDENTITY
+        return Reference(k=k, t=k * self.dt, position=p, angle=self.start_angle + delta, rotation=rotation)
 
     def arc_deg(self, k: int) -> float:
         """Arc travelled after k samples [deg] (absolute value)."""

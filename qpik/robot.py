@@ -15,6 +15,7 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from importlib import resources
 from pathlib import Path
 
@@ -155,6 +156,23 @@ class Robot:
         if not isinstance(name, str) or not self.model.existJointName(name):
             raise UnknownNameError("joint", str(name), self.joint_names)
         return self.model.getJointId(name)
+
+    @cached_property
+    def support_mask(self) -> np.ndarray:
+        """(njoints, nv) array: 1 where velocity index v belongs to joint j or one of its ancestors.
+
+        A point fixed to joint j moves only with the joints that support it, so its Jacobian is the
+        world-frame joint Jacobian masked by row j of this array.
+        """
+        model = self.model
+        mask = np.zeros((model.njoints, model.nv))
+        for j in range(1, model.njoints):
+            k = j
+            while k > 0:
+                start, width = model.joints[k].idx_v, model.joints[k].nv
+                mask[j, start : start + width] = 1.0
+                k = model.parents[k]
+        return mask
 
     # ----------------------------------------------------------------- limits
     @property

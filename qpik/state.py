@@ -78,14 +78,25 @@ class KinematicState:
             self._joint_jacobians[joint] = J
         return J
 
+    @property
+    def world_jacobian(self) -> np.ndarray:
+        """The 6×nv spatial Jacobian in the world frame (``data.J``: column i is joint i's motion, linear
+        part at the world origin). Not a copy: valid until the next update."""
+        return self.data.J
+
     def point_jacobian(self, joint: int, p_world: np.ndarray) -> np.ndarray:
         """3×nv Jacobian of the world point ``p_world`` [m] moving rigidly with joint ``joint``.
 
-        v_p = v_o + ω × (p − o), so J_p = J_v − [p − o]× J_ω.
+        With the world-frame Jacobian J = [J_v; J_ω] (linear part at the origin), the velocity of a point
+        p is v + ω × p, so J_p = (J_v − [p]× J_ω) restricted to the joints that support ``joint``.
         """
-        J = self.joint_jacobian(joint)
-        r = p_world - self.data.oMi[joint].translation
-        return J[:3] - skew(r) @ J[3:]
+        J = self.data.J
+        return (J[:3] - skew(p_world) @ J[3:]) * self.robot.support_mask[joint]
+
+    def joint_transforms(self, joints: np.ndarray) -> np.ndarray:
+        """World placements of ``joints`` as homogeneous matrices (K, 4, 4)."""
+        oMi = self.data.oMi
+        return np.array([oMi[int(j)].homogeneous for j in joints])
 
     def frame_jacobian(self, frame_id: int, reference: pin.ReferenceFrame = _LWA) -> np.ndarray:
         """6×nv Jacobian of frame ``frame_id`` (linear rows first), LOCAL_WORLD_ALIGNED by default."""
@@ -93,5 +104,4 @@ class KinematicState:
 
     def frame_position_jacobian(self, frame_id: int) -> np.ndarray:
         """3×nv Jacobian of the origin of frame ``frame_id`` in world axes."""
-        f = self.model.frames[frame_id]
-        return self.point_jacobian(f.parentJoint, self.data.oMf[frame_id].translation)
+        return pin.getFrameJacobian(self.model, self.data, frame_id, _LWA)[:3]
