@@ -110,3 +110,9 @@ def test_scenario_settings(paper):
         paper.with_settings({"sample": "3"})
     with pytest.raises(InputError, match="whole number"):
         paper.with_settings({"samples": "2.5"})
+
+
+def test_path_outside_reach_is_refused(tmp_path):
+    path = paper_toml(tmp_path, {"radius = 2.0": "radius = 5.0"})
+    with pytest.raises(InputError, match=r"leaves the arm.s reach.*8.0000 m"):
+        load_scenario(str(path))

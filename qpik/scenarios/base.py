@@ -18,6 +18,7 @@ from qpik.exceptions import InputError, UnknownNameError
 from qpik.geometry import Obstacle
 from qpik.paths import CirclePath, Path, WaypointsPath
 from qpik.robot import BodyPoint, Robot, Segment
+from qpik.state import KinematicState
 from qpik.tasks import TASK_TYPES, FrameTask, make_frame_task
 
 #: scenario settings that ``--set`` may change, with their meaning
@@ -70,6 +71,26 @@ class Scenario:
             raise UnknownNameError("task type", self.task_type, TASK_TYPES)
         if not (np.isfinite(self.tolerance) and self.tolerance > 0):
             raise InputError(f"scenario tolerance must be a positive number of metres, got {self.tolerance}")
+        self._check_reach()
+
+    def _check_reach(self) -> None:
+        """Refuse a path that leaves the arm's reach: a sphere about the first joint of the chain whose
+        radius is the sum of the joint-to-joint distances to the end-effector (an upper bound)."""
+        chain = self.robot.chain_segments(self.end_effector)
+        if not chain:
+            return
+        state = KinematicState(self.robot, self.q0)
+        base = state.joint_placement(chain[0].joint).act(chain[0].a)
+        reach = sum(float(np.linalg.norm(s.b - s.a)) for s in chain)
+        positions = np.array([self.path.reference(k).position for k in range(self.path.samples + 1)])
+        dist = np.linalg.norm(positions - base, axis=1)
+        worst = int(np.argmax(dist))
+        if dist[worst] > reach * (1 + 1e-9):
+            raise InputError(
+                f"scenario {self.name!r}: the path leaves the arm's reach: sample {worst} at "
+                f"{positions[worst].round(4).tolist()} is {dist[worst]:.4f} m from the first joint, "
+                f"the arm reaches at most {reach:.4f} m"
+            )
 
     @property
     def samples(self) -> int:
