@@ -10,10 +10,13 @@ are measured in the xy-plane and its normal has no z component.
 
 from __future__ import annotations
 
+import dataclasses
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
+import coal
 import numpy as np
+import pinocchio as pin
 
 from qpik.exceptions import InputError
 
@@ -156,3 +159,238 @@ class Sphere(Obstacle):
     def moved(self, displacement: np.ndarray) -> Sphere:
         """A copy whose centre is moved by ``displacement`` [m]."""
         return Sphere(self.name, self.center + np.asarray(displacement)[:3], self.radius, self.velocity)
+
+
+# --------------------------------------------------------------------------- 3D shapes (coal)
+#
+# The shapes below are measured with coal (GJK/EPA, signed distance), the same library that measures
+# the robot's URDF collision geometry in :mod:`qpik.collision`. Each one knows its coal shape
+# (``coal_shape()``), its placement in the world (``placement()``, a pin.SE3) and a bounding sphere
+# (``bounding_center``, ``bounding_radius``; infinite for a half-space) for the broadphase.
+
+
+def _rotation(value, what: str) -> np.ndarray:
+    """A rotation matrix from roll-pitch-yaw angles (3,) [rad] (R = Rz(yaw) Ry(pitch) Rx(roll))."""
+    rpy = _finite_vector(value, 3, what)
+    return np.array(pin.rpy.rpyToMatrix(*rpy))
+
+
+def _axis_rotation(axis: np.ndarray) -> np.ndarray:
+    """A rotation whose z column is the unit ``axis`` (coal's capsules and cylinders lie along z)."""
+    z = axis / np.linalg.norm(axis)
+    x = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = x - (x @ z) * z
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+_REQUEST = None
+
+
+def _coal_request():
+    global _REQUEST
+    if _REQUEST is None:
+        _REQUEST = coal.DistanceRequest()
+        _REQUEST.enable_signed_distance = True
+        _REQUEST.enable_nearest_points = True
+    return _REQUEST
+
+
+def _coal_segment_distance(shape, placement: pin.SE3, a: np.ndarray, b: np.ndarray) -> PrimitiveDistance:
+    """Signed distances of segments a→b (K, 3) to a coal ``shape`` at ``placement`` (a segment is a
+    capsule of radius 0, a point a = b a sphere of radius 0)."""
+    a = np.asarray(a, dtype=float).reshape(-1, 3)
+    b = np.asarray(b, dtype=float).reshape(-1, 3)
+    k = len(a)
+    d = np.empty(k)
+    p_robot = np.empty((k, 3))
+    p_obstacle = np.empty((k, 3))
+    normal = np.empty((k, 3))
+    request = _coal_request()
+    result = coal.DistanceResult()
+    for i in range(k):
+        ab = b[i] - a[i]
+        length = float(np.linalg.norm(ab))
+        if length < 1e-12:
+            robot = coal.Sphere(0.0)
+            M = pin.SE3(np.eye(3), a[i])
+        else:
+            robot = coal.Capsule(0.0, length)
+            M = pin.SE3(_axis_rotation(ab), 0.5 * (a[i] + b[i]))
+        result.clear()
+        coal.distance(shape, placement, robot, M, request, result)
+        d[i] = result.min_distance
+        p_obstacle[i] = result.getNearestPoint1()
+        p_robot[i] = result.getNearestPoint2()
+        n = np.array(result.normal)
+        norm = np.linalg.norm(n)
+        if norm < 1e-9:  # deep inside with no defined direction: fall back to the witness points
+            n = p_robot[i] - p_obstacle[i]
+            norm = np.linalg.norm(n)
+            n = n / norm if norm > 1e-12 else np.array([0.0, 0.0, 1.0])
+        else:
+            n = n / norm
+        normal[i] = n
+    return PrimitiveDistance(d=d, p_robot=p_robot, p_obstacle=p_obstacle, normal=normal)
+
+
+@dataclass(frozen=True)
+class Shape3D(Obstacle):
+    """Base of the coal-measured obstacles: a placement, a bounding sphere, a constant velocity [m/s]."""
+
+    def segment_distance(self, a: np.ndarray, b: np.ndarray) -> PrimitiveDistance:
+        """Signed distances (coal) from segments a→b (K, 3) to this obstacle."""
+        return _coal_segment_distance(self.coal_shape(), self.placement(), a, b)
+
+    @abstractmethod
+    def coal_shape(self):
+        """A new coal collision geometry for this shape (in its own frame)."""
+
+    @abstractmethod
+    def placement(self) -> pin.SE3:
+        """T_world_shape: the placement of the coal shape's frame in the world."""
+
+    @property
+    @abstractmethod
+    def bounding_radius(self) -> float:
+        """Radius of a sphere about ``bounding_center`` that holds the shape [m] (inf: unbounded)."""
+
+    @property
+    def bounding_center(self) -> np.ndarray:
+        """Centre of the bounding sphere [m]."""
+        return np.array(self.placement().translation)
+
+    def bounding_gap(self, centers: np.ndarray, radii: np.ndarray) -> np.ndarray:
+        """Lower bounds (K,) of the distance from spheres (centres (K, 3), radii (K,)) to the shape [m]."""
+        return np.linalg.norm(centers - self.bounding_center, axis=1) - radii - self.bounding_radius
+
+
+@dataclass(frozen=True)
+class Box(Shape3D):
+    """A box: centre (3,) [m], full side lengths ``size`` (3,) [m], orientation ``rpy`` (3,) [rad]
+    (R = Rz(yaw) Ry(pitch) Rx(roll), the URDF convention), constant ``velocity`` (3,) [m/s]."""
+
+    center: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    size: np.ndarray = field(default_factory=lambda: np.ones(3))
+    rpy: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def __post_init__(self):
+        object.__setattr__(self, "center", _finite_vector(self.center, 3, f"box {self.name!r} center"))
+        size = _finite_vector(self.size, 3, f"box {self.name!r} size")
+        for s in size:
+            _positive(s, f"box {self.name!r} size entries")
+        object.__setattr__(self, "size", size)
+        object.__setattr__(self, "rpy", _finite_vector(self.rpy, 3, f"box {self.name!r} rpy"))
+        object.__setattr__(self, "velocity", _finite_vector(self.velocity, 3, f"box {self.name!r} velocity"))
+
+    def coal_shape(self):
+        return coal.Box(*self.size)
+
+    def placement(self) -> pin.SE3:
+        return pin.SE3(_rotation(self.rpy, "box rpy"), self.center)
+
+    @property
+    def bounding_radius(self) -> float:
+        return float(0.5 * np.linalg.norm(self.size))
+
+    def moved(self, displacement: np.ndarray) -> Box:
+        """A copy whose centre is moved by ``displacement`` [m]."""
+        return dataclasses.replace(self, center=self.center + np.asarray(displacement)[:3])
+
+
+@dataclass(frozen=True)
+class Capsule(Shape3D):
+    """A capsule: the points within ``radius`` [m] of the segment of ``length`` [m] centred at
+    ``center`` (3,) along ``axis`` (3,), constant ``velocity`` (3,) [m/s]."""
+
+    center: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    axis: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
+    length: float = 1.0
+    radius: float = 0.1
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def __post_init__(self):
+        kind = type(self).__name__.lower()
+        object.__setattr__(self, "center", _finite_vector(self.center, 3, f"{kind} {self.name!r} center"))
+        axis = _finite_vector(self.axis, 3, f"{kind} {self.name!r} axis")
+        if np.linalg.norm(axis) < 1e-12:
+            raise InputError(f"{kind} {self.name!r} axis must be a non-zero vector, got {axis.tolist()}")
+        object.__setattr__(self, "axis", axis / np.linalg.norm(axis))
+        object.__setattr__(self, "length", _positive(self.length, f"{kind} {self.name!r} length"))
+        object.__setattr__(self, "radius", _positive(self.radius, f"{kind} {self.name!r} radius"))
+        object.__setattr__(self, "velocity", _finite_vector(self.velocity, 3, f"{kind} {self.name!r} velocity"))
+
+    def coal_shape(self):
+        return coal.Capsule(self.radius, self.length)
+
+    def placement(self) -> pin.SE3:
+        return pin.SE3(_axis_rotation(self.axis), self.center)
+
+    @property
+    def bounding_radius(self) -> float:
+        return 0.5 * self.length + self.radius
+
+    def moved(self, displacement: np.ndarray):
+        """A copy whose centre is moved by ``displacement`` [m]."""
+        return dataclasses.replace(self, center=self.center + np.asarray(displacement)[:3])
+
+
+@dataclass(frozen=True)
+class Cylinder(Capsule):
+    """A solid cylinder of ``radius`` [m] and ``length`` [m] centred at ``center`` along ``axis``
+    (flat ends), constant ``velocity`` (3,) [m/s]."""
+
+    def coal_shape(self):
+        return coal.Cylinder(self.radius, self.length)
+
+    @property
+    def bounding_radius(self) -> float:
+        return float(np.hypot(0.5 * self.length, self.radius))
+
+
+@dataclass(frozen=True)
+class HalfSpace(Shape3D):
+    """The half-space {x : nᵀx ≤ offset} (a floor, a wall, a table top): unit ``normal`` (3,) pointing
+    out of the solid, ``offset`` [m]; constant ``velocity`` (3,) [m/s] (only its part along n matters)."""
+
+    normal: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
+    offset: float = 0.0
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def __post_init__(self):
+        n = _finite_vector(self.normal, 3, f"half-space {self.name!r} normal")
+        if np.linalg.norm(n) < 1e-12:
+            raise InputError(f"half-space {self.name!r} normal must be a non-zero vector, got {n.tolist()}")
+        object.__setattr__(self, "normal", n / np.linalg.norm(n))
+        try:
+            offset = float(self.offset)
+        except (TypeError, ValueError):
+            raise InputError(f"half-space {self.name!r} offset must be a number, got {self.offset!r}") from None
+        if not np.isfinite(offset):
+            raise InputError(f"half-space {self.name!r} offset must be finite, got {self.offset!r}")
+        object.__setattr__(self, "offset", offset)
+        object.__setattr__(self, "velocity", _finite_vector(self.velocity, 3, f"half-space {self.name!r} velocity"))
+
+    def coal_shape(self):
+        return coal.Halfspace(self.normal, 0.0)
+
+    def placement(self) -> pin.SE3:
+        """The plane nᵀx = 0 translated to the point offset·n (so that moving it is a placement change)."""
+        return pin.SE3(np.eye(3), self.offset * self.normal)
+
+    @property
+    def bounding_radius(self) -> float:
+        return float("inf")
+
+    @property
+    def bounding_center(self) -> np.ndarray:
+        return self.offset * self.normal
+
+    def bounding_gap(self, centers: np.ndarray, radii: np.ndarray) -> np.ndarray:
+        """nᵀc − offset − r: the exact distance of each sphere to the plane [m]."""
+        return centers @ self.normal - self.offset - radii
+
+    def moved(self, displacement: np.ndarray) -> HalfSpace:
+        """A copy shifted by ``displacement`` [m] (its component along the normal)."""
+        return dataclasses.replace(self, offset=self.offset + float(self.normal @ np.asarray(displacement)[:3]))

@@ -1,0 +1,512 @@
+"""Distances between a URDF arm's collision geometry and obstacles (and itself), measured with coal.
+
+:class:`CoalDistanceModel` offers the interface of :class:`qpik.distances.DistanceModel`
+(``body_names``, ``obstacles``, ``set_obstacles``, ``evaluate(state, with_rows) -> DistanceSet``), so a
+controller that builds velocity dampers from ``scenario.link_distances()`` works unchanged on any arm.
+
+Pairs. Every robot collision body (one ``pin.GeometryObject``, turned into a convex hull once at load by
+:func:`convex_collision_model`) is paired with every obstacle; with self-collision on, pairs of robot
+bodies are added too: all pairs except bodies on the same joint or on adjacent joints (parent and
+child), minus the pairs an SRDF disables.
+
+Conventions (those of :mod:`qpik.geometry`). The distance d [m] is signed (coal's GJK/EPA: negative
+inside). The unit normal n points from the obstacle (for a self pair: the second body B) towards the
+robot body A, and p_robot = p_obstacle + d·n. The distance row is the envelope-theorem gradient
+
+    ∂d/∂q = nᵀ (J_A(p_A) − J_B(p_B))         (1×nv, [m]/[rad])
+
+where J_X(p) is the Jacobian of the witness point p taken as fixed to body X's joint (J_B = 0 for an
+obstacle, whose motion is fed forward through ``obstacle_velocity`` instead). With the world-frame
+joint Jacobian columns (v_c, ω_c) of ``data.J`` the row is nᵀv_c + (p × n)ᵀω_c over the columns that
+move the body, computed for all pairs with two matrix products.
+
+Broadphase. Each body and obstacle has a bounding sphere; a pair whose spheres are farther apart than
+``activation_distance`` is not measured when rows are asked for: it reports the bounding-sphere gap (a
+lower bound of d, larger than the activation distance) along the line of centres, with a zero row, so
+that the pair set keeps a fixed size and order (a damper on it is inactive). ``with_rows=False`` (the
+metrics) measures every pair exactly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import coal
+import numpy as np
+import pinocchio as pin
+
+from qpik.distances import DistanceSet
+from qpik.exceptions import InputError, RobotLoadError, UnknownNameError
+from qpik.geometry import Circle, Obstacle, Shape3D, Sphere
+from qpik.robot import Robot
+from qpik.state import KinematicState
+
+log = logging.getLogger(__name__)
+
+#: default activation distance of the broadphase [m]
+ACTIVATION_DISTANCE = 0.3
+_CIRCLE_LENGTH = 100.0  # a planar circle is an infinite z-cylinder: a cylinder this long [m]
+
+
+# --------------------------------------------------------------------------- robot geometry
+def convex_collision_model(geometry_model: pin.GeometryModel) -> pin.GeometryModel:
+    """A copy of ``geometry_model`` whose meshes (BVH models) are replaced by their convex hulls.
+
+    Primitive shapes (boxes, spheres, cylinders, capsules) are kept. Distances on convex hulls cost a
+    few hundred nanoseconds per pair (GJK), against several microseconds on triangle meshes.
+
+    Raises:
+        RobotLoadError: a mesh whose convex hull cannot be built.
+    """
+    out = pin.GeometryModel()
+    for obj in geometry_model.geometryObjects:
+        obj = obj.copy()
+        geom = obj.geometry
+        if isinstance(geom, coal.BVHModelBase):
+            try:
+                geom.buildConvexHull(False, "Qt")
+            except (RuntimeError, ValueError) as err:
+                raise RobotLoadError(f"cannot build the convex hull of collision mesh {obj.name!r}: {err}") from None
+            obj.geometry = geom.convex
+        out.addGeometryObject(obj)
+    return out
+
+
+def load_arm(
+    urdf: str | os.PathLike,
+    package_dirs: Sequence[str | os.PathLike] = (),
+    locked_joints: Sequence[str] = (),
+    q_reference: np.ndarray | None = None,
+    convex: bool = True,
+) -> Robot:
+    """Load a URDF arm with its collision geometry (convex hulls by default), ready for coal distances.
+
+    Args:
+        urdf: the URDF file.
+        package_dirs: folders that hold the packages of ``package://`` mesh URIs.
+        locked_joints: joints fixed at ``q_reference`` (e.g. a gripper's fingers).
+        q_reference: configuration (of the full model) where locked joints are fixed (default neutral).
+        convex: replace meshes by their convex hulls (built once, here).
+
+    Raises:
+        RobotLoadError: missing files, or a URDF without collision geometry.
+    """
+    robot = Robot.from_urdf(urdf, package_dirs, True, locked_joints, q_reference)
+    if robot.collision_model is None or robot.collision_model.ngeoms == 0:
+        raise RobotLoadError(f"URDF {urdf} has no collision geometry")
+    if convex:
+        robot = dataclasses.replace(robot, collision_model=convex_collision_model(robot.collision_model))
+    return robot
+
+
+def _link_name(model: pin.Model, obj: pin.GeometryObject) -> str:
+    return model.frames[obj.parentFrame].name
+
+
+def _body_names(model: pin.Model, gmodel: pin.GeometryModel) -> list[str]:
+    """Geometry names, shortened to the link's name when the link has a single geometry."""
+    links = [_link_name(model, o) for o in gmodel.geometryObjects]
+    return [links[i] if links.count(links[i]) == 1 else o.name for i, o in enumerate(gmodel.geometryObjects)]
+
+
+def srdf_disabled_pairs(srdf: str | os.PathLike) -> set[frozenset[str]]:
+    """The link pairs an SRDF's ``<disable_collisions>`` entries name.
+
+    Raises:
+        RobotLoadError: missing or unreadable file.
+    """
+    import xml.etree.ElementTree as ET
+
+    path = Path(srdf)
+    if not path.is_file():
+        raise RobotLoadError(f"SRDF file not found: {path}")
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as err:
+        raise RobotLoadError(f"malformed SRDF {path}: {err}") from None
+    return {frozenset((e.get("link1", ""), e.get("link2", ""))) for e in root.iter("disable_collisions")}
+
+
+def self_collision_pairs(
+    robot: Robot,
+    srdf: str | os.PathLike | None = None,
+    exclude: Sequence[tuple[str, str]] = (),
+) -> list[tuple[int, int]]:
+    """Pairs (i, j), i < j, of robot collision geometries that may collide.
+
+    Left out: two geometries on one joint (one rigid body, fingers locked to the hand included), on
+    adjacent joints (parent and child), pairs of links the SRDF disables, and ``exclude`` (link names).
+    """
+    model, gmodel = robot.model, _collision(robot)
+    disabled = srdf_disabled_pairs(srdf) if srdf is not None else set()
+    disabled |= {frozenset(p) for p in exclude}
+    objs = gmodel.geometryObjects
+    pairs = []
+    for i in range(len(objs)):
+        for j in range(i + 1, len(objs)):
+            ji, jj = objs[i].parentJoint, objs[j].parentJoint
+            if ji == jj or model.parents[ji] == jj or model.parents[jj] == ji:
+                continue
+            if frozenset((_link_name(model, objs[i]), _link_name(model, objs[j]))) in disabled:
+                continue
+            pairs.append((i, j))
+    return pairs
+
+
+def _collision(robot: Robot) -> pin.GeometryModel:
+    if robot.collision_model is None:
+        raise InputError(f"robot {robot.name!r} was loaded without collision geometry (use qpik.collision.load_arm)")
+    return robot.collision_model
+
+
+# --------------------------------------------------------------------------- obstacles as coal shapes
+def obstacle_shape(obstacle: Obstacle) -> tuple[coal.CollisionGeometry, pin.SE3]:
+    """The coal shape of an obstacle and its placement in the world.
+
+    Raises:
+        InputError: an obstacle type coal cannot measure.
+    """
+    if isinstance(obstacle, Shape3D):
+        return obstacle.coal_shape(), obstacle.placement()
+    if isinstance(obstacle, Sphere):
+        return coal.Sphere(obstacle.radius), pin.SE3(np.eye(3), obstacle.center)
+    if isinstance(obstacle, Circle):
+        return coal.Cylinder(obstacle.radius, _CIRCLE_LENGTH), pin.SE3(np.eye(3), obstacle.center3)
+    raise InputError(f"obstacle {obstacle.name!r} of type {type(obstacle).__name__} has no coal shape")
+
+
+def _shape_key(obstacle: Obstacle) -> tuple:
+    """What fixes an obstacle's coal shape (everything but its position and velocity)."""
+    skip = {"name", "center", "velocity", "offset"}
+    return (
+        type(obstacle),
+        *tuple(
+            np.asarray(getattr(obstacle, f.name)).tobytes() for f in dataclasses.fields(obstacle) if f.name not in skip
+        ),
+    )
+
+
+def _velocity3(obstacle: Obstacle) -> np.ndarray:
+    v = np.asarray(getattr(obstacle, "velocity", np.zeros(3)), dtype=float).reshape(-1)
+    return np.concatenate([v, np.zeros(3 - v.size)]) if v.size < 3 else v[:3]
+
+
+def _bounding_gap(obstacle: Obstacle, centers: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lower bounds of the distance from spheres to ``obstacle`` and the unit directions obstacle → sphere."""
+    if isinstance(obstacle, Shape3D):
+        gap = obstacle.bounding_gap(centers, radii)
+        if np.isinf(obstacle.bounding_radius):
+            return gap, np.tile(obstacle.normal, (len(centers), 1))
+        center = obstacle.bounding_center
+    elif isinstance(obstacle, Circle):
+        center = np.array([obstacle.center[0], obstacle.center[1], 0.0])
+        diff = centers - center
+        diff[:, 2] = 0.0
+        rho = np.linalg.norm(diff, axis=1)
+        return rho - radii - obstacle.radius, diff / np.maximum(rho, 1e-12)[:, None]
+    else:
+        center = obstacle.center
+        gap = np.linalg.norm(centers - center, axis=1) - radii - obstacle.radius
+    diff = centers - center
+    return gap, diff / np.maximum(np.linalg.norm(diff, axis=1), 1e-12)[:, None]
+
+
+# --------------------------------------------------------------------------- the distance model
+class CoalDistanceModel:
+    """Robot-body × obstacle pairs (and self-collision pairs), measured by coal on convex geometry.
+
+    Args:
+        robot: an arm with a collision model (see :func:`load_arm`).
+        obstacles: the obstacles (any type of :mod:`qpik.geometry`).
+        bodies: link or geometry names paired with the obstacles (default: every geometry that moves).
+        activation_distance: broadphase threshold [m]: pairs whose bounding spheres are farther apart
+            are not measured when rows are asked for.
+        self_collision: add the self-collision pairs of :func:`self_collision_pairs`.
+        srdf: SRDF whose ``disable_collisions`` are left out of the self pairs.
+        self_exclude: more link pairs to leave out.
+        gjk_tolerance: coal's GJK tolerance [m]; distances are accurate to about this, so their
+            finite differences match the rows (the default 1e-6 of coal is too coarse for that).
+
+    Raises:
+        InputError: no collision model, a negative activation distance.
+        UnknownNameError: a body name that names no link or geometry.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        obstacles: Sequence[Obstacle] = (),
+        bodies: Sequence[str] | None = None,
+        activation_distance: float = ACTIVATION_DISTANCE,
+        self_collision: bool = False,
+        srdf: str | os.PathLike | None = None,
+        self_exclude: Sequence[tuple[str, str]] = (),
+        gjk_tolerance: float = 1e-9,
+    ):
+        self.robot = robot
+        model = robot.model
+        self._model = model
+        self._robot_gmodel = _collision(robot)
+        if not np.isfinite(activation_distance) or activation_distance < 0:
+            raise InputError(f"activation_distance must be a non-negative number of metres, got {activation_distance}")
+        self.activation_distance = float(activation_distance)
+        objs = list(self._robot_gmodel.geometryObjects)
+        all_names = _body_names(model, self._robot_gmodel)
+        if bodies is None:
+            obstacle_bodies = [i for i, o in enumerate(objs) if o.parentJoint > 0]
+        else:
+            obstacle_bodies = []
+            links = [_link_name(model, o) for o in objs]
+            for name in bodies:
+                hits = [i for i, o in enumerate(objs) if o.name == name or links[i] == name or all_names[i] == name]
+                if not hits:
+                    raise UnknownNameError("collision body", name, sorted(set(links) | {o.name for o in objs}))
+                obstacle_bodies.extend(h for h in hits if h not in obstacle_bodies)
+        self._self_pairs = self_collision_pairs(robot, srdf, self_exclude) if self_collision else []
+        used = list(obstacle_bodies) + sorted({i for p in self._self_pairs for i in p} - set(obstacle_bodies))
+        self._geoms = np.array(used, dtype=int)  # robot geometry index of each body
+        self.body_names = tuple(all_names[i] for i in used)
+        body_of = {g: k for k, g in enumerate(used)}
+        self._obstacle_bodies = np.array([body_of[i] for i in obstacle_bodies], dtype=int)
+        self._self_a = np.array([body_of[i] for i, _ in self._self_pairs], dtype=int)
+        self._self_b = np.array([body_of[j] for _, j in self._self_pairs], dtype=int)
+
+        # bounding spheres in the joint frames, and which columns of J move each body
+        joints = np.array([objs[i].parentJoint for i in used], dtype=int)
+        self._body_joint = joints
+        self._joint_list = np.unique(joints)
+        self._joint_ints = [int(j) for j in self._joint_list]
+        self._joint_slot = np.searchsorted(self._joint_list, joints)
+        centers, radii = [], []
+        for i in used:
+            geom = objs[i].geometry
+            geom.computeLocalAABB()
+            centers.append(objs[i].placement.act(np.array(geom.aabb_center)))
+            radii.append(float(geom.aabb_radius))
+        self._local_centers = np.array(centers).reshape(-1, 3)
+        self._local_h = np.concatenate([self._local_centers, np.ones((len(used), 1))], axis=1)[:, :, None]
+        self._radii = np.array(radii)
+        self._support = np.zeros((model.njoints, model.nv))
+        for j in range(1, model.njoints):
+            for s in model.supports[j]:
+                if s > 0:
+                    jm = model.joints[s]
+                    self._support[j, jm.idx_v : jm.idx_v + jm.nv] = 1.0
+        self.gjk_tolerance = float(gjk_tolerance)
+        self.obstacles: list[Obstacle] = []
+        self._keys: list[tuple] = []
+        self.set_obstacles(obstacles)
+
+    # ----------------------------------------------------------------- building
+    def _build(self) -> None:
+        """(Re)build the geometry model: robot geometries, then one per obstacle; pairs in set order."""
+        gm = self._robot_gmodel.copy()
+        self._obstacle_geoms = []
+        for o in self.obstacles:
+            shape, M = obstacle_shape(o)
+            self._obstacle_geoms.append(gm.addGeometryObject(pin.GeometryObject(f"obstacle:{o.name}", 0, M, shape)))
+        pairs = []
+        for og in self._obstacle_geoms:
+            for b in self._obstacle_bodies:
+                pairs.append((int(self._geoms[b]), og))
+        pairs.extend(self._self_pairs)
+        for a, b in pairs:
+            gm.addCollisionPair(pin.CollisionPair(a, b))
+        self._gmodel = gm
+        self._gdata = pin.GeometryData(gm)
+        for req in self._gdata.distanceRequests:
+            req.enable_signed_distance = True
+            req.enable_nearest_points = True
+            req.gjk_tolerance = self.gjk_tolerance
+        self._results = list(self._gdata.distanceResults)
+
+    def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
+        """Place the obstacles (moved ones are re-placed; new, removed or reshaped ones rebuild the pairs)."""
+        obstacles = list(obstacles)
+        keys = [_shape_key(o) for o in obstacles]
+        rebuild = keys != self._keys
+        self.obstacles = obstacles
+        self._keys = keys
+        if rebuild:
+            self._build()
+        else:
+            for o, g in zip(obstacles, self._obstacle_geoms, strict=True):
+                self._gmodel.geometryObjects[g].placement = obstacle_shape(o)[1]
+        n_o, n_b = len(obstacles), len(self._obstacle_bodies)
+        body = [self.body_names[b] for b in self._obstacle_bodies]
+        self.names = tuple(f"{b}/{o.name}" for o in obstacles for b in body) + tuple(
+            f"{self.body_names[a]}/{self.body_names[b]}" for a, b in zip(self._self_a, self._self_b, strict=True)
+        )
+        self._pair_a = np.concatenate([np.tile(self._obstacle_bodies, n_o), self._self_a]).astype(int)
+        self._pair_b = np.concatenate([np.full(n_o * n_b, -1), self._self_b]).astype(int)
+        self._n_obstacle_pairs = n_o * n_b
+        velocity = np.zeros((len(self.names), 3))
+        for k, o in enumerate(obstacles):
+            velocity[k * n_b : (k + 1) * n_b] = _velocity3(o)
+        velocity.setflags(write=False)
+        self._velocity = velocity
+        self._pair_a.setflags(write=False)
+        self._prepare_broadphase()
+
+    @property
+    def pair_count(self) -> int:
+        """Number of pairs (obstacle pairs first, then self pairs)."""
+        return len(self.names)
+
+    @property
+    def self_pairs(self) -> tuple[str, ...]:
+        """Names of the self-collision pairs."""
+        return self.names[self._n_obstacle_pairs :]
+
+    # ----------------------------------------------------------------- evaluation
+    def _prepare_broadphase(self) -> None:
+        """Per-pair constants of the bounding-sphere test (rebuilt when obstacles change)."""
+        n_o, n_b, P = len(self.obstacles), len(self._obstacle_bodies), len(self.names)
+        self._cb = np.zeros((P, 3))  # centre of the other sphere (obstacles; self pairs: filled per call)
+        self._rb = np.zeros(P)
+        self._mask = np.ones((P, 3))
+        half, half_n, half_off = [], [], []
+        for k, o in enumerate(self.obstacles):
+            s = slice(k * n_b, (k + 1) * n_b)
+            if isinstance(o, Shape3D) and np.isinf(o.bounding_radius):
+                half.extend(range(k * n_b, (k + 1) * n_b))
+                half_n.extend([o.normal] * n_b)
+                half_off.extend([o.offset] * n_b)
+            elif isinstance(o, Circle):
+                self._cb[s] = o.center3
+                self._rb[s] = o.radius
+                self._mask[s, 2] = 0.0
+            elif isinstance(o, Shape3D):
+                self._cb[s] = o.bounding_center
+                self._rb[s] = o.bounding_radius
+            else:
+                self._cb[s] = o.center
+                self._rb[s] = o.radius
+        self._rb[n_o * n_b :] = self._radii[self._self_b]
+        self._ra = self._radii[self._pair_a]
+        self._rab = self._ra + self._rb
+        self._planar = bool(np.any(self._mask != 1.0))
+        self._half = np.array(half, dtype=int)
+        self._half_n = np.array(half_n).reshape(-1, 3)
+        self._half_off = np.array(half_off)
+        self._rb[self._half] = 0.0
+        self._rab = self._ra + self._rb
+        self._support_a = self._support[self._body_joint[self._pair_a]]
+        self._self_rows = np.flatnonzero(self._pair_b >= 0)
+        self._support_b = self._support[self._body_joint[self._pair_b[self._self_rows]]]
+
+    def _world_centers(self, data: pin.Data) -> np.ndarray:
+        oMi = data.oMi
+        H = np.array([oMi[j].homogeneous for j in self._joint_ints])[self._joint_slot]
+        return np.matmul(H, self._local_h)[:, :3, 0]
+
+    def _gaps(self, centers: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Bounding-sphere gaps (P,), unit directions other → body (P, 3), body centres (P, 3)."""
+        ca = centers[self._pair_a]
+        cb = self._cb
+        if len(self._self_b):
+            cb[self._n_obstacle_pairs :] = centers[self._self_b]
+        diff = ca - cb
+        if self._planar:
+            diff *= self._mask
+        rho = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+        gap = rho - self._rab
+        direction = diff / rho[:, None]
+        if len(self._half):
+            h = self._half
+            gap[h] = np.einsum("ij,ij->i", ca[h], self._half_n) - self._half_off - self._ra[h]
+            direction[h] = self._half_n
+        return gap, direction, ca
+
+    def evaluate(self, state: KinematicState, with_rows: bool = True) -> DistanceSet:
+        """Distances, witness points, normals and (with ``with_rows``) the rows nᵀJ of every pair.
+
+        Args:
+            state: the kinematic state (its ``update`` ran FK and the joint Jacobians).
+            with_rows: compute the distance rows and use the broadphase; False measures every pair
+                exactly and leaves ``rows`` empty (P, 0).
+        """
+        model, data = self._model, state.data
+        nv = model.nv
+        P = len(self.names)
+        if P == 0:
+            empty = np.zeros((0, 3))
+            return DistanceSet((), np.zeros(0), empty, empty, empty, np.zeros((0, nv)), empty, np.zeros(0, int))
+        gap, normal, ca = self._gaps(self._world_centers(data))
+        far = gap > self.activation_distance
+        active = np.flatnonzero(~far) if with_rows else np.arange(P)
+        if len(active):
+            pin.updateGeometryPlacements(model, data, self._gmodel, self._gdata)
+        # far pairs keep the bounding-sphere gap, along the line of centres
+        d = gap
+        p_robot = ca - self._ra[:, None] * normal
+        gmodel, gdata, results, compute = self._gmodel, self._gdata, self._results, pin.computeDistance
+        for k in active.tolist():
+            compute(gmodel, gdata, k)
+            res = results[k]
+            n = res.normal  # coal: from body 1 (robot body A) to body 2; ours points towards A
+            norm = n @ n
+            if norm > 1e-18:
+                normal[k] = n / -np.sqrt(norm)
+            d[k] = res.min_distance
+            p_robot[k] = res.getNearestPoint1()
+        p_obstacle = p_robot - d[:, None] * normal
+        if not with_rows:
+            rows = np.zeros((P, 0))
+        else:
+            rows = np.zeros((P, nv))
+            if len(active):
+                J = data.J
+                n = normal[active]
+                nJv = n @ J[:3]
+                rows[active] = (nJv + _cross(p_robot[active], n) @ J[3:]) * self._support_a[active]
+                if len(self._self_rows):
+                    s = self._self_rows
+                    nJv_s = normal[s] @ J[:3]
+                    rows[s] -= (nJv_s + _cross(p_obstacle[s], normal[s]) @ J[3:]) * self._support_b
+                    rows[s[far[s]]] = 0.0
+        return DistanceSet(self.names, d, p_robot, p_obstacle, normal, rows, self._velocity, self._pair_a)
+
+    def active_pairs(self, state: KinematicState) -> np.ndarray:
+        """Indices of the pairs the broadphase keeps at ``state`` (the kinematics must be up to date)."""
+        gap, _, _ = self._gaps(self._world_centers(state.data))
+        return np.flatnonzero(gap <= self.activation_distance)
+
+
+_LEVI_CIVITA = np.zeros((3, 3, 3))
+_LEVI_CIVITA[0, 1, 2] = _LEVI_CIVITA[1, 2, 0] = _LEVI_CIVITA[2, 0, 1] = 1.0
+_LEVI_CIVITA[0, 2, 1] = _LEVI_CIVITA[2, 1, 0] = _LEVI_CIVITA[1, 0, 2] = -1.0
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross products a × b of (P, 3) arrays."""
+    return np.einsum("ijk,pj,pk->pi", _LEVI_CIVITA, a, b)
+
+
+def coal_distance_factory(
+    bodies: Sequence[str] | None = None,
+    activation_distance: float = ACTIVATION_DISTANCE,
+    self_collision: bool = False,
+    srdf: str | os.PathLike | None = None,
+    self_exclude: Sequence[tuple[str, str]] = (),
+):
+    """A ``Scenario.distance_model`` factory: scenario → CoalDistanceModel on its robot and obstacles."""
+    bodies = None if bodies is None else tuple(bodies)
+    self_exclude = tuple(tuple(p) for p in self_exclude)
+
+    def factory(scenario) -> CoalDistanceModel:
+        return CoalDistanceModel(
+            scenario.robot, scenario.obstacles, bodies, activation_distance, self_collision, srdf, self_exclude
+        )
+
+    factory.settings = {  # type: ignore[attr-defined]
+        "bodies": bodies,
+        "activation_distance": activation_distance,
+        "self_collision": self_collision,
+        "srdf": None if srdf is None else str(srdf),
+    }
+    return factory
