@@ -13,7 +13,10 @@ analytic distance queries and the control points of GPM and EJM work on.
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+import sys
+import tempfile
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cached_property
 from importlib import resources
@@ -23,6 +26,23 @@ import numpy as np
 import pinocchio as pin
 
 from qpik.exceptions import FrameNotFound, InputError, RobotLoadError, UnknownNameError
+
+
+@contextmanager
+def captured_stderr() -> Iterator[list[str]]:
+    """Capture what C++ libraries (urdfdom) write to file descriptor 2; the lines land in the list."""
+    lines: list[str] = []
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield lines
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            lines.extend(line.strip() for line in tmp.read().decode(errors="replace").splitlines() if line.strip())
 
 
 def builtin_urdf(name: str) -> Path:
@@ -99,16 +119,19 @@ class Robot:
             raise RobotLoadError(f"URDF file not found: {path}")
         dirs = tuple(str(Path(d)) for d in package_dirs)
         try:
-            model = pin.buildModelFromUrdf(str(path))
+            with captured_stderr() as parser_messages:
+                model = pin.buildModelFromUrdf(str(path))
         except (RuntimeError, ValueError) as err:
-            first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-            raise RobotLoadError(f"malformed URDF {path}: {first}") from None
+            details = [m.removeprefix("Error:").strip() for m in parser_messages] or str(err).strip().splitlines()
+            raise RobotLoadError(f"malformed URDF {path}: {details[0] if details else type(err).__name__}") from None
         collision = None
         if load_collision:
             try:
-                collision = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.COLLISION, list(dirs))
+                with captured_stderr() as parser_messages:
+                    collision = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.COLLISION, list(dirs))
             except (RuntimeError, ValueError) as err:
-                raise RobotLoadError(f"cannot load collision geometry of {path}: {err}") from None
+                details = [*parser_messages, *str(err).strip().splitlines()]
+                raise RobotLoadError(f"cannot load collision geometry of {path}: {details[0]}") from None
         if locked_joints:
             ids = []
             for joint in locked_joints:

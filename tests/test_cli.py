@@ -126,3 +126,10 @@ def test_installed_command_reports_bad_input_without_traceback(tmp_path):
 def test_bad_argument_syntax_exits_2(capsys):
     assert main(["run", "paper", "--steps", "many"]) == 2
     assert "invalid int value" in capsys.readouterr().err
+
+
+def test_malformed_urdf_gives_one_stderr_line_from_the_command(tmp_path):
+    proc = _cli("run", _malformed(tmp_path), "-c", "pinv", cwd=tmp_path)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "malformed URDF" in lines[0], proc.stderr

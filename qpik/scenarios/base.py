@@ -7,7 +7,7 @@ the same scenario and is judged by the same metrics (:mod:`qpik.metrics`).
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -48,6 +48,10 @@ class Scenario:
         tolerance: largest tracking error [m] that still counts as success.
         controller: default controller settings (``type``, ``solver``, parameters).
         source: the file it came from, if any.
+        distance_model: optional factory scenario → distance model (the interface of
+            :class:`qpik.distances.DistanceModel`) used by ``link_distances``, e.g. the coal model of
+            :func:`qpik.collision.coal_distance_factory` for a URDF arm's collision geometry; ``None``
+            keeps the analytic link segments.
     """
 
     name: str
@@ -63,6 +67,7 @@ class Scenario:
     tolerance: float = 5e-3
     controller: Mapping[str, Any] = field(default_factory=dict)
     source: str | None = None
+    distance_model: Callable[[Scenario], Any] | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "q0", self.robot.check_configuration(self.q0, f"scenario {self.name!r} q0"))
@@ -83,9 +88,10 @@ class Scenario:
         base = state.joint_placement(chain[0].joint).act(chain[0].a)
         reach = sum(float(np.linalg.norm(s.b - s.a)) for s in chain)
         positions = np.array([self.path.reference(k).position for k in range(self.path.samples + 1)])
-        dist = np.linalg.norm(positions - base, axis=1)
+        with np.errstate(over="ignore", invalid="ignore"):
+            dist = np.linalg.norm(positions - base, axis=1)
         worst = int(np.argmax(dist))
-        if dist[worst] > reach * (1 + 1e-9):
+        if not dist[worst] <= reach * (1 + 1e-9):
             raise InputError(
                 f"scenario {self.name!r}: the path leaves the arm's reach: sample {worst} at "
                 f"{positions[worst].round(4).tolist()} is {dist[worst]:.4f} m from the first joint, "
@@ -112,7 +118,9 @@ class Scenario:
         return make_frame_task(self.robot, self.task_type, self.end_effector, self.q0)
 
     def link_distances(self) -> DistanceModel:
-        """Distances of every link segment to every obstacle."""
+        """Distances of every link (segment, or collision body with ``distance_model``) to every obstacle."""
+        if self.distance_model is not None:
+            return self.distance_model(self)
         return DistanceModel(self.links, self.obstacles)
 
     def control_point_distances(self) -> DistanceModel:

@@ -63,19 +63,20 @@ def _obstacle(spec: Mapping[str, Any], index: int) -> Obstacle:
     if not isinstance(spec, dict):
         raise ScenarioError(f"obstacle {index} must be a table, got {spec!r}")
     kind = spec.get("type")
-    if kind not in OBSTACLE_TYPES:
+    if not isinstance(kind, str) or kind not in OBSTACLE_TYPES:
         raise UnknownNameError("obstacle type", str(kind), OBSTACLE_TYPES)
     cls = OBSTACLE_TYPES[kind]
     fields = {f.name for f in dataclasses.fields(cls)}
     _check_keys(spec, fields | {"type"}, f"obstacle {index} ({kind})")
     kwargs = {k: v for k, v in spec.items() if k != "type"}
     kwargs.setdefault("name", f"{kind}{index}")
+    _string(kwargs["name"], f"obstacle {index} name")
     return cls(**kwargs)
 
 
 def _path(spec: Mapping[str, Any]):
     kind = spec.get("type", "circle")
-    if kind not in PATH_TYPES:
+    if not isinstance(kind, str) or kind not in PATH_TYPES:
         raise UnknownNameError("path type", str(kind), PATH_TYPES)
     cls = PATH_TYPES[kind]
     fields = {f.name for f in dataclasses.fields(cls)}
@@ -114,11 +115,13 @@ def load_scenario_file(path: str | FilePath) -> Scenario:
     for key in ("urdf", "end_effector", "q0"):
         if key not in robot_spec:
             raise ScenarioError(f"[robot] lacks {key!r}")
-    package_dirs = [str(base / d) for d in robot_spec.get("package_dirs", [])]
+    package_dirs = [str(base / d) for d in _strings(robot_spec.get("package_dirs", []), "[robot] package_dirs")]
     robot = Robot.from_urdf(
-        base / str(robot_spec["urdf"]), package_dirs, locked_joints=robot_spec.get("locked_joints", ())
+        base / _string(robot_spec["urdf"], "[robot] urdf"),
+        package_dirs,
+        locked_joints=_strings(robot_spec.get("locked_joints", []), "[robot] locked_joints"),
     )
-    end_effector = str(robot_spec["end_effector"])
+    end_effector = _string(robot_spec["end_effector"], "[robot] end_effector")
     robot.frame_id(end_effector)
 
     task_spec = _table(data, "task", required=False)
@@ -132,24 +135,42 @@ def load_scenario_file(path: str | FilePath) -> Scenario:
     if links_spec is None:
         links = robot.chain_segments(end_effector)
     else:
-        links = [robot.segment(str(a), str(b)) for a, b in links_spec]
+        if not isinstance(links_spec, list) or not all(
+            isinstance(p, list) and len(p) == 2 and all(isinstance(f, str) for f in p) for p in links_spec
+        ):
+            raise ScenarioError(f"[robot] links must be a list of [frame, frame] pairs, got {links_spec!r}")
+        links = [robot.segment(a, b) for a, b in links_spec]
 
     controller = dict(_table(data, "controller", required=False))
     return Scenario(
-        name=str(data.get("name", file.stem)),
-        description=str(data.get("description", f"scenario file {file.name}")),
+        name=_string(data.get("name", file.stem), "name"),
+        description=_string(data.get("description", f"scenario file {file.name}"), "description"),
         robot=robot,
         q0=robot_spec["q0"],
         end_effector=end_effector,
-        task_type=str(task_spec.get("type", "position")),
+        task_type=_string(task_spec.get("type", "position"), "[task] type"),
         path=_path(_table(data, "path")),
         obstacles=tuple(_obstacle(o, i) for i, o in enumerate(obstacles)),
         links=tuple(links),
-        control_points=tuple(robot.body_point(str(f)) for f in robot_spec.get("control_points", [])),
+        control_points=tuple(
+            robot.body_point(f) for f in _strings(robot_spec.get("control_points", []), "[robot] control_points")
+        ),
         tolerance=_number(data.get("tolerance", 5e-3), "tolerance"),
         controller=controller,
         source=str(file),
     )
+
+
+def _string(value: Any, what: str) -> str:
+    if not isinstance(value, str):
+        raise ScenarioError(f"{what} must be a string, got {value!r}")
+    return value
+
+
+def _strings(value: Any, what: str) -> list[str]:
+    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+        raise ScenarioError(f"{what} must be a list of strings, got {value!r}")
+    return value
 
 
 def _number(value: Any, what: str) -> float:
