@@ -298,7 +298,7 @@ class CoalDistanceModel:
                     self._support[j, jm.idx_v : jm.idx_v + jm.nv] = 1.0
         self.gjk_tolerance = float(gjk_tolerance)
         self.obstacles: list[Obstacle] = []
-        self._keys: list[tuple] = []
+        self._keys: list[tuple] | None = None
         self.set_obstacles(obstacles)
 
     # ----------------------------------------------------------------- building

@@ -10,11 +10,26 @@ from qpik.scenarios.base import SCENARIO_PARAMS, Scenario
 from qpik.scenarios.files import load_scenario_file
 from qpik.scenarios.paper import paper, paper_g2, paper_g3
 
+
+def _arm(name: str) -> Callable[[], Scenario]:
+    def factory() -> Scenario:
+        from qpik.scenarios import arms  # example-robot-data is only needed for these scenes
+
+        return getattr(arms, name)()
+
+    factory.__name__ = name
+    return factory
+
+
 #: built-in scene name → factory
 BUILTIN: dict[str, Callable[[], Scenario]] = {
     "paper": paper,
     "paper-g2": paper_g2,
     "paper-g3": paper_g3,
+    "panda-sphere": _arm("panda_sphere"),
+    "ur5-box": _arm("ur5_box"),
+    "peer-panda": _arm("peer_panda"),
+    "peer-panda-sphere": _arm("peer_panda_sphere"),
 }
 
 

@@ -87,14 +87,14 @@ class Scenario:
         state = KinematicState(self.robot, self.q0)
         base = state.joint_placement(chain[0].joint).act(chain[0].a)
         reach = sum(float(np.linalg.norm(s.b - s.a)) for s in chain)
-        positions = np.array([self.path.reference(k).position for k in range(self.path.samples + 1)])
         with np.errstate(over="ignore", invalid="ignore"):
+            positions = np.array([self.path.reference(k).position for k in range(self.path.samples + 1)])
             dist = np.linalg.norm(positions - base, axis=1)
         worst = int(np.argmax(dist))
         if not dist[worst] <= reach * (1 + 1e-9):
             raise InputError(
                 f"scenario {self.name!r}: the path leaves the arm's reach: sample {worst} at "
-                f"{positions[worst].round(4).tolist()} is {dist[worst]:.4f} m from the first joint, "
+                f"({', '.join(f'{v:.4g}' for v in positions[worst])}) is {dist[worst]:.4g} m from the first joint, "
                 f"the arm reaches at most {reach:.4f} m"
             )
 
