@@ -339,8 +339,8 @@ class Progress:
 
 
 # --------------------------------------------------------------------------- execution backends
-def dask_client(address: str):
-    """A ``dask.distributed.Client`` connected to the scheduler at ``address``.
+def dask_client(address: str, timeout: str = "10s"):
+    """A ``dask.distributed.Client`` connected to the scheduler at ``address`` (waiting up to ``timeout``).
 
     Raises:
         InputError: dask.distributed is not installed (the ``dask`` extra), or the scheduler
@@ -353,7 +353,7 @@ def dask_client(address: str):
             "--scheduler needs dask.distributed, which is not installed; install it with: pip install 'qpik[dask]'"
         ) from None
     try:
-        return Client(address, timeout="10s")
+        return Client(address, timeout=timeout)
     except (OSError, TimeoutError, ValueError) as err:
         raise InputError(f"cannot connect to the Dask scheduler at {address!r}: {err}") from None
 
