@@ -149,7 +149,7 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
     from qpik.scenarios import BUILTIN
 
     for name, factory in BUILTIN.items():
-        doc = (factory.__doc__ or "").strip().splitlines()[0]
+        doc = next(iter((factory.__doc__ or "").strip().splitlines()), "")
         print(f"{name:20s} {doc}")
     return 0
 

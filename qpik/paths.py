@@ -117,7 +117,8 @@ class CirclePath:
         u, v = self.basis
         k = np.arange(samples + 1)
         alpha = self.start_angle + k * self.step_angle
-        positions = self.center + self.radius * (np.cos(alpha)[:, None] * u + np.sin(alpha)[:, None] * v)
+        with np.errstate(over="ignore", invalid="ignore"):
+            positions = self.center + self.radius * (np.cos(alpha)[:, None] * u + np.sin(alpha)[:, None] * v)
         positions.setflags(write=False)
         object.__setattr__(self, "_positions", positions)
 

@@ -168,11 +168,25 @@ class Robot:
         """Names of the joints, the universe excluded."""
         return list(self.model.names)[1:]
 
+    @cached_property
+    def _frame_index(self) -> dict[str, int]:
+        """Frame name → index; where a joint and a link share a name, the joint's frame wins
+        (then operational frames, fixed joints, bodies, sensors)."""
+        rank = {pin.FrameType.JOINT: 0, pin.FrameType.OP_FRAME: 1, pin.FrameType.FIXED_JOINT: 2,
+                pin.FrameType.BODY: 3, pin.FrameType.SENSOR: 4}  # fmt: skip
+        index: dict[str, int] = {}
+        for i, f in enumerate(self.model.frames):
+            known = index.get(f.name)
+            if known is None or rank.get(f.type, 5) < rank.get(self.model.frames[known].type, 5):
+                index[f.name] = i
+        return index
+
     def frame_id(self, name: str) -> int:
         """Index of frame ``name``; raises FrameNotFound listing the frames that exist."""
-        if not isinstance(name, str) or not self.model.existFrame(name):
+        index = self._frame_index.get(name) if isinstance(name, str) else None
+        if index is None:
             raise FrameNotFound(str(name), self.frame_names)
-        return self.model.getFrameId(name)
+        return index
 
     def joint_id(self, name: str) -> int:
         """Index of joint ``name``; raises UnknownNameError listing the joints that exist."""
