@@ -1,10 +1,487 @@
-"""QP solver layer (placeholder listing until the native paths land)."""
+"""The QP layer: any qpsolvers backend by name, plus persistent native paths for speed.
+
+Every controller poses its per-sample problem in one form,
+
+    min_x  ½ xᵀ H x + gᵀ x
+    s.t.   l ≤ A x ≤ u          (m rows; a row with l = u is an equality; ±inf disables a side)
+           lb ≤ x ≤ ub          (box on every variable; ±inf disables a side)
+
+with x the joint displacement Δq [rad] (plus slack variables when constraints are relaxed).
+A :class:`QPSolver` is built once for fixed sizes (n, m) and then called every sample; the
+native paths keep the solver workspace and warm-start from the previous sample:
+
+- ``daqp``: one ``daqp.Model`` (dual active set, exact up to rounding), ``update`` + ``solve``;
+  bounds travel as DAQP's simple bounds (the first n entries of bupper/blower). With m = 0 the
+  constraint matrix is never passed to ``update`` (DAQP refuses a 0-row A there).
+- ``proxqp``: one ``proxsuite.proxqp.dense.QP`` with box constraints, ``update`` + ``solve``,
+  warm start from the previous result switched on only after the first solve (proxsuite 0.8
+  crashes otherwise), eps_abs = 1e-9 (its default 1e-5 leaves a visibly suboptimal Δq).
+- ``osqp``: one OSQP workspace set up on a dense sparsity pattern (explicit zeros kept), updated
+  with ``Px``/``Ax``/``q``/``l``/``u`` each sample; eps 1e-8, polishing off (OSQP 1.1 prints a line
+  per solve when polishing finds no active set, even with verbose off).
+
+Every other backend that qpsolvers finds (quadprog, clarabel, …) goes through qpsolvers' generic
+``solve_problem`` (a fresh problem each call, no warm start). The name ``qpsolvers:NAME`` forces the
+generic path for a backend that also has a native one (useful for benchmarks).
+
+Default backend: ``daqp`` (fastest on the paper scene, ≈2 µs per solve once warm, and exact;
+measured with experiments/bench_paper.py, see docs/qp.md).
+"""
 
 from __future__ import annotations
 
+import logging
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
 
-def solver_table() -> list[str]:
-    """One line per QP backend qpsolvers finds."""
+import numpy as np
+
+from qpik.exceptions import SolverNotAvailable, UnknownNameError
+
+log = logging.getLogger(__name__)
+
+#: the backend used when none is named (chosen by measurement, docs/qp.md)
+DEFAULT_SOLVER = "daqp"
+
+#: backends with a persistent native path in this module
+NATIVE_SOLVERS = ("daqp", "proxqp", "osqp")
+
+#: every backend qpsolvers can drive → the pip package that provides it
+INSTALL_HINTS: dict[str, str] = {
+    "clarabel": "clarabel",
+    "cvxopt": "cvxopt",
+    "daqp": "daqp",
+    "ecos": "ecos",
+    "gurobi": "gurobipy",
+    "highs": "highspy",
+    "hpipm": "hpipm_python",
+    "jaxopt_osqp": "jaxopt",
+    "kvxopt": "kvxopt",
+    "mosek": "mosek",
+    "osqp": "osqp",
+    "pdhcg": "pdhcg",
+    "piqp": "piqp",
+    "proxqp": "proxsuite",
+    "qpalm": "qpalm",
+    "qpax": "qpax",
+    "qpoases": "qpoases",
+    "qpswift": "qpSWIFT",
+    "quadprog": "quadprog",
+    "scs": "scs",
+    "sip": "sip-python",
+}
+
+#: solver settings for Δq-sized problems (entries ~1e-2 rad, errors ~1e-3 m) on the generic path
+GENERIC_SETTINGS: dict[str, dict[str, float | bool | int]] = {
+    "clarabel": {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12, "tol_ktratio": 1e-10},
+    "daqp": {"primal_tol": 1e-10},
+    "osqp": {"eps_abs": 1e-8, "eps_rel": 0.0, "max_iter": 20000},
+    "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0},
+    "piqp": {"eps_abs": 1e-10, "eps_rel": 0.0},
+    "scs": {"eps_abs": 1e-9, "eps_rel": 0.0},
+    "highs": {},
+    "ecos": {"abstol": 1e-10, "reltol": 1e-10, "feastol": 1e-10},
+    "cvxopt": {"abstol": 1e-10, "reltol": 1e-10, "feastol": 1e-10},
+}
+
+#: a finite stand-in for ±inf for backends that want one
+BIG = 1e30
+
+#: statuses of a Solution
+SOLUTION_STATUSES = ("optimal", "inaccurate", "infeasible", "max_iter", "failed")
+
+
+@dataclass(frozen=True)
+class Solution:
+    """The outcome of one QP solve.
+
+    Attributes:
+        x: the solution (n,); zeros when ``status`` is not usable (check ``ok``).
+        status: one of SOLUTION_STATUSES ("optimal" and "inaccurate" carry a usable x).
+        iterations: iterations the backend reported (0 when it reports none).
+        solve_time: wall time of the solve call [s] (update and solve, conversions included).
+        solver: the backend's name.
+        path: "native" (persistent workspace) or "qpsolvers" (generic, rebuilt each call).
+    """
+
+    x: np.ndarray
+    status: str
+    iterations: int
+    solve_time: float
+    solver: str
+    path: str
+
+    @property
+    def ok(self) -> bool:
+        """True when x is a solution (optimal, or inaccurate but finite)."""
+        return self.status in ("optimal", "inaccurate")
+
+
+class QPSolver(ABC):
+    """A QP backend for problems of fixed sizes: n variables, m general rows (see the module doc).
+
+    Args:
+        n: number of variables.
+        m: number of rows of A.
+    """
+
+    name: str = ""
+    path: str = "native"
+
+    def __init__(self, n: int, m: int):
+        self.n = int(n)
+        self.m = int(m)
+
+    @abstractmethod
+    def solve(
+        self,
+        H: np.ndarray,
+        g: np.ndarray,
+        A: np.ndarray,
+        lo: np.ndarray,
+        up: np.ndarray,
+        lb: np.ndarray,
+        ub: np.ndarray,
+    ) -> Solution:
+        """Solve with H (n, n) symmetric PD, g (n,), A (m, n), row bounds lo/up (m,), box lb/ub (n,)."""
+
+    def reset(self) -> None:  # noqa: B027 - optional hook
+        """Forget the warm start (the next solve starts cold)."""
+
+    def _failed(self, status: str, iterations: int, t0: float) -> Solution:
+        return Solution(np.zeros(self.n), status, iterations, time.perf_counter() - t0, self.name, self.path)
+
+
+# --------------------------------------------------------------------------- daqp
+class DaqpSolver(QPSolver):
+    """Persistent ``daqp.Model``: ``setup`` once, ``update`` + ``solve`` every sample (warm active set)."""
+
+    name = "daqp"
+
+    def __init__(self, n: int, m: int, primal_tol: float = 1e-10):
+        super().__init__(n, m)
+        import daqp
+
+        self._daqp = daqp
+        self._model = None
+        self._bu = np.empty(n + m)
+        self._bl = np.empty(n + m)
+        self._sense = np.zeros(n + m, dtype=np.int32)
+        self._eq = np.zeros(m, dtype=bool)
+        self._settings = {"primal_tol": primal_tol, "iter_limit": 2000}
+
+    def reset(self) -> None:
+        self._model = None
+
+    def solve(self, H, g, A, lo, up, lb, ub) -> Solution:
+        t0 = time.perf_counter()
+        n, bu, bl = self.n, self._bu, self._bl
+        bu[:n] = ub
+        bl[:n] = lb
+        if self.m:
+            bu[n:] = up
+            bl[n:] = lo
+            eq = lo == up
+        model = self._model
+        if model is None or (self.m and not np.array_equal(eq, self._eq)):
+            if self.m:
+                self._eq = eq
+                self._sense[n:] = np.where(eq, 5, 0)
+            model = self._daqp.Model()
+            model.settings = self._settings
+            flag, _ = model.setup(H, g, A, bu, bl, self._sense)
+            if flag < 0:
+                self._model = None
+                return self._failed("failed", 0, t0)
+            self._model = model
+        elif self.m:
+            model.update(H=H, f=g, A=A, bupper=bu, blower=bl)
+        else:
+            model.update(H=H, f=g, bupper=bu, blower=bl)
+        x, _, flag, info = model.solve()
+        iterations = int(info["iterations"])
+        if flag < 1 or not np.all(np.isfinite(x)):
+            self._model = None  # a failed solve leaves a useless active set: start cold next time
+            status = "infeasible" if flag == -1 else ("max_iter" if flag == -3 else "failed")
+            return self._failed(status, iterations, t0)
+        return Solution(x, "optimal", iterations, time.perf_counter() - t0, self.name, self.path)
+
+
+# --------------------------------------------------------------------------- proxqp
+class ProxqpSolver(QPSolver):
+    """Persistent proxsuite dense QP (box constraints on), warm-started from the previous result."""
+
+    name = "proxqp"
+
+    def __init__(self, n: int, m: int, eps_abs: float = 1e-9):
+        super().__init__(n, m)
+        import proxsuite
+
+        self._px = proxsuite.proxqp
+        self._eps_abs = eps_abs
+        self._qp = None
+        self._l = np.empty(m)
+        self._u = np.empty(m)
+        self._lb = np.empty(n)
+        self._ub = np.empty(n)
+        self._solved = self._px.QPSolverOutput.PROXQP_SOLVED
+        self._max_iter = self._px.QPSolverOutput.PROXQP_MAX_ITER_REACHED
+        self._infeasible = self._px.QPSolverOutput.PROXQP_PRIMAL_INFEASIBLE
+
+    def reset(self) -> None:
+        self._qp = None
+
+    def solve(self, H, g, A, lo, up, lb, ub) -> Solution:
+        t0 = time.perf_counter()
+        np.clip(lo, -BIG, BIG, out=self._l)
+        np.clip(up, -BIG, BIG, out=self._u)
+        np.clip(lb, -BIG, BIG, out=self._lb)
+        np.clip(ub, -BIG, BIG, out=self._ub)
+        qp = self._qp
+        if qp is None:
+            qp = self._px.dense.QP(self.n, 0, self.m, True)
+            qp.settings.eps_abs = self._eps_abs
+            qp.settings.eps_rel = 0.0
+            qp.settings.verbose = False
+            qp.settings.max_iter = 10000
+            qp.init(H, g, None, None, A, self._l, self._u, self._lb, self._ub)
+            qp.solve()
+            # proxsuite 0.8 crashes when a warm start is requested before the first solve
+            qp.settings.initial_guess = self._px.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+            self._qp = qp
+        else:
+            qp.update(H, g, None, None, A, self._l, self._u, self._lb, self._ub)
+            qp.solve()
+        res = qp.results
+        status = res.info.status
+        iterations = int(res.info.iter)
+        x = np.array(res.x)
+        if status == self._solved and np.all(np.isfinite(x)):
+            return Solution(x, "optimal", iterations, time.perf_counter() - t0, self.name, self.path)
+        self._qp = None
+        code = "infeasible" if status == self._infeasible else "max_iter" if status == self._max_iter else "failed"
+        return self._failed(code, iterations, t0)
+
+
+# --------------------------------------------------------------------------- osqp
+class OsqpSolver(QPSolver):
+    """Persistent OSQP workspace on a dense sparsity pattern, updated in place each sample.
+
+    OSQP takes bounds as rows, so its constraint matrix is [A; I] (m + n rows). The pattern is
+    dense with explicit zeros, so every sample's values fit the workspace set up once.
+    """
+
+    name = "osqp"
+
+    def __init__(self, n: int, m: int, eps: float = 1e-8):
+        super().__init__(n, m)
+        import osqp
+        import scipy.sparse as sp
+
+        self._osqp = osqp
+        self._sp = sp
+        self._settings = {
+            "eps_abs": eps,
+            "eps_rel": 0.0,
+            "polishing": False,
+            "verbose": False,
+            "max_iter": 20000,
+            "warm_starting": True,
+        }
+        self._solver = None
+        rows, cols = np.triu_indices(n)
+        order = np.lexsort((rows, cols))  # CSC order: by column, then row
+        self._p_rows, self._p_cols = rows[order], cols[order]
+        self._A = np.zeros((m + n, n))
+        self._A[m:, :] = np.eye(n)
+        self._l = np.empty(m + n)
+        self._u = np.empty(m + n)
+        self._ok = osqp.SolverStatus.OSQP_SOLVED
+        self._inaccurate = osqp.SolverStatus.OSQP_SOLVED_INACCURATE
+        self._infeasible = osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE
+        self._max_iter = osqp.SolverStatus.OSQP_MAX_ITER_REACHED
+
+    def reset(self) -> None:
+        self._solver = None
+
+    def _csc(self, dense_values: np.ndarray, rows: np.ndarray, n_rows: int):
+        n = self.n
+        counts = np.bincount(self._p_cols, minlength=n) if rows is self._p_rows else np.full(n, n_rows)
+        indptr = np.concatenate([[0], np.cumsum(counts)])
+        return self._sp.csc_matrix((dense_values, rows, indptr), shape=(n_rows, n))
+
+    def solve(self, H, g, A, lo, up, lb, ub) -> Solution:
+        t0 = time.perf_counter()
+        m, n = self.m, self.n
+        if m:
+            self._A[:m] = A
+            self._l[:m] = lo
+            self._u[:m] = up
+        self._l[m:] = lb
+        self._u[m:] = ub
+        np.clip(self._l, -BIG, BIG, out=self._l)
+        np.clip(self._u, -BIG, BIG, out=self._u)
+        Px = H[self._p_rows, self._p_cols]
+        Ax = self._A.ravel(order="F")
+        solver = self._solver
+        if solver is None:
+            solver = self._osqp.OSQP()
+            P = self._csc(Px, self._p_rows, n)
+            A_rows = np.tile(np.arange(m + n), n)
+            A_csc = self._sp.csc_matrix((Ax, A_rows, np.arange(0, (m + n) * n + 1, m + n)), shape=(m + n, n))
+            solver.setup(P, g, A_csc, self._l, self._u, **self._settings)
+            self._solver = solver
+        else:
+            solver.update(q=g, l=self._l, u=self._u, Px=Px, Ax=Ax)
+        res = solver.solve(raise_error=False)
+        status = res.info.status_val
+        iterations = int(res.info.iter)
+        x = np.array(res.x[:n]) if res.x is not None else np.full(n, np.nan)
+        if status in (self._ok, self._inaccurate) and np.all(np.isfinite(x)):
+            code = "optimal" if status == self._ok else "inaccurate"
+            return Solution(x, code, iterations, time.perf_counter() - t0, self.name, self.path)
+        self._solver = None
+        code = "infeasible" if status == self._infeasible else "max_iter" if status == self._max_iter else "failed"
+        return self._failed(code, iterations, t0)
+
+
+# --------------------------------------------------------------------------- generic
+class QpsolversSolver(QPSolver):
+    """Any backend through ``qpsolvers.solve_problem`` (a new problem every call, no warm start).
+
+    Two-sided rows become G x ≤ h rows (each finite side one row) and rows with l = u equalities,
+    as qpsolvers expects.
+    """
+
+    path = "qpsolvers"
+
+    def __init__(self, n: int, m: int, backend: str):
+        super().__init__(n, m)
+        import qpsolvers
+
+        self._qpsolvers = qpsolvers
+        self.name = backend
+        self._settings = dict(GENERIC_SETTINGS.get(backend, {}))
+        self._sparse = backend not in qpsolvers.dense_solvers
+        if self._sparse:
+            import scipy.sparse as sp
+
+            self._csc = sp.csc_matrix
+
+    def solve(self, H, g, A, lo, up, lb, ub) -> Solution:
+        t0 = time.perf_counter()
+        qps = self._qpsolvers
+        G = h = Aeq = beq = None
+        if self.m:
+            eq = lo == up
+            has_up = np.isfinite(up) & ~eq
+            has_lo = np.isfinite(lo) & ~eq
+            if has_up.any() or has_lo.any():
+                G = np.vstack([A[has_up], -A[has_lo]])
+                h = np.concatenate([up[has_up], -lo[has_lo]])
+            if eq.any():
+                Aeq, beq = A[eq], up[eq]
+        lbv = np.where(np.isfinite(lb), lb, -BIG)
+        ubv = np.where(np.isfinite(ub), ub, BIG)
+        if self._sparse:
+            csc = self._csc
+            H, G, Aeq = csc(H), (csc(G) if G is not None else None), (csc(Aeq) if Aeq is not None else None)
+        problem = qps.Problem(H, g, G, h, Aeq, beq, lbv, ubv)
+        try:
+            sol = qps.solve_problem(problem, solver=self.name, **self._settings)
+        except Exception as err:  # a backend error is a failed solve, never a crash
+            log.debug("%s failed: %s", self.name, err)
+            return self._failed("failed", 0, t0)
+        x = sol.x
+        if not sol.found or x is None or not np.all(np.isfinite(x)):
+            return self._failed("infeasible", 0, t0)
+        iterations = _iterations(sol.extras)
+        return Solution(np.asarray(x, float), "optimal", iterations, time.perf_counter() - t0, self.name, self.path)
+
+
+def _iterations(extras: dict) -> int:
+    for key in ("iterations", "iter", "num_iter"):
+        if key in extras:
+            try:
+                return int(extras[key])
+            except (TypeError, ValueError):
+                return 0
+    info = extras.get("info")
+    for key in ("iter", "iterations"):
+        value = getattr(info, key, None)
+        if value is not None:
+            return int(value)
+    return 0
+
+
+# --------------------------------------------------------------------------- registry
+def installed_solvers() -> list[str]:
+    """Backends qpsolvers finds on this machine (sorted)."""
     import qpsolvers
 
-    return [f"{name:12s} installed (qpsolvers)" for name in sorted(qpsolvers.available_solvers)]
+    return sorted(qpsolvers.available_solvers)
+
+
+def known_solvers() -> list[str]:
+    """Every backend name this layer knows, installed or not."""
+    return sorted(set(INSTALL_HINTS) | set(installed_solvers()))
+
+
+def solver_path(name: str) -> str:
+    """'native' or 'qpsolvers' for an installed backend ``name`` (``qpsolvers:NAME`` is generic)."""
+    return "native" if name in NATIVE_SOLVERS else "qpsolvers"
+
+
+def check_solver(name: str | None) -> str:
+    """The backend that ``name`` selects (DEFAULT_SOLVER for None), validated.
+
+    Raises:
+        SolverNotAvailable: a known backend that is not installed (names the pip package).
+        UnknownNameError: a name no backend has.
+    """
+    if name is None:
+        return DEFAULT_SOLVER
+    backend = name.split(":", 1)[1] if name.startswith("qpsolvers:") else name
+    if backend in installed_solvers():
+        return name
+    if backend in INSTALL_HINTS:
+        raise SolverNotAvailable(backend, INSTALL_HINTS[backend])
+    raise UnknownNameError("QP solver", backend, known_solvers())
+
+
+def make_solver(name: str | None, n: int, m: int) -> QPSolver:
+    """A QP solver for n variables and m rows: the native persistent path when there is one.
+
+    Args:
+        name: backend name (None: DEFAULT_SOLVER); ``qpsolvers:NAME`` forces the generic path.
+        n: number of variables.
+        m: number of rows of A.
+
+    Raises:
+        SolverNotAvailable, UnknownNameError: see :func:`check_solver`.
+    """
+    name = check_solver(name)
+    if name.startswith("qpsolvers:"):
+        return QpsolversSolver(n, m, name.split(":", 1)[1])
+    if name == "daqp":
+        return DaqpSolver(n, m)
+    if name == "proxqp":
+        return ProxqpSolver(n, m)
+    if name == "osqp":
+        return OsqpSolver(n, m)
+    return QpsolversSolver(n, m, name)
+
+
+def solver_table() -> list[str]:
+    """One line per known backend: installed or not, and the path qpik uses for it."""
+    installed = set(installed_solvers())
+    lines = []
+    for name in known_solvers():
+        if name in installed:
+            path = "native persistent (warm start)" if name in NATIVE_SOLVERS else "qpsolvers generic"
+            default = "  [default]" if name == DEFAULT_SOLVER else ""
+            lines.append(f"{name:12s} installed      {path}{default}")
+        else:
+            lines.append(f"{name:12s} not installed  pip install {INSTALL_HINTS.get(name, name)}")
+    return lines
