@@ -63,12 +63,17 @@ def _positive(value, what: str) -> float:
 
 
 def closest_on_segments(a: np.ndarray, b: np.ndarray, c: np.ndarray, axes: slice) -> np.ndarray:
-    """Closest points to ``c`` on segments a→b (K, 3), measuring only the coordinates in ``axes``."""
+    """Closest points to ``c`` on segments a→b (K, 3), measuring only the coordinates in ``axes``.
+
+    s* = clip((c − a)·(b − a) / ‖b − a‖², 0, 1), p = a + s*(b − a) (dot products over ``axes``).
+    """
     ab = b - a
-    ac = c - a
-    den = np.einsum("ij,ij->i", ab[:, axes], ab[:, axes])
-    num = np.einsum("ij,ij->i", ac[:, axes], ab[:, axes])
-    s = np.clip(num / np.maximum(den, _EPS), 0.0, 1.0)
+    ab_axes = ab[:, axes]
+    den = np.einsum("ij,ij->i", ab_axes, ab_axes)
+    num = np.einsum("ij,ij->i", (c[axes] - a[:, axes]), ab_axes)
+    s = num / np.maximum(den, _EPS)
+    np.minimum(s, 1.0, out=s)
+    np.maximum(s, 0.0, out=s)
     return a + s[:, None] * ab
 
 
@@ -89,15 +94,18 @@ class Obstacle(ABC):
 
 def _round_distance(p: np.ndarray, c: np.ndarray, radius: float, axes: slice) -> PrimitiveDistance:
     """Distance of points p (K, 3) to a sphere (axes x, y, z) or a z-cylinder (axes x, y)."""
-    diff = np.zeros_like(p)
-    diff[:, axes] = p[:, axes] - c[None, axes]
-    rho = np.linalg.norm(diff, axis=1)
-    normal = diff / np.maximum(rho, _EPS)[:, None]
-    degenerate = rho < _EPS
-    if np.any(degenerate):  # the point is on the centre: any direction is a normal
-        normal[degenerate] = np.array([1.0, 0.0, 0.0])
-    p_obstacle = p - (rho - radius)[:, None] * normal
-    return PrimitiveDistance(d=rho - radius, p_robot=p, p_obstacle=p_obstacle, normal=normal)
+    diff = p - c
+    if axes.stop == 2:
+        diff[:, 2] = 0.0
+    rho = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+    if rho.min() > _EPS:
+        normal = diff / rho[:, None]
+    else:  # a point on the centre (axis): any direction is a normal
+        normal = diff / np.maximum(rho, _EPS)[:, None]
+        normal[rho <= _EPS] = np.array([1.0, 0.0, 0.0])
+    d = rho - radius
+    p_obstacle = p - d[:, None] * normal
+    return PrimitiveDistance(d=d, p_robot=p, p_obstacle=p_obstacle, normal=normal)
 
 
 @dataclass(frozen=True)
