@@ -320,7 +320,6 @@ class CoalDistanceModel:
         self._gdata = pin.GeometryData(gm)
         for req in self._gdata.distanceRequests:
             req.enable_signed_distance = True
-            req.enable_nearest_points = True
             req.gjk_tolerance = self.gjk_tolerance
         self._results = list(self._gdata.distanceResults)
 

@@ -2,10 +2,19 @@
 
     name = "..."                       description, tolerance [m] (optional)
     [robot]   urdf, package_dirs (optional), end_effector (frame), q0 (rad),
-              control_points (frames, optional), links (pairs of frames, optional), locked_joints
+              control_points (frames, optional), links (pairs of frames, optional), locked_joints,
+              collision (true: distances by coal on the URDF's collision geometry, as convex hulls),
+              collision_bodies (links paired with obstacles; default all moving ones),
+              activation_distance (broadphase threshold [m], default 0.3)
+              (urdf and srdf may be "package://example-robot-data/robots/..." for the installed
+              example-robot-data, whose package folders are then added)
+    [self_collision]  srdf (its disable_collisions are left out), enabled (default true),
+              exclude (more [link_a, link_b] pairs); turns collision on
     [task]    type = "position2d" | "position" | "pose" | "pose2d"     (default "position")
-    [[obstacles]]  type = "circle": center [x, y], radius | "sphere": center [x, y, z], radius;
-                   optional name, velocity
+    [[obstacles]]  type = "circle": center [x, y], radius | "sphere": center [x, y, z], radius |
+                   "box": center, size (full side lengths), rpy | "capsule"/"cylinder": center, axis,
+                   length, radius | "halfspace": normal, offset (solid where nᵀx ≤ offset);
+                   optional name, velocity [m/s]
     [path]    type = "circle": center [x, y, z], radius, normal [x, y, z], start_angle (rad),
               arc (rad, signed), samples, dt (s), rotates;  type = "waypoints": points, samples, dt
     [controller]  type, solver, and the method's parameters by name
@@ -22,7 +31,7 @@ from pathlib import Path as FilePath
 from typing import Any
 
 from qpik.exceptions import ScenarioError, UnknownNameError, suggestion
-from qpik.geometry import Circle, Obstacle, Sphere
+from qpik.geometry import Box, Capsule, Circle, Cylinder, HalfSpace, Obstacle, Sphere
 from qpik.paths import CirclePath, WaypointsPath
 from qpik.robot import Robot
 from qpik.scenarios.base import Scenario
@@ -33,10 +42,43 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 #: obstacle type name → class; the keys of a table are the class's fields (except ``name``: optional)
-OBSTACLE_TYPES: dict[str, type[Obstacle]] = {"circle": Circle, "sphere": Sphere}
+OBSTACLE_TYPES: dict[str, type[Obstacle]] = {
+    "circle": Circle,
+    "sphere": Sphere,
+    "box": Box,
+    "capsule": Capsule,
+    "cylinder": Cylinder,
+    "halfspace": HalfSpace,
+}
 PATH_TYPES = {"circle": CirclePath, "waypoints": WaypointsPath}
-TOP_KEYS = {"name", "description", "tolerance", "robot", "task", "obstacles", "path", "controller"}
-ROBOT_KEYS = {"urdf", "package_dirs", "end_effector", "q0", "control_points", "links", "locked_joints"}
+TOP_KEYS = {"name", "description", "tolerance", "robot", "task", "obstacles", "path", "controller", "self_collision"}
+ROBOT_KEYS = {
+    "urdf",
+    "package_dirs",
+    "end_effector",
+    "q0",
+    "control_points",
+    "links",
+    "locked_joints",
+    "collision",
+    "collision_bodies",
+    "activation_distance",
+}
+SELF_COLLISION_KEYS = {"srdf", "enabled", "exclude"}
+_ERD = "package://example-robot-data/"
+
+
+def _file(base: FilePath, value: Any, what: str) -> FilePath:
+    """A file named in a scenario: relative to the scenario file, or in the installed example-robot-data."""
+    if not isinstance(value, str):
+        raise ScenarioError(f"{what} must be a path string, got {value!r}")
+    if value.startswith(_ERD):
+        from qpik.scenarios.arms import resolve_example_robot
+
+        return resolve_example_robot(value)
+    return base / value
+
+
 TASK_KEYS = {"type"}
 
 
@@ -72,6 +114,38 @@ def _obstacle(spec: Mapping[str, Any], index: int) -> Obstacle:
     kwargs.setdefault("name", f"{kind}{index}")
     _string(kwargs["name"], f"obstacle {index} name")
     return cls(**kwargs)
+
+
+def _robot_and_distances(data, robot_spec, base, urdf, package_dirs, locked):
+    """The robot, and the coal distance factory when ``collision`` (or a [self_collision] table) asks for it."""
+    self_spec = _table(data, "self_collision", required=False)
+    _check_keys(self_spec, SELF_COLLISION_KEYS, "[self_collision]")
+    collision = robot_spec.get("collision", bool(self_spec))
+    if not isinstance(collision, bool):
+        raise ScenarioError(f"[robot] collision must be true or false, got {collision!r}")
+    if not collision:
+        for key in ("collision_bodies", "activation_distance"):
+            if key in robot_spec:
+                raise ScenarioError(f"[robot] {key} needs collision = true")
+        return Robot.from_urdf(urdf, package_dirs, locked_joints=locked), None
+    from qpik.collision import ACTIVATION_DISTANCE, coal_distance_factory, load_arm
+
+    robot = load_arm(urdf, package_dirs, locked_joints=locked)
+    enabled = self_spec.get("enabled", bool(self_spec))
+    if not isinstance(enabled, bool):
+        raise ScenarioError(f"[self_collision] enabled must be true or false, got {enabled!r}")
+    srdf = _file(base, self_spec["srdf"], "[self_collision] srdf") if "srdf" in self_spec else None
+    exclude = self_spec.get("exclude", [])
+    if not isinstance(exclude, list) or not all(
+        isinstance(p, list) and len(p) == 2 and all(isinstance(x, str) for x in p) for p in exclude
+    ):
+        raise ScenarioError(f"[self_collision] exclude must be a list of [link_a, link_b] pairs, got {exclude!r}")
+    bodies = robot_spec.get("collision_bodies")
+    if bodies is not None:
+        bodies = _strings(bodies, "[robot] collision_bodies")
+    activation = _number(robot_spec.get("activation_distance", ACTIVATION_DISTANCE), "activation_distance")
+    factory = coal_distance_factory(bodies, activation, enabled, srdf, [tuple(p) for p in exclude])
+    return robot, factory
 
 
 def _path(spec: Mapping[str, Any]):
@@ -116,11 +190,14 @@ def load_scenario_file(path: str | FilePath) -> Scenario:
         if key not in robot_spec:
             raise ScenarioError(f"[robot] lacks {key!r}")
     package_dirs = [str(base / d) for d in _strings(robot_spec.get("package_dirs", []), "[robot] package_dirs")]
-    robot = Robot.from_urdf(
-        base / _string(robot_spec["urdf"], "[robot] urdf"),
-        package_dirs,
-        locked_joints=_strings(robot_spec.get("locked_joints", []), "[robot] locked_joints"),
-    )
+    urdf_name = _string(robot_spec["urdf"], "[robot] urdf")
+    urdf = _file(base, urdf_name, "[robot] urdf")
+    if urdf_name.startswith(_ERD):
+        from qpik.scenarios.arms import example_robot_package_dirs
+
+        package_dirs += example_robot_package_dirs()
+    locked = _strings(robot_spec.get("locked_joints", []), "[robot] locked_joints")
+    robot, distance_model = _robot_and_distances(data, robot_spec, base, urdf, package_dirs, locked)
     end_effector = _string(robot_spec["end_effector"], "[robot] end_effector")
     robot.frame_id(end_effector)
 
@@ -158,6 +235,7 @@ def load_scenario_file(path: str | FilePath) -> Scenario:
         tolerance=_number(data.get("tolerance", 5e-3), "tolerance"),
         controller=controller,
         source=str(file),
+        distance_model=distance_model,
     )
 
 
