@@ -124,7 +124,7 @@ def panda_sphere() -> Scenario:
     start = np.array([0.30702, 0.0, 0.59027])  # panda_hand at PANDA_Q0
     center = start + np.array([0.10, 0.0, 0.0])
     path = CirclePath(center=center, radius=0.10, start_angle=np.pi, arc=2 * np.pi, samples=400, dt=0.01)
-    sphere = Sphere("sphere", center=center + np.array([0.0, -0.09, -0.03]), radius=0.05)
+    sphere = Sphere("sphere", center=center + np.array([0.09, 0.0, -0.03]), radius=0.05)
     return Scenario(
         name="panda-sphere",
         description="Panda (fingers locked, 7 DoF), pose task on panda_hand along a horizontal circle "
@@ -154,7 +154,7 @@ def ur5_box() -> Scenario:
         samples=300,
         dt=0.01,
     )
-    box = Box("box", center=(0.20, 0.30, 0.52), size=(0.12, 0.12, 0.12))
+    box = Box("box", center=(0.16, 0.34, 0.52), size=(0.12, 0.12, 0.12))
     return Scenario(
         name="ur5-box",
         description="UR5 (6 DoF), position task on tool0 along an 80 deg horizontal arc about the base; "
