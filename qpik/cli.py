@@ -145,6 +145,20 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_view(args: argparse.Namespace) -> int:
+    from qpik.viewer import LiveViewer, export_html, load_replay
+
+    scenario, trajectories = load_replay(args.trajectory)
+    if args.html:
+        export_html(scenario, trajectories, args.html)
+        return 0
+    viewer = LiveViewer(scenario, params=trajectories[0].params)
+    print(f"meshcat viewer at {viewer.url} (Ctrl-C to stop)", file=sys.stderr)
+    viewer.play(trajectories)
+    viewer.wait_for_interrupt()
+    return 0
+
+
 def cmd_scenarios(args: argparse.Namespace) -> int:
     from qpik.scenarios import BUILTIN
 
@@ -215,6 +229,11 @@ def build_parser() -> argparse.ArgumentParser:
     cmp.add_argument("--html", metavar="FILE.html", help="write the animation of all arms to FILE")
     cmp.add_argument("--json", metavar="PATH", help="write the list of metrics as JSON ('-' for stdout)")
     cmp.set_defaults(func=cmd_compare)
+
+    view = sub.add_parser("view", help="replay saved trajectories in meshcat (several: one arm each)")
+    view.add_argument("trajectory", nargs="+", help="TRAJ.npz written by 'qpik run --save' (its .json beside it)")
+    view.add_argument("--html", metavar="FILE.html", help="write a standalone HTML animation instead of serving")
+    view.set_defaults(func=cmd_view)
 
     sc = sub.add_parser("scenarios", help="list the built-in scenarios")
     sc.set_defaults(func=cmd_scenarios)
