@@ -25,7 +25,7 @@
       <material name="link_orange"><color rgba="0.95 0.55 0.1 1"/></material>
     </visual>
     <visual>
-      <origin xyz="0 0 0" rpy="1.5707963267948966 0 0"/>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
       <geometry><cylinder radius="0.108" length="0.08"/></geometry>
       <material name="joint_grey"><color rgba="0.25 0.25 0.28 1"/></material>
     </visual>
@@ -49,7 +49,7 @@
       <material name="link_orange"><color rgba="0.95 0.55 0.1 1"/></material>
     </visual>
     <visual>
-      <origin xyz="0 0 0" rpy="1.5707963267948966 0 0"/>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
       <geometry><cylinder radius="0.108" length="0.08"/></geometry>
       <material name="joint_grey"><color rgba="0.25 0.25 0.28 1"/></material>
     </visual>
@@ -73,7 +73,7 @@
       <material name="link_orange"><color rgba="0.95 0.55 0.1 1"/></material>
     </visual>
     <visual>
-      <origin xyz="0 0 0" rpy="1.5707963267948966 0 0"/>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
       <geometry><cylinder radius="0.108" length="0.08"/></geometry>
       <material name="joint_grey"><color rgba="0.25 0.25 0.28 1"/></material>
     </visual>
@@ -97,7 +97,7 @@
       <material name="link_orange"><color rgba="0.95 0.55 0.1 1"/></material>
     </visual>
     <visual>
-      <origin xyz="0 0 0" rpy="1.5707963267948966 0 0"/>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
       <geometry><cylinder radius="0.108" length="0.08"/></geometry>
       <material name="joint_grey"><color rgba="0.25 0.25 0.28 1"/></material>
     </visual>
@@ -119,7 +119,7 @@
       <material name="tool_blue"><color rgba="0.2 0.45 0.85 1"/></material>
     </visual>
     <visual>
-      <origin xyz="0 0 0" rpy="1.5707963267948966 0 0"/>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
       <geometry><cylinder radius="0.054" length="0.08"/></geometry>
       <material name="joint_grey"><color rgba="0.25 0.25 0.28 1"/></material>
     </visual>
