@@ -297,7 +297,8 @@ class HQPController(Controller):
         m = m_hard + ns
         H = np.zeros((n, n))
         g = np.zeros(n)
-        H[:nv, :nv] = self._reg
+        # an inequality-only level minimises its slacks; the tiny ε only picks one of the minimisers
+        H[:nv, :nv] = self._reg if len(rows.b) else 1e-9 * self._eye
         if len(rows.b):
             AtW = rows.A.T * rows.w
             H[:nv, :nv] += AtW @ rows.A

@@ -1,0 +1,105 @@
+"""HQP: strict levels, residuals per level, level 1 never worse than the weighted QP, the paper end to end."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from qpik.cli import main
+from qpik.controllers.hqp import HQPController
+from qpik.controllers.qp import QPController
+from qpik.exceptions import InputError, UnknownNameError
+from qpik.geometry import Circle
+from qpik.scenarios import load_scenario
+from qpik.simulation import simulate
+from qpik.state import KinematicState
+
+PAPER = load_scenario("paper")
+
+
+def test_paper_end_to_end_through_the_cli(tmp_path):
+    out = tmp_path / "hqp.json"
+    assert main(["run", "paper", "--controller", "hqp", "--json", str(out)]) == 0
+    r = json.loads(out.read_text())
+    assert r["success"] and r["completed_steps"] == 360
+    assert r["min_clearance_links"] >= r["params"]["d_s"] - 1e-4
+    assert r["tracking_error_max"] < 1e-3
+    assert set(r["indicators"]) >= {"residual_level1", "residual_level2", "residual_level3"}
+    assert r["indicators"]["residual_level1"]["max"] < 1e-8
+
+
+def _inside_scene(depth: float, direction: float):
+    """The paper scene with the circle pushed ``depth`` [m] into the closest link, sideways by ``direction``."""
+    state = KinematicState(PAPER.robot, PAPER.q0)
+    d0 = PAPER.link_distances().evaluate(state, with_rows=False)
+    k = int(np.argmin(d0.d))
+    n = d0.normal[k, :2]
+    t = np.array([-n[1], n[0]])
+    center = np.array(PAPER.obstacles[0].center) + (d0.d[k] + depth) * n + direction * t
+    return dataclasses.replace(PAPER, obstacles=(Circle("circle0", center=center, radius=1.0),))
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(depth=st.floats(-0.2, 0.3), side=st.floats(-0.5, 0.5), vscale=st.sampled_from([0.001, 0.01, 1.0]))
+def test_level1_residual_never_worse_than_weighted_qp(depth, side, vscale):
+    scene = _inside_scene(depth, side)
+    params = {"velocity_scale": vscale}
+    hqp, qp = HQPController(scene, params), QPController(scene, params)
+    state = KinematicState(scene.robot, scene.q0)
+    ref = scene.path.reference(1)
+    r_h = hqp.step(state, ref)
+    r_q = qp.step(state, ref)
+    level1 = hqp.level_rows(state, ref)[0]
+    res_h = hqp.level_residual(level1, r_h.dq)
+    res_q = hqp.level_residual(level1, r_q.dq)
+    assert res_h <= res_q + 1e-7
+    assert r_h.residuals[0] == pytest.approx(res_h, abs=1e-12)
+    assert np.all(np.isfinite(r_h.dq))
+    if res_h > 1e-6:
+        assert r_h.status == "relaxed" and r_h.conflicts
+
+
+def test_lower_level_does_not_disturb_tracking():
+    """Adding the posture level changes Δq only in the task's null space (to solver tolerance)."""
+    state = KinematicState(PAPER.robot, np.radians([35.0, 25.0, 65.0, 30.0]))
+    ref = PAPER.path.reference(3)
+    two = HQPController(PAPER, {"levels": ("dampers+limits", "tracking")}).step(state, ref)
+    three = HQPController(PAPER).step(state, ref)
+    J = PAPER.task().jacobian(state)
+    np.testing.assert_allclose(J @ three.dq, J @ two.dq, atol=1e-8)
+    assert np.linalg.norm(three.dq - two.dq) > 1e-6  # posture did move the null space
+    assert len(three.residuals) == 3 and three.info["residual_level3"] == three.residuals[2]
+
+
+def test_any_number_of_levels_with_inequalities_anywhere():
+    params = {"levels": ("velocity_limits", "dampers+joint_limits", "tracking", "posture")}
+    traj = simulate(HQPController(PAPER, params), PAPER, steps=60)
+    assert traj.tracking_error.max() < 1e-3
+    assert set(traj.info) == {f"residual_level{i}" for i in range(1, 5)}
+    assert traj.clearance_links.min() >= 0.05 - 1e-4
+
+
+def test_level_validation():
+    with pytest.raises(InputError, match="at least 2"):
+        HQPController(PAPER, {"levels": ("dampers+limits+tracking",)})
+    with pytest.raises(UnknownNameError):
+        HQPController(PAPER, {"levels": ("dampers", "trackin")})
+    with pytest.raises(InputError, match="more than one level"):
+        HQPController(PAPER, {"levels": ("dampers+limits", "tracking+joint_limits")})
+    ctrl = HQPController(PAPER, {"levels": "dampers+limits,tracking"})  # as from --set
+    assert len(ctrl.levels) == 2
+
+
+def test_start_inside_d_s_recovers_with_named_rows():
+    scene = _inside_scene(0.03, 0.0)
+    ctrl = HQPController(scene)
+    res = ctrl.step(KinematicState(scene.robot, scene.q0), scene.path.reference(1))
+    assert res.status == "relaxed"
+    assert any(c.startswith("damper:link") for c in res.conflicts)
+    traj = simulate(HQPController(scene), scene, steps=40)
+    assert traj.clearance_links[-1] > traj.clearance_links[0] + 0.05
