@@ -47,14 +47,16 @@ def prepare_run(
 
     scenario = load_scenario(scenario_name)
     defaults = dict(scenario.controller)
-    name = controller or defaults.pop("type", None) or "pinv"
-    if controller is not None and defaults.get("type", name) != name:
-        defaults = {}
-    defaults.pop("type", None)
-    solver = solver or defaults.pop("solver", None)
-    defaults.pop("solver", None)
+    default_type = defaults.pop("type", None)
+    default_solver = defaults.pop("solver", None)
+    name = controller or default_type or "pinv"
     cls = controller_class(name)
     fields = {f.name for f in dataclasses.fields(cls.Params)}
+    if name != default_type:
+        # the scene's parameters (e.g. its safety distance d_s) apply to every controller that has them
+        defaults = {k: v for k, v in defaults.items() if k in fields}
+    if solver is None and cls.uses_solver and name == default_type:
+        solver = default_solver
     scenario_settings = {k: v for k, v in settings.items() if k in SCENARIO_PARAMS and k not in fields}
     controller_settings = {k: v for k, v in settings.items() if k not in scenario_settings}
     for key in controller_settings:
