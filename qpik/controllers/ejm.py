@@ -1,0 +1,781 @@
+"""The Extended Jacobian Method (paper §3: eqs. 3.1–3.5; Baillieul 1985, Seraji 1989).
+
+The task x_E = f_E(θ) (m rows, any frame task of the scenario) is augmented with r = n − m
+kinematic functions, the optimality conditions of an objective g(θ):
+
+    N    = det(J_a) [J_a⁻¹ J_b ; −I_r] = [adj(J_a) J_b ; −det(J_a) I_r]      (eq. 3.3, n×r, J_E N = 0)
+    f_c  = Nᵀ ∇g                                                            (f_c = 0 at an optimum)
+    J_ext = [J_E ; J_c],  J_c = ∂f_c/∂θ = Σ_i ∇g_i ∂N_i/∂θ + Nᵀ ∇²g           (n×n, eq. 3.2)
+
+where J_a holds the first m columns of J_E and J_b the others. The objective is the paper's
+g = Σ 1/d_j over the control points (``objective="points"``, second derivatives in closed form) or
+over the link segments (``objective="segments"``: its second derivatives are taken by central finite
+differences of f_c, since the closest point slides along the link).
+
+Per sample k, from θ⁽⁰⁾ = θ(k−1), the transpose-Jacobian iteration of eq. 3.5:
+
+    ε = [x_E,ref(k) − f_E(θ⁽ⁱ⁾) ; f_cd(k) − f_c(θ⁽ⁱ⁾)];  stop when ‖ε‖ ≤ ε_d
+    u = J_extᵀ ε;   θ⁽ⁱ⁺¹⁾ = θ⁽ⁱ⁾ ⊕ γ u
+
+The paper's γ = 1 ("K elimination", ``step_rule="unit"``) diverges on the paper's arm, whose
+‖J_ext‖² is far above 2; the default ``step_rule="optimal"`` takes γ = εᵀv / vᵀv with v = J_ext u
+(the minimiser of the linearised ‖ε − γ v‖); ``step_rule="fixed"`` uses γ = ``step``. Reaching
+``max_iter`` is the status "max_iter". ``ejm-newton`` replaces the step by θ⁽ⁱ⁺¹⁾ = θ⁽ⁱ⁾ ⊕ J_ext⁻¹ ε,
+scaled down to at most ``step_limit`` rad per joint and iteration.
+
+f_cd = 0 is the paper's choice. Since θ0 is not an optimum of g, the first sample then jumps to the
+nearest optimum; ``ramp_samples`` = K > 0 instead follows Seraji's ramp f_cd(k) = (1 − s(k)) f_c(θ0)
+with s(k) = 3τ² − 2τ³, τ = min(1, k/K).
+
+Per sample, ``StepResult.info`` records σ_min(J_E), det J_a, det J_ext, ‖f_c‖, the final ‖ε‖, g, the
+sample's joint step ‖Δθ‖₁ in degrees and the cumulative number of algorithmic-singularity
+crossings (det J_ext changes sign between samples while det J_a keeps its sign and J_E its rank).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from qpik.controllers.base import Controller, StepResult
+from qpik.distances import DistanceModel
+from qpik.exceptions import InputError, UnknownNameError
+from qpik.geometry import Circle
+from qpik.paths import Reference
+from qpik.potentials import (
+    PlanarChain,
+    distance_curvature,
+    inverse_distance,
+    joint_kinematic_hessian,
+    planar_points,
+    planar_segments,
+    point_distance_hessian,
+    point_jacobian_derivative,
+    select_control_points,
+)
+from qpik.robot import BodyPoint
+from qpik.state import KinematicState
+from qpik.tasks import FrameTask
+
+log = logging.getLogger(__name__)
+
+OBJECTIVES = ("points", "segments")
+STEP_RULES = ("optimal", "unit", "fixed")
+KINEMATICS = ("auto", "planar", "pinocchio")
+HESSIANS = ("analytic", "fd")
+
+
+# ============================================================================ adjugate null space (eq. 3.3)
+def adjugate(A: np.ndarray) -> np.ndarray:
+    """adj(A) (m×m), with A adj(A) = det(A) I; closed form for m ≤ 3 (valid when A is singular)."""
+    m = A.shape[0]
+    if m == 1:
+        return np.ones((1, 1))
+    if m == 2:
+        return np.array([[A[1, 1], -A[0, 1]], [-A[1, 0], A[0, 0]]])
+    if m == 3:
+        a1, a2, a3 = A
+        return np.column_stack([np.cross(a2, a3), np.cross(a3, a1), np.cross(a1, a2)])
+    return np.linalg.det(A) * np.linalg.inv(A)
+
+
+def adjugate_derivative(A: np.ndarray, dA: np.ndarray) -> np.ndarray:
+    """∂adj(A)/∂θ_k (m, m, n) for dA (m, m, n) with dA[:, :, k] = ∂A/∂θ_k."""
+    m, n = A.shape[0], dA.shape[2]
+    if m == 1:
+        return np.zeros((1, 1, n))
+    if m == 2:
+        out = np.empty((2, 2, n))
+        out[0, 0], out[0, 1] = dA[1, 1], -dA[0, 1]
+        out[1, 0], out[1, 1] = -dA[1, 0], dA[0, 0]
+        return out
+    if m == 3:
+        a1, a2, a3 = A
+        d1, d2, d3 = (dA[i].T for i in range(3))  # (n, 3)
+        cols = [
+            np.cross(d2, a3) + np.cross(a2, d3),
+            np.cross(d3, a1) + np.cross(a3, d1),
+            np.cross(d1, a2) + np.cross(a1, d2),
+        ]  # each (n, 3): ∂(column c)/∂θ_k
+        return np.stack([c.T for c in cols], axis=1)
+    adj = adjugate(A)
+    Ainv = np.linalg.inv(A)
+    tr = np.einsum("ij,jik->k", Ainv, dA)
+    return adj[:, :, None] * tr - np.einsum("ij,jlk,lm->imk", adj, dA, Ainv)
+
+
+def adjugate_nullspace(JE: np.ndarray) -> tuple[np.ndarray, float]:
+    """N = [adj(J_a) J_b ; −det(J_a) I_r] (n×r) and det(J_a) for J_E (m×n), J_a its first m columns."""
+    m, n = JE.shape
+    if n <= m:
+        raise InputError(f"EJM needs a redundant arm (n > m), got n = {n} joints for m = {m} task rows")
+    Ja, Jb = JE[:, :m], JE[:, m:]
+    det = float(np.linalg.det(Ja)) if m > 2 else (Ja[0, 0] * Ja[1, 1] - Ja[0, 1] * Ja[1, 0] if m == 2 else Ja[0, 0])
+    N = np.empty((n, n - m))
+    N[:m] = adjugate(Ja) @ Jb
+    N[m:] = -det * np.eye(n - m)
+    return N, float(det)
+
+
+def adjugate_nullspace_derivative(JE: np.ndarray, dJE: np.ndarray) -> np.ndarray:
+    """∂N/∂θ_k (n, r, n) from J_E (m×n) and dJE (m, n, n) with dJE[:, :, k] = ∂J_E/∂θ_k.
+
+    ∂N_top = ∂adj(J_a) J_b + adj(J_a) ∂J_b;  ∂N_bottom = −∂det(J_a) I_r with ∂det = tr(adj(J_a) ∂J_a).
+    """
+    m, n = JE.shape
+    Ja, Jb = JE[:, :m], JE[:, m:]
+    dJa, dJb = dJE[:, :m], dJE[:, m:]
+    adj = adjugate(Ja)
+    dadj = adjugate_derivative(Ja, dJa)
+    ddet = np.einsum("ij,jik->k", adj, dJa)
+    dN = np.zeros((n, n - m, n))
+    dN[:m] = np.einsum("ijk,jr->irk", dadj, Jb) + np.einsum("ij,jrk->irk", adj, dJb)
+    idx = np.arange(n - m)
+    dN[m + idx, idx, :] = -ddet
+    return dN
+
+
+# ============================================================================ the extended system
+@dataclass(frozen=True)
+class ExtendedSystem:
+    """The EJM quantities at one configuration (eqs. 3.1–3.3).
+
+    Attributes:
+        e: task error x_E,ref − f_E(θ) (m,) [m] (or [rad] for orientation rows).
+        JE: task Jacobian (m, n).
+        N: adjugate null-space matrix (n, r).
+        det_ja: det of the first m columns of J_E.
+        g: objective Σ 1/d [m⁻¹].
+        grad: ∇g (n,).
+        fc: f_c = Nᵀ∇g (r,).
+        Jc: ∂f_c/∂θ (r, n).
+    """
+
+    e: np.ndarray
+    JE: np.ndarray
+    N: np.ndarray
+    det_ja: float
+    g: float
+    grad: np.ndarray
+    fc: np.ndarray
+    Jc: np.ndarray
+
+    @property
+    def J_ext(self) -> np.ndarray:
+        """[J_E ; J_c] (n×n)."""
+        return np.vstack([self.JE, self.Jc])
+
+    def epsilon(self, fcd: np.ndarray | float = 0.0) -> np.ndarray:
+        """ε = [e ; f_cd − f_c] (n,)."""
+        return np.concatenate([self.e, fcd - self.fc])
+
+
+def _reference_rows(task: FrameTask, reference: Reference) -> np.ndarray:
+    return reference.position[task.position_rows]
+
+
+class PinocchioExtended:
+    """The extended system for any arm and frame task, from Pinocchio (kinematic Hessians, FD for segments).
+
+    Args:
+        scenario: the scenario (robot, obstacles, links).
+        task: its end-effector task.
+        points: control points of the "points" objective.
+        objective: "points" or "segments".
+        hessian: "analytic" (kinematic Hessians; needs obstacles with a closed-form curvature) or "fd"
+            (central differences of f_c, step ``fd_step`` [rad]).
+    """
+
+    def __init__(self, scenario, task: FrameTask, points, objective: str, hessian: str, fd_step: float):
+        self.robot = scenario.robot
+        self.model = scenario.robot.model
+        self.task = task
+        self.state = KinematicState(scenario.robot, scenario.q0)
+        primitives = points if objective == "points" else scenario.links
+        self.distances = DistanceModel(primitives, scenario.obstacles)
+        self.fd_step = fd_step
+        self.analytic = hessian == "analytic" and objective == "points"
+        if self.analytic and any(
+            distance_curvature(o, np.array([1.0, 0.0, 0.0]), 1.0) is None for o in scenario.obstacles
+        ):
+            log.info("EJM: an obstacle has no closed-form curvature; second derivatives by finite differences")
+            self.analytic = False
+        f = self.model.frames[task.frame_id]
+        self._ee_joint = f.parentJoint
+
+    def set_obstacles(self, obstacles) -> None:
+        """Obstacles moved."""
+        self.distances.set_obstacles(obstacles)
+
+    def _first_order(self, q: np.ndarray, reference: Reference | None):
+        st = self.state
+        st.update(q)
+        JE = self.task.jacobian(st)
+        e = self.task.error(st, reference) if reference is not None else None
+        dset = self.distances.evaluate(st, with_rows=True)
+        if np.any(dset.d <= 0):
+            raise _Penetration(float(dset.d.min()))
+        obj = inverse_distance(dset.d, dset.rows)
+        N, det = adjugate_nullspace(JE)
+        return e, JE, N, det, obj, dset
+
+    def fc(self, q: np.ndarray) -> np.ndarray:
+        """f_c(θ) (r,)."""
+        _, _, N, _, obj, _ = self._first_order(q, None)
+        return N.T @ obj.grad
+
+    def _task_hessian(self) -> np.ndarray:
+        st, task = self.state, self.task
+        H = joint_kinematic_hessian(st, self._ee_joint, computed=True)
+        p = st.data.oMf[task.frame_id].translation
+        parts = []
+        if task.position_rows.size:
+            parts.append(point_jacobian_derivative(st, self._ee_joint, p, H)[task.position_rows])
+        if task.rotation_rows.size:
+            parts.append(H[3 + task.rotation_rows])
+        return np.concatenate(parts, axis=0)
+
+    def evaluate(self, q: np.ndarray, reference: Reference) -> ExtendedSystem:
+        """The extended system at ``q`` for ``reference``."""
+        e, JE, N, det, obj, dset = self._first_order(q, reference)
+        if self.analytic:
+            st = self.state
+            pin.computeJointKinematicHessians(self.model, st.data, st.q)
+            dJE = self._task_hessian()
+            d_hess = np.empty((len(dset.d), self.model.nv, self.model.nv))
+            joints = np.tile(self.distances._joints, len(self.distances.obstacles))
+            n_seg = len(self.distances.segments)
+            for j in range(len(dset.d)):
+                joint = int(joints[j])
+                p = dset.p_robot[j]
+                J_p = st.point_jacobian(joint, p)
+                dJ_p = point_jacobian_derivative(st, joint, p, joint_kinematic_hessian(st, joint))
+                H_p = distance_curvature(self.distances.obstacles[j // n_seg], dset.normal[j], dset.d[j])
+                d_hess[j] = point_distance_hessian(J_p, dJ_p, dset.normal[j], H_p)
+            obj = inverse_distance(dset.d, dset.rows, d_hess)
+            dN = adjugate_nullspace_derivative(JE, dJE)
+            Jc = np.einsum("iak,i->ak", dN, obj.grad) + N.T @ obj.hess
+        else:
+            h = self.fd_step
+            n = self.model.nv
+            Jc = np.empty((n - JE.shape[0], n))
+            for k in range(n):
+                dq = np.zeros(n)
+                dq[k] = h
+                Jc[:, k] = (self.fc(pin.integrate(self.model, q, dq)) - self.fc(pin.integrate(self.model, q, -dq))) / (
+                    2 * h
+                )
+        return ExtendedSystem(e, JE, N, det, obj.g, obj.grad, N.T @ obj.grad, Jc)
+
+
+class _Penetration(Exception):
+    """A distance of the objective is ≤ 0: g = Σ 1/d is undefined there."""
+
+    def __init__(self, d: float):
+        self.d = d
+        super().__init__(f"a distance of the EJM objective is {d:.4g} m ≤ 0 (g = Σ 1/d is undefined)")
+
+
+class PlanarExtended:
+    """The extended system for a planar chain (:class:`PlanarChain`), circles and an xy point task.
+
+    Same interface and values as :class:`PinocchioExtended` (the tests check it), evaluated in
+    closed form with numpy on small arrays; finite differences of f_c are one batched call.
+
+    Raises:
+        InputError: the scenario is not planar in that sense (the message says why).
+    """
+
+    def __init__(self, scenario, task: FrameTask, points, objective: str, hessian: str, fd_step: float):
+        self.model = scenario.robot.model
+        self.chain = PlanarChain.from_robot(scenario.robot)
+        if task.rotation_rows.size or list(task.position_rows) != [0, 1]:
+            raise InputError("the planar EJM path needs an xy position task (task type position2d)")
+        if not scenario.obstacles or not all(isinstance(o, Circle) for o in scenario.obstacles):
+            raise InputError("the planar EJM path needs circle obstacles")
+        self.task = task
+        f = self.model.frames[task.frame_id]
+        self.ee_joint, self.ee_local = planar_points(
+            scenario.robot, [BodyPoint("ee", f.parentJoint, np.array(f.placement.translation))]
+        )
+        self.objective = objective
+        self.analytic = hessian == "analytic" and objective == "points"
+        self.fd_step = fd_step
+        n = self.chain.n
+        self.n = n
+        if objective == "points":
+            pj, pl = planar_points(scenario.robot, points)
+            self.p_joint = np.concatenate([self.ee_joint, pj])
+            self.p_local = np.concatenate([self.ee_local, pl])
+        else:
+            sj, self.seg_a, self.seg_b = planar_segments(scenario.links)
+            self.p_joint, self.p_local = self.ee_joint, self.ee_local
+            self.seg_joint = sj
+            self.seg_mask, _ = PlanarChain.masks(sj, n)
+        self.mask, self.mask2 = PlanarChain.masks(self.p_joint, n)
+        self.set_obstacles(scenario.obstacles)
+        self._fd_dirs = np.vstack([np.zeros(n), fd_step * np.eye(n), -fd_step * np.eye(n)])
+        self._eye_r = np.eye(n - 2)
+        c = self.chain
+        self._beta_l, self._sign_l, self._off_l = c.beta.tolist(), c.sign.tolist(), c.offsets.tolist()
+        self._pj_l, self._pl_l = self.p_joint.tolist(), self.p_local.tolist()
+        self._mask3 = self.mask[:, :, None]
+        self._S = np.outer(c.sign, c.sign)
+        self._maxidx = c._maxidx
+
+    def set_obstacles(self, obstacles) -> None:
+        """Obstacles moved."""
+        self.centers = np.array([o.center for o in obstacles], dtype=float).reshape(-1, 2)
+        self.radii = np.array([o.radius for o in obstacles], dtype=float)
+
+    # ------------------------------------------------------------------ batched pieces
+    def _nullspace(self, JE: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Batched N (B, n, r) and det J_a (B,) for JE (B, 2, n)."""
+        a, b, c, d = JE[:, 0, 0], JE[:, 0, 1], JE[:, 1, 0], JE[:, 1, 1]
+        det = a * d - b * c
+        Jb = JE[:, :, 2:]
+        top0 = d[:, None] * Jb[:, 0] - b[:, None] * Jb[:, 1]
+        top1 = -c[:, None] * Jb[:, 0] + a[:, None] * Jb[:, 1]
+        N = np.concatenate([top0[:, None], top1[:, None], -det[:, None, None] * self._eye_r], axis=1)
+        return N, det
+
+    def _segment_objective(self, cs, o):
+        """Distances (B, O·K), rows (B, O·K, n) of the link segments to the circles."""
+        a = PlanarChain.points(cs, o, self.seg_joint, self.seg_a)  # (B, K, 2)
+        b = PlanarChain.points(cs, o, self.seg_joint, self.seg_b)
+        ab = b - a
+        C = self.centers[:, None, None, :]  # (O, 1, 1, 2)
+        s = np.clip(np.sum((C - a) * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-24), 0.0, 1.0)
+        pc = a + s[..., None] * ab  # (O, B, K, 2)
+        diff = pc - C
+        rho = np.sqrt(np.sum(diff * diff, axis=-1))
+        nrm = diff / rho[..., None]
+        d = rho - self.radii[:, None, None]
+        B = cs.shape[0]
+        n_obs, K = len(self.radii), len(self.seg_joint)
+        pc_flat = np.moveaxis(pc, 0, 1).reshape(B, n_obs * K, 2)
+        mask = np.tile(self.seg_mask, (n_obs, 1))
+        J, _ = self.chain.jacobians(pc_flat, o, mask)  # (B, OK, 2, n)
+        nrm_flat = np.moveaxis(nrm, 0, 1).reshape(B, n_obs * K, 2)
+        rows = np.einsum("bpi,bpin->bpn", nrm_flat, J)
+        return np.moveaxis(d, 0, 1).reshape(B, n_obs * K), rows
+
+    def _batch_fc(self, Q: np.ndarray):
+        """e-less batched first-order pieces: JE (B, 2, n), p_E (B, 2), N, det, g (B,), grad (B, n), fc (B, r)."""
+        _, cs, o = self.chain.frames(Q)
+        p = PlanarChain.points(cs, o, self.p_joint, self.p_local)
+        J, D = self.chain.jacobians(p, o, self.mask)
+        JE = J[:, 0]
+        if self.objective == "points":
+            diff = p[:, None, 1:, :] - self.centers[None, :, None, :]  # (B, O, Pc, 2)
+            rho = np.sqrt(np.sum(diff * diff, axis=-1))
+            nrm = diff / rho[..., None]
+            d = (rho - self.radii[None, :, None]).reshape(Q.shape[0], -1)
+            rows = np.einsum("bopi,bpin->bopn", nrm, J[:, 1:]).reshape(Q.shape[0], -1, self.n)
+        else:
+            d, rows = self._segment_objective(cs, o)
+            rho = nrm = None
+        if np.any(d <= 0):
+            raise _Penetration(float(d.min()))
+        inv = 1.0 / d
+        grad = -np.einsum("bj,bjn->bn", inv * inv, rows)
+        N, det = self._nullspace(JE)
+        fc = np.einsum("bnr,bn->br", N, grad)
+        return p, J, D, JE, N, det, inv.sum(axis=1), grad, fc, (d, rows, rho, nrm)
+
+    def fc(self, q: np.ndarray) -> np.ndarray:
+        """f_c(θ) (r,)."""
+        return self._batch_fc(q[None])[8][0]
+
+    def evaluate(self, q: np.ndarray, reference: Reference) -> ExtendedSystem:
+        """The extended system at ``q`` for ``reference``."""
+        e, JE, N, det, g, grad, fc, Jc = self.fast(q, reference.position[:2])
+        return ExtendedSystem(e, JE, N, float(det), float(g), grad, fc, Jc)
+
+    def fast(self, q: np.ndarray, x_ref: np.ndarray):
+        """(e, JE, N, det J_a, g, ∇g, f_c, J_c) as arrays: the inner loop's evaluation."""
+        if not self.analytic:
+            p, _, _, JE, N, det, g, grad, fc, _ = self._batch_fc(q[None] + self._fd_dirs)
+            n = self.n
+            Jc = (fc[1 : 1 + n] - fc[1 + n :]).T / (2.0 * self.fd_step)
+            return x_ref - p[0, 0], JE[0], N[0], det[0], g[0], grad[0], fc[0], Jc
+        return self._fast_points(q, x_ref)
+
+    def _fast_points(self, q: np.ndarray, x_ref: np.ndarray):
+        """Closed-form evaluation for the points objective, written for small n (one configuration).
+
+        With D_k = p − o_k (k ≤ j, else 0), a_k = n·D_k, S = s sᵀ and ρ = ‖p − C‖:
+        ∇d_k = s_k n·(ẑ × D_k),  ∇²d = (S⊙(D Dᵀ) − ∇d ∇dᵀ)/ρ − S⊙a_max(k,l), and
+        ∇²g = Σ_j [(2/d³ + 1/(d²ρ)) ∇d∇dᵀ − S⊙(D Dᵀ)/(d²ρ) + S⊙a_max/d²].
+        """
+        chain = self.chain
+        n = self.n
+        beta, sign, off = self._beta_l, self._sign_l, self._off_l
+        qs = q.tolist()
+        origins = []
+        cs = []
+        phi = ox = oy = 0.0
+        c_prev, s_prev = 1.0, 0.0
+        for k in range(n):
+            tx, ty = off[k]
+            ox += c_prev * tx - s_prev * ty
+            oy += s_prev * tx + c_prev * ty
+            phi += beta[k] + sign[k] * qs[k]
+            c_prev, s_prev = math.cos(phi), math.sin(phi)
+            origins.append((ox, oy))
+            cs.append((c_prev, s_prev))
+        pts = []
+        for j, (lx, ly) in zip(self._pj_l, self._pl_l, strict=True):
+            c, s = cs[j]
+            o = origins[j]
+            pts.append((o[0] + c * lx - s * ly, o[1] + s * lx + c * ly))
+        P = np.array(pts)  # (P, 2); row 0 is the end-effector
+        D = (P[:, None, :] - np.array(origins)[None]) * self._mask3  # (P, n, 2)
+        sg = chain.sign
+        Dx, Dy = D[..., 0], D[..., 1]
+        JE = np.array([-Dy[0] * sg, Dx[0] * sg])
+        diff = P[None, 1:] - self.centers[:, None, :]  # (O, Pc, 2)
+        rho = np.sqrt((diff * diff).sum(axis=2))
+        nrm = diff / rho[..., None]
+        d = (rho - self.radii[:, None]).ravel()
+        if d.min() <= 0:
+            raise _Penetration(float(d.min()))
+        nx, ny = nrm[..., 0], nrm[..., 1]
+        Dcx, Dcy = Dx[1:], Dy[1:]  # (Pc, n)
+        rows = ((ny[..., None] * Dcx - nx[..., None] * Dcy) * sg).reshape(-1, n)  # (O·Pc, n)
+        a = (nx[..., None] * Dcx + ny[..., None] * Dcy).reshape(-1, n)
+        inv = 1.0 / d
+        w3 = inv * inv
+        rr = rho.ravel()
+        w2 = w3 / rr
+        w1 = 2.0 * w3 * inv + w2
+        # Σ_j w2_j D_j D_jᵀ summed per point first (the pairs of one point share D); a_max is linear in a
+        w2p = w2.reshape(nrm.shape[0], -1).sum(axis=0)
+        Dc = (D[1:] * np.sqrt(w2p)[:, None, None]).transpose(1, 0, 2).reshape(n, -1)  # (n, 2·Pc)
+        hess = (rows.T * w1) @ rows - self._S * (Dc @ Dc.T - (w3 @ a)[self._maxidx])
+        grad = -(w3 @ rows)
+        # N (eq. 3.3) and J_c = ∂(Nᵀ∇g)/∂θ for m = 2
+        a0, b0, c0, d0 = JE[0, 0], JE[0, 1], JE[1, 0], JE[1, 1]
+        det = a0 * d0 - b0 * c0
+        Jb = JE[:, 2:]
+        N = np.empty((n, n - 2))
+        N[0] = d0 * Jb[0] - b0 * Jb[1]
+        N[1] = -c0 * Jb[0] + a0 * Jb[1]
+        N[2:] = -det * self._eye_r
+        dJE = -self._S * D[0][self._maxidx].transpose(2, 0, 1)  # (2, n, n): ∂J_E[i, l]/∂θ_k
+        g0, g1 = grad[0], grad[1]
+        u0 = g0 * dJE[1, 1] - g1 * dJE[1, 0]
+        u1 = -g0 * dJE[0, 1] + g1 * dJE[0, 0]
+        w = (d0 * g0 - c0 * g1, -b0 * g0 + a0 * g1)  # adj(J_a)ᵀ ∇g_top
+        ddet = d0 * dJE[0, 0] + a0 * dJE[1, 1] - b0 * dJE[1, 0] - c0 * dJE[0, 1]
+        Jc = (
+            Jb[0][:, None] * u0
+            + Jb[1][:, None] * u1
+            + w[0] * dJE[0, 2:]
+            + w[1] * dJE[1, 2:]
+            - np.outer(grad[2:], ddet)
+            + N.T @ hess
+        )
+        fc = N.T @ grad
+        return x_ref - P[0], JE, N, det, float(inv.sum()), grad, fc, Jc
+
+
+def make_extended(scenario, task, points, objective: str, hessian: str, kinematics: str, fd_step: float):
+    """The evaluator of the extended system: planar closed form when possible (``kinematics="auto"``)."""
+    if kinematics in ("auto", "planar"):
+        try:
+            return PlanarExtended(scenario, task, points, objective, hessian, fd_step)
+        except InputError as err:
+            if kinematics == "planar":
+                raise InputError(f"kinematics='planar' does not apply to scenario {scenario.name!r}: {err}") from None
+            log.debug("EJM: general Pinocchio path (%s)", err)
+    return PinocchioExtended(scenario, task, points, objective, hessian, fd_step)
+
+
+# ============================================================================ controllers
+def _check_choice(value: str, choices: tuple[str, ...], what: str) -> None:
+    if value not in choices:
+        raise UnknownNameError(what, value, choices)
+
+
+@dataclass(frozen=True)
+class EJMParams:
+    """Parameters of the transpose-Jacobian EJM (eq. 3.5).
+
+    Attributes:
+        objective: "points" (the paper: g = Σ 1/d over the control points) or "segments" (over the links).
+        control_points: frames whose origins are the control points (empty: the scenario's, J3 and J4).
+        eps_d: ε_d, the iteration stops when ‖ε‖ ≤ ε_d (mixed units: [m] task rows, f_c rows).
+        step_rule: "optimal" (γ = εᵀv/vᵀv, v = J_ext J_extᵀ ε), "unit" (the paper's γ = 1; diverges here)
+            or "fixed" (γ = ``step``).
+        step: γ of the "fixed" rule.
+        max_iter: iteration cap per sample; reaching it is the status "max_iter".
+        ramp_samples: K of Seraji's ramp f_cd(k) = (1 − s(k)) f_c(θ0) (0: f_cd = 0, the paper).
+        kinematics: "auto" (closed-form planar path when it applies), "planar" or "pinocchio".
+        hessian: "analytic" or "fd" (central differences of f_c); the segments objective always uses "fd".
+        fd_step: finite-difference step [rad].
+        divergence: ‖ε‖ above this factor times its start value ends the sample as "failed".
+    """
+
+    objective: str = "points"
+    control_points: tuple[str, ...] = ()
+    eps_d: float = 1e-3
+    step_rule: str = "optimal"
+    step: float = 1e-3
+    max_iter: int = 20000
+    ramp_samples: int = 0
+    kinematics: str = "auto"
+    hessian: str = "analytic"
+    fd_step: float = 1e-6
+    divergence: float = 1e6
+
+    def validate(self) -> None:
+        _check_choice(self.objective, OBJECTIVES, "EJM objective")
+        _check_choice(self.step_rule, STEP_RULES, "EJM step rule")
+        _check_choice(self.kinematics, KINEMATICS, "EJM kinematics")
+        _check_choice(self.hessian, HESSIANS, "EJM hessian")
+        if not self.eps_d > 0:
+            raise InputError(f"eps_d (ε_d) must be > 0, got {self.eps_d}")
+        if not self.step > 0:
+            raise InputError(f"step (γ) must be > 0, got {self.step}")
+        if self.max_iter < 1:
+            raise InputError(f"max_iter must be ≥ 1, got {self.max_iter}")
+        if self.ramp_samples < 0:
+            raise InputError(f"ramp_samples must be ≥ 0, got {self.ramp_samples}")
+        if not self.fd_step > 0:
+            raise InputError(f"fd_step must be > 0, got {self.fd_step}")
+        if not self.divergence > 1:
+            raise InputError(f"divergence must be > 1, got {self.divergence}")
+
+
+@dataclass(frozen=True)
+class EJMNewtonParams:
+    """Parameters of the Newton variant θ⁽ⁱ⁺¹⁾ = θ⁽ⁱ⁾ ⊕ J_ext⁻¹ ε.
+
+    Attributes:
+        objective, control_points, eps_d, ramp_samples, kinematics, hessian, fd_step: as for ``ejm``.
+        max_iter: iteration cap per sample ("max_iter" status).
+        step_limit: largest joint change per iteration [rad] (the Newton step is scaled down to it).
+    """
+
+    objective: str = "points"
+    control_points: tuple[str, ...] = ()
+    eps_d: float = 1e-3
+    max_iter: int = 50
+    step_limit: float = 0.2
+    ramp_samples: int = 0
+    kinematics: str = "auto"
+    hessian: str = "analytic"
+    fd_step: float = 1e-6
+
+    def validate(self) -> None:
+        _check_choice(self.objective, OBJECTIVES, "EJM objective")
+        _check_choice(self.kinematics, KINEMATICS, "EJM kinematics")
+        _check_choice(self.hessian, HESSIANS, "EJM hessian")
+        if not self.eps_d > 0:
+            raise InputError(f"eps_d (ε_d) must be > 0, got {self.eps_d}")
+        if not self.step_limit > 0:
+            raise InputError(f"step_limit must be > 0 [rad], got {self.step_limit}")
+        if self.max_iter < 1:
+            raise InputError(f"max_iter must be ≥ 1, got {self.max_iter}")
+        if self.ramp_samples < 0:
+            raise InputError(f"ramp_samples must be ≥ 0, got {self.ramp_samples}")
+        if not self.fd_step > 0:
+            raise InputError(f"fd_step must be > 0, got {self.fd_step}")
+
+
+class _EJMBase(Controller):
+    """Shared set-up: task, evaluator, Seraji ramp and the per-sample indicators."""
+
+    def __init__(self, scenario, params=None, solver=None):
+        super().__init__(scenario, params, solver)
+        p = self.params
+        self.task = scenario.task()
+        if not scenario.obstacles:
+            raise InputError(f"EJM needs obstacles: scenario {scenario.name!r} has none (g = Σ 1/d is empty)")
+        m, n = self.task.dim, self.robot.nv
+        if n <= m:
+            raise InputError(f"EJM needs n > m: the arm has {n} joints and the task {m} rows")
+        points = select_control_points(self.robot, scenario.control_points, p.control_points)
+        self.extended = make_extended(scenario, self.task, points, p.objective, p.hessian, p.kinematics, p.fd_step)
+        self._planar = isinstance(self.extended, PlanarExtended)
+        self.fc0 = np.zeros(n - m)
+        self._prev_det_ext = np.nan
+        self._prev_det_a = np.nan
+        self.crossings = 0
+
+    def set_obstacles(self, obstacles) -> None:
+        """Obstacles moved (the simulation calls this)."""
+        self.extended.set_obstacles(obstacles)
+
+    def reset(self, state: KinematicState) -> None:
+        """Record f_c(θ0) for the ramp, and clear the singularity bookkeeping."""
+        try:
+            self.fc0 = self.extended.fc(np.array(state.q))
+        except _Penetration:
+            self.fc0 = np.zeros(self.robot.nv - self.task.dim)
+        self._prev_det_ext = np.nan
+        self._prev_det_a = np.nan
+        self.crossings = 0
+
+    def target(self, k: int) -> np.ndarray:
+        """f_cd(k): 0 (the paper) or Seraji's ramp (1 − s(k)) f_c(θ0)."""
+        K = self.params.ramp_samples
+        if K <= 0:
+            return np.zeros_like(self.fc0)
+        tau = min(1.0, k / K)
+        return (1.0 - (3.0 * tau * tau - 2.0 * tau**3)) * self.fc0
+
+    def _eval(self, q, reference, x_ref):
+        """(e, JE, N, det J_a, g, ∇g, f_c, J_c) at q."""
+        if self._planar:
+            return self.extended.fast(q, x_ref)
+        s = self.extended.evaluate(q, reference)
+        return s.e, s.JE, s.N, s.det_ja, s.g, s.grad, s.fc, s.Jc
+
+    def _info(self, q0, q, ev, eps_norm) -> dict[str, float]:
+        _, JE, _, det_a, g, _, fc, Jc = ev
+        J_ext = np.vstack([JE, Jc])
+        det_ext = float(np.linalg.det(J_ext))
+        sv = np.linalg.svd(JE, compute_uv=False)
+        sigma = float(sv[-1])
+        if (
+            np.isfinite(self._prev_det_ext)
+            and np.sign(det_ext) != np.sign(self._prev_det_ext)
+            and np.sign(det_a) == np.sign(self._prev_det_a)
+            and sigma > 1e-6 * sv[0]
+        ):
+            self.crossings += 1
+        self._prev_det_ext, self._prev_det_a = det_ext, float(det_a)
+        dq = pin.difference(self.robot.model, q0, q)
+        return {
+            "sigma_min_JE": sigma,
+            "det_Ja": float(det_a),
+            "det_Jext": det_ext,
+            "fc_norm": float(np.linalg.norm(fc)),
+            "eps_norm": float(eps_norm),
+            "g": float(g),
+            "dq_l1_deg": float(np.degrees(np.abs(dq).sum())),
+            "algorithmic_crossings": float(self.crossings),
+        }
+
+
+class EJMController(_EJMBase):
+    """EJM with the transpose-Jacobian iteration of eq. 3.5 (see the module docstring)."""
+
+    name = "ejm"
+    Params = EJMParams
+
+    def step(self, state: KinematicState, reference: Reference) -> StepResult:
+        p = self.params
+        model = self.robot.model
+        q0 = np.array(state.q)
+        q = q0
+        x_ref = _reference_rows(self.task, reference)
+        fcd = self.target(reference.k)
+        m = self.task.dim
+        rule = p.step_rule
+        eps = np.empty(model.nv)
+        try:
+            ev = self._eval(q, reference, x_ref)
+        except _Penetration as err:
+            return StepResult(np.zeros(model.nv), "failed", 0, message=str(err))
+        start = None
+        it = 0
+        while True:
+            e, JE, _, _, _, _, fc, Jc = ev
+            eps[:m] = e
+            eps[m:] = fcd - fc
+            nrm = float(np.sqrt(eps @ eps))
+            if start is None:
+                start = nrm
+            if nrm <= p.eps_d:
+                status, message = "ok", ""
+                break
+            if not np.isfinite(nrm) or nrm > p.divergence * max(start, 1.0):
+                dq = np.zeros(model.nv)
+                msg = (
+                    f"transpose iteration diverged at iteration {it} (‖ε‖ {start:.3g} → {nrm:.3g}); "
+                    f"step rule {rule!r}: γ must stay below 2/σ_max(J_ext)²"
+                )
+                return StepResult(dq, "failed", it, (nrm,), message=msg)
+            if it >= p.max_iter:
+                status, message = "max_iter", f"‖ε‖ = {nrm:.3g} > ε_d = {p.eps_d:g} after {it} iterations"
+                break
+            J_ext = np.vstack([JE, Jc])
+            u = J_ext.T @ eps
+            if rule == "optimal":
+                v = J_ext @ u
+                vv = float(v @ v)
+                gamma = float(eps @ v) / vv if vv > 0.0 else 0.0
+                if gamma == 0.0:
+                    status, message = "max_iter", f"stationary point of ‖ε‖ (J_extᵀε = 0) with ‖ε‖ = {nrm:.3g}"
+                    break
+            elif rule == "unit":
+                gamma = 1.0
+            else:
+                gamma = p.step
+            q = pin.integrate(model, q, gamma * u)
+            it += 1
+            try:
+                ev = self._eval(q, reference, x_ref)
+            except _Penetration as err:
+                return StepResult(np.zeros(model.nv), "failed", it, message=str(err))
+        dq = pin.difference(model, q0, q)
+        return StepResult(dq, status, it, (nrm,), info=self._info(q0, q, ev, nrm), message=message)
+
+
+class EJMNewtonController(_EJMBase):
+    """EJM with Newton steps θ⁽ⁱ⁺¹⁾ = θ⁽ⁱ⁾ ⊕ J_ext⁻¹ ε, limited to ``step_limit`` rad per joint."""
+
+    name = "ejm-newton"
+    Params = EJMNewtonParams
+
+    def step(self, state: KinematicState, reference: Reference) -> StepResult:
+        p = self.params
+        model = self.robot.model
+        q0 = np.array(state.q)
+        q = q0
+        x_ref = _reference_rows(self.task, reference)
+        fcd = self.target(reference.k)
+        m = self.task.dim
+        eps = np.empty(model.nv)
+        try:
+            ev = self._eval(q, reference, x_ref)
+        except _Penetration as err:
+            return StepResult(np.zeros(model.nv), "failed", 0, message=str(err))
+        it = 0
+        while True:
+            e, JE, _, _, _, _, fc, Jc = ev
+            eps[:m] = e
+            eps[m:] = fcd - fc
+            nrm = float(np.sqrt(eps @ eps))
+            if nrm <= p.eps_d:
+                status, message = "ok", ""
+                break
+            if it >= p.max_iter:
+                status, message = "max_iter", f"‖ε‖ = {nrm:.3g} > ε_d = {p.eps_d:g} after {it} iterations"
+                break
+            J_ext = np.vstack([JE, Jc])
+            try:
+                delta = np.linalg.solve(J_ext, eps)
+            except np.linalg.LinAlgError:
+                delta = None
+            if delta is None or not np.all(np.isfinite(delta)):
+                status, message = "singular", f"J_ext is singular at iteration {it} (‖ε‖ = {nrm:.3g})"
+                break
+            big = float(np.abs(delta).max())
+            if big > p.step_limit:
+                delta *= p.step_limit / big
+            q = pin.integrate(model, q, delta)
+            it += 1
+            try:
+                ev = self._eval(q, reference, x_ref)
+            except _Penetration as err:
+                return StepResult(np.zeros(model.nv), "failed", it, message=str(err))
+        dq = pin.difference(model, q0, q)
+        return StepResult(dq, status, it, (nrm,), info=self._info(q0, q, ev, nrm), message=message)

@@ -1,0 +1,143 @@
+"""The Gradient Projection Method with Khatib's repulsive potential (paper §2: eqs. 2.1–2.5).
+
+Per sample k, from θ = θ(k−1):
+
+    δx = x_ref(k) − f_E(θ)                    closed loop (imposed minus achieved), the scenario's task
+    J⁺ = Jᵀ (J Jᵀ)⁻¹,   P = I − J⁺ J          (eq. 2.1)
+    z  = Σ_j F_j,  F_j = −∂U_j/∂θ = η (1/ρ_j − 1/ρ0)(1/ρ_j²) ∇ρ_j   for ρ_j ≤ ρ0   (eqs. 2.3–2.5)
+    δθ = J⁺ δx + P z,   θ(k) = θ ⊕ δθ
+
+The control points j are the scenario's (the paper's J3 and J4) or the origins of the frames named
+in ``control_points``; ρ_j is their distance to each obstacle's surface, so every point/obstacle pair
+contributes a force.
+
+Choices where the paper is silent:
+
+- ``damping`` λ > 0 uses damped least squares J^# = Jᵀ(JJᵀ + λ²I)⁻¹ for the task term, while the
+  projector stays exact, P = I − V_r V_rᵀ from the SVD of J (I − J^#J would not be idempotent).
+- z acts once per sample, so the avoidance per unit of path depends on Δα (the number of samples).
+  ``rate_form=True`` applies P z dt instead (η is then a rate [1/s]): runs that keep the duration
+  samples·dt fixed then apply the same avoidance whatever Δα.
+- Defaults η = 0.2, ρ0 = 1.5 m: the smallest η of the parameter study (experiments/gpm_ejm_study.py)
+  that keeps every link off the circle for the full 360° on ``paper``.
+
+Per sample, ``StepResult.info`` records σ_min(J_E), ΣU and ‖z‖.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from qpik.controllers.base import Controller, StepResult
+from qpik.distances import DistanceModel
+from qpik.exceptions import InputError
+from qpik.paths import Reference
+from qpik.potentials import repulsive_field, select_control_points
+from qpik.state import KinematicState
+
+
+@dataclass(frozen=True)
+class GPMParams:
+    """Parameters of GPM.
+
+    Attributes:
+        eta: η, the scaling factor of the repulsive potential (eq. 2.3) [m²·rad] per sample.
+        rho0: ρ0, the distance of influence [m].
+        damping: λ of damped least squares for the task term [m] (0: the paper's J⁺).
+        rate_form: apply P z dt (z a joint velocity) instead of P z per sample.
+        control_points: frames whose origins are the control points (empty: the scenario's).
+        rho_floor: distances below it are taken as it in U and F (a point inside the obstacle) [m].
+        rank_tol: singular values of J below rank_tol·σ_max count as zero in the exact projector.
+    """
+
+    eta: float = 0.2
+    rho0: float = 1.5
+    damping: float = 0.0
+    rate_form: bool = False
+    control_points: tuple[str, ...] = ()
+    rho_floor: float = 1e-3
+    rank_tol: float = 1e-10
+
+    def validate(self) -> None:
+        if not self.eta > 0:
+            raise InputError(f"eta (η) must be > 0, got {self.eta}")
+        if not self.rho0 > 0:
+            raise InputError(f"rho0 (ρ0) must be a positive distance [m], got {self.rho0}")
+        if self.damping < 0:
+            raise InputError(f"damping (λ) must be ≥ 0, got {self.damping}")
+        if not self.rho_floor > 0:
+            raise InputError(f"rho_floor must be > 0 [m], got {self.rho_floor}")
+        if not 0 < self.rank_tol < 1:
+            raise InputError(f"rank_tol must be in (0, 1), got {self.rank_tol}")
+
+
+def exact_projector(J: np.ndarray, rank_tol: float = 1e-10) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(P, singular values, V) of J: P = I − V_r V_rᵀ projects onto the null space of J exactly.
+
+    The rank r counts singular values above rank_tol·σ_max, so P stays idempotent and J P = 0 even
+    at a kinematic singularity.
+    """
+    _, s, Vt = np.linalg.svd(J)
+    rank = int(np.count_nonzero(s > rank_tol * (s[0] if s.size else 0.0)))
+    Vr = Vt[:rank]
+    return np.eye(J.shape[1]) - Vr.T @ Vr, s, Vt
+
+
+class GPMController(Controller):
+    """δθ = J⁺ δx + (I − J⁺J) Σ_j F_j (eqs. 2.1–2.5; see the module docstring)."""
+
+    name = "gpm"
+    Params = GPMParams
+
+    def __init__(self, scenario, params=None, solver=None):
+        super().__init__(scenario, params, solver)
+        self.task = scenario.task()
+        m, n = self.task.dim, self.robot.nv
+        if n <= m:
+            raise InputError(f"GPM needs a redundant arm (n > m): {n} joints for {m} task rows")
+        self.points = select_control_points(self.robot, scenario.control_points, self.params.control_points)
+        self.distances = DistanceModel(self.points, scenario.obstacles)
+        self._eye = np.eye(n)
+        self._scale = scenario.dt if self.params.rate_form else 1.0
+
+    def set_obstacles(self, obstacles) -> None:
+        """Obstacles moved (the simulation calls this)."""
+        self.distances.set_obstacles(obstacles)
+
+    def null_space_vector(self, state: KinematicState) -> tuple[np.ndarray, float]:
+        """(z, ΣU) at ``state``: the sum of the repulsive forces (eq. 2.4) and the total potential."""
+        p = self.params
+        dset = self.distances.evaluate(state, with_rows=True)
+        if len(dset) == 0:
+            return np.zeros(self.robot.nv), 0.0
+        field = repulsive_field(dset, p.eta, p.rho0, p.rho_floor)
+        return field.z, field.total
+
+    def step(self, state: KinematicState, reference: Reference) -> StepResult:
+        p = self.params
+        J = self.task.jacobian(state)
+        dx = self.task.error(state, reference)
+        z, U = self.null_space_vector(state)
+        z = z * self._scale
+        if p.damping == 0.0:
+            try:
+                Jp = np.linalg.solve(J @ J.T, J).T
+            except np.linalg.LinAlgError:
+                return StepResult(
+                    np.zeros(self.robot.nv), "singular", message="J Jᵀ is singular (set damping > 0)", info={"U": U}
+                )
+            # J⁺ z is the task-space part of z; P z = z − J⁺(J z) without forming P
+            dq = Jp @ (dx - J @ z) + z
+            if not np.all(np.isfinite(dq)):
+                return StepResult(np.zeros(self.robot.nv), "singular", message="J Jᵀ is numerically singular")
+            sigma = float(np.sqrt(max(np.linalg.eigvalsh(J @ J.T)[0], 0.0)))
+        else:
+            Uj, s, Vt = np.linalg.svd(J)
+            rank = int(np.count_nonzero(s > p.rank_tol * s[0]))
+            Vr = Vt[:rank]
+            Jd = Vt[: s.size].T @ ((s / (s * s + p.damping**2))[:, None] * Uj.T)
+            dq = Jd @ dx + (z - Vr.T @ (Vr @ z))
+            sigma = float(s[-1]) if s.size else 0.0
+        return StepResult(dq, "ok", 1, info={"sigma_min_JE": sigma, "U": U, "z_norm": float(np.linalg.norm(z))})
