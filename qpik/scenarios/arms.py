@@ -9,9 +9,13 @@ Scenes:
 
 - ``panda-sphere``: the Panda (fingers locked, 7 DoF) holds the hand's orientation and tracks a
   horizontal circle of radius 0.10 m through its start position; a sphere of radius 0.05 m sits across
-  the path, so the hand must go round it. Self-collision pairs from the SRDF are on.
+  the path (the path enters it by 0.018 m), so the hand must go round it and leaves the path by up to
+  0.105 m: the tolerance is 0.12 m. The damper's influence distance is d_infl = 0.10 m (ξ = 0.04 m per
+  sample), so that the path has a part farther than d_infl from the sphere, where tracking is exact.
+  Self-collision pairs from the SRDF are on.
 - ``ur5-box``: the UR5 (6 DoF) moves tool0 (position task, 3 redundant DoF) along a horizontal arc
-  about its base while a box hangs where the forearm would sweep.
+  about its base; a 0.10 m box hangs 0.10 m above the path at 65 deg, where the wrist would sweep
+  through it (the baseline goes 0.09 m deep), so the wrist must reach around it.
 - ``peer-panda`` / ``peer-panda-sphere``: the peers' benchmark scenario (DESIGN §4): q0 =
   [0, −0.785, 0, −2.356, 0, 1.571, 0.785], dt = 0.01 s, pose task on ``panda_hand`` tracking a
   horizontal circle (centre (0.45, 0, 0.40) m, radius 0.10 m, period 4 s, start at angle 0, orientation
@@ -137,14 +141,14 @@ def panda_sphere() -> Scenario:
         obstacles=(sphere,),
         links=tuple(robot.chain_segments("panda_hand")),
         control_points=_panda_control_points(robot),
-        tolerance=0.05,
-        controller={"type": "qp", "d_s": 0.02},
+        tolerance=0.12,
+        controller={"type": "qp", "d_s": 0.02, "d_infl": 0.10, "xi": 0.04},
         distance_model=coal_distance_factory(self_collision=True, srdf=panda_srdf()),
     )
 
 
 def ur5_box() -> Scenario:
-    """The UR5 moves tool0 along a horizontal arc about its base; a box hangs where the forearm sweeps."""
+    """The UR5 moves tool0 along a horizontal arc about its base; a box hangs where the wrist sweeps."""
     robot = ur5()
     path = CirclePath(
         center=(0.0, 0.0, 0.25),
@@ -154,11 +158,11 @@ def ur5_box() -> Scenario:
         samples=300,
         dt=0.01,
     )
-    box = Box("box", center=(0.16, 0.34, 0.52), size=(0.12, 0.12, 0.12))
+    box = Box("box", center=(0.262, 0.562, 0.35), size=(0.10, 0.10, 0.10))
     return Scenario(
         name="ur5-box",
         description="UR5 (6 DoF), position task on tool0 along an 80 deg horizontal arc about the base; "
-        "a 0.12 m box hangs where the forearm sweeps; self-collision on (SRDF).",
+        "a 0.10 m box hangs above the path where the wrist sweeps; self-collision on (SRDF).",
         robot=robot,
         q0=np.array(UR5_Q0),
         end_effector="tool0",
