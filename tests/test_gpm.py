@@ -13,7 +13,6 @@ from qpik.controllers.gpm import exact_projector
 from qpik.exceptions import InputError, UnknownNameError
 from qpik.geometry import Sphere
 from qpik.robot import Robot
-from qpik.scenarios import load_scenario
 from qpik.scenarios.base import Scenario
 from qpik.simulation import simulate
 from qpik.state import KinematicState
@@ -27,7 +26,7 @@ def test_first_step_matches_theory_vector(paper):
     np.testing.assert_allclose(ref.position[:2], [5.463797, 2.034905], atol=1e-6)
     z, U = gpm.null_space_vector(state)
     np.testing.assert_allclose(z, [-1, -1, -0.666667, 0], atol=1e-6)
-    assert U == pytest.approx(0.055556, abs=1e-6)
+    assert abs(U - 0.055556) < 1e-6
     J = gpm.task.jacobian(state)
     P, _, _ = exact_projector(J)
     np.testing.assert_allclose(P @ z, [0.076395, -0.092469, -0.084099, 0.225123], atol=1e-6)
@@ -42,7 +41,7 @@ def test_projector_properties_on_random_configurations(paper):
     for _ in range(20):
         q = rng.uniform(-np.pi, np.pi, 4)
         J = task.jacobian(KinematicState(paper.robot, q))
-        P, s, _ = exact_projector(J)
+        P, _, _ = exact_projector(J)
         np.testing.assert_allclose(P @ P, P, atol=1e-12)
         np.testing.assert_allclose(J @ P, 0, atol=1e-12)
         np.testing.assert_allclose(P, P.T, atol=1e-12)
@@ -132,7 +131,6 @@ def test_gpm_on_a_3d_arm(tmp_path):
     path = tmp_path / "arm5.urdf"
     path.write_text(ARM3D_URDF)
     robot = Robot.from_urdf(path)
-    base = load_scenario("paper")
     q0 = np.array([0.2, 0.5, -0.6, 0.3, 0.1])
     state = KinematicState(robot, q0)
     tip = state.frame_position(robot.frame_id("tip"))
@@ -147,7 +145,7 @@ def test_gpm_on_a_3d_arm(tmp_path):
         end_effector="tip",
         task_type="position",
         path=path_,
-        obstacles=(Sphere("ball", center=state.data.oMi[3].translation + [0.0, 0.25, 0.0], radius=0.1),),
+        obstacles=(Sphere("ball", center=state.data.oMi[3].translation + np.array([0.0, 0.25, 0.0]), radius=0.1),),
         links=tuple(robot.chain_segments("tip")),
         control_points=(robot.body_point("j3"), robot.body_point("j4")),
         tolerance=5e-3,

@@ -32,10 +32,12 @@ ARM3D_URDF = """<?xml version="1.0"?>
     <origin xyz="0 0 0.3"/><axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="1" velocity="2"/></joint>
   <link name="l1"/>
   <joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/>
-    <origin xyz="0 0 0.1" rpy="0.3 0 0"/><axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="1" velocity="2"/></joint>
+    <origin xyz="0 0 0.1" rpy="0.3 0 0"/><axis xyz="0 1 0"/>
+    <limit lower="-3" upper="3" effort="1" velocity="2"/></joint>
   <link name="l2"/>
   <joint name="j3" type="revolute"><parent link="l2"/><child link="l3"/>
-    <origin xyz="0.4 0 0" rpy="0 0.2 0.1"/><axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="1" velocity="2"/></joint>
+    <origin xyz="0.4 0 0" rpy="0 0.2 0.1"/><axis xyz="0 1 0"/>
+    <limit lower="-3" upper="3" effort="1" velocity="2"/></joint>
   <link name="l3"/>
   <joint name="j4" type="revolute"><parent link="l3"/><child link="l4"/>
     <origin xyz="0.35 0 0"/><axis xyz="1 0 0"/><limit lower="-3" upper="3" effort="1" velocity="2"/></joint>
@@ -167,7 +169,9 @@ def test_kinematic_hessians_and_point_jacobian_derivative(which, paper, arm3d):
         state = KinematicState(robot, q)
         H = joint_kinematic_hessian(state, joint, computed=False)
 
-        def J(x, st=KinematicState(robot)):
+        scratch = KinematicState(robot)
+
+        def J(x, st=scratch):
             st.update(x)
             return st.joint_jacobian(joint).copy()
 
@@ -175,7 +179,7 @@ def test_kinematic_hessians_and_point_jacobian_derivative(which, paper, arm3d):
         p = state.data.oMi[joint].act(local)
         dJp = point_jacobian_derivative(state, joint, p, H)
 
-        def Jp(x, st=KinematicState(robot)):
+        def Jp(x, st=scratch):
             st.update(x)
             return st.point_jacobian(joint, st.data.oMi[joint].act(local))
 
@@ -223,7 +227,7 @@ def test_planar_chain_equals_pinocchio(name):
 
 
 def test_planar_chain_refuses_a_3d_arm(arm3d):
-    with pytest.raises(InputError, match="about ±z|rotation about z"):
+    with pytest.raises(InputError, match=r"about ±z|rotation about z"):
         PlanarChain.from_robot(arm3d)
 
 
