@@ -275,6 +275,7 @@ def build_parser() -> argparse.ArgumentParser:
     swp.add_argument("--out", metavar="DIR", help="write sweep.json, sweep.csv and heatmaps into DIR")
     swp.add_argument("--json", metavar="PATH", help="write the list of run objects as JSON ('-' for stdout)")
     swp.add_argument("--no-figures", action="store_true", help="with --out, skip the PNG heatmaps")
+    swp.add_argument("--skip-invalid", action="store_true", help="leave out points whose values the controller refuses")
     swp.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     swp.set_defaults(func=cmd_sweep)
 

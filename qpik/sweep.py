@@ -478,26 +478,41 @@ class Sweep:
             )
         return out
 
-    def validate(self) -> None:
+    def validate(self, skip_invalid: bool = False) -> dict[tuple[int, ...], str]:
         """Build every point's scenario and controller here, so that a bad name or value is an
         InputError before any worker starts.
 
+        Args:
+            skip_invalid: points whose values the controller refuses (e.g. QP's ξ > d_infl − d_s) are
+                returned instead of raised; unknown names are always errors.
+
+        Returns:
+            grid index → message, for the points refused (empty unless ``skip_invalid``).
+
         Raises:
-            InputError: (or a subclass) for the first point whose settings are refused.
+            InputError: (or a subclass) for the first point whose settings are refused, or when
+                every point is.
         """
         from qpik.cli import prepare_run
-        from qpik.exceptions import QpikError
+        from qpik.exceptions import QpikError, UnknownNameError
 
         if self.steps is not None and self.steps < 1:
             raise InputError(f"--steps must be at least 1, got {self.steps}")
-        for task in self.tasks():
+        refused: dict[tuple[int, ...], str] = {}
+        tasks = self.tasks()
+        for task in tasks:
             try:
                 prepare_run(task.scenario, task.controller, task.solver, dict(task.settings))
             except QpikError as err:
                 if not task.grid:
                     raise
                 point = ", ".join(f"{k}={v}" for k, v in task.grid.items())
-                raise InputError(f"grid point {point}: {err}") from None
+                if not skip_invalid or isinstance(err, UnknownNameError):
+                    raise InputError(f"grid point {point}: {err}") from None
+                refused[task.index] = f"invalid parameters: {err}"
+        if refused and len(refused) == len(tasks):
+            raise InputError(f"every grid point is refused, e.g. {next(iter(refused.values()))}")
+        return refused
 
 
 def run_sweep(
@@ -506,23 +521,27 @@ def run_sweep(
     scheduler: Any = None,
     progress: bool = False,
     stream: TextIO | None = None,
+    skip_invalid: bool = False,
 ) -> list[dict[str, Any]]:
     """Validate and run every grid point; returns the run objects in grid order.
 
     Args:
         sweep: what to run.
+        skip_invalid: do not run the points whose values the controller refuses; their rows say
+            ``skipped: true`` (and ``error``) and their heatmap cells stay empty.
         workers: local processes (1: in this process; 0 or None: one per CPU).
         scheduler: a Dask scheduler address or Client (overrides ``workers``).
         progress: draw a progress bar on ``stream`` (stderr by default).
         stream: where the progress bar goes.
     """
-    sweep.validate()
-    tasks = sweep.tasks()
+    refused = sweep.validate(skip_invalid)
+    every = sweep.tasks()
+    tasks = [t for t in every if t.index not in refused]
     label = f"sweep {sweep.controller or ''} {'x'.join(map(str, sweep.shape))}".replace("  ", " ")
     bar = Progress(len(tasks), label, stream=stream, enabled=progress)
     t0 = time.perf_counter()
     try:
-        rows = run_parallel(
+        done = run_parallel(
             run_task,
             tasks,
             workers=workers,
@@ -532,7 +551,16 @@ def run_sweep(
         )
     finally:
         bar.close()
-    log.info("sweep: %d runs in %.1f s", len(rows), time.perf_counter() - t0)
+    log.info("sweep: %d runs in %.1f s", len(done), time.perf_counter() - t0)
+    by_index = {t.index: row for t, row in zip(tasks, done, strict=True)}
+    rows = []
+    for task in every:
+        if task.index in refused:
+            row = failed_row(task, refused[task.index])
+            row.update(skipped=True, grid=dict(task.grid), index=list(task.index), settings=dict(task.settings))
+            rows.append(row)
+        else:
+            rows.append(by_index[task.index])
     return rows
 
 
@@ -574,7 +602,7 @@ def metric_array(rows: Sequence[Mapping[str, Any]], shape: Sequence[int], key: s
     out = np.full(tuple(shape), np.nan)
     for row in rows:
         v = row.get(key)
-        if v is None:
+        if v is None or row.get("skipped"):
             continue
         out[tuple(row["index"])] = float(v)
     return out
@@ -698,7 +726,7 @@ def format_table(rows: Iterable[Mapping[str, Any]], axes: Sequence[GridAxis]) ->
         lines.append(
             [_label(grid.get(a.name)) for a in axes]
             + [
-                "yes" if row.get("success") else "no",
+                "skip" if row.get("skipped") else ("yes" if row.get("success") else "no"),
                 num("arc_deg", ".1f"),
                 num("min_clearance_links", ".4f"),
                 num("joint_path_length", ".3f"),
@@ -727,6 +755,7 @@ def main_sweep(args: Any, settings: Mapping[str, str]) -> int:
         workers=args.workers,
         scheduler=args.scheduler,
         progress=not args.no_progress,
+        skip_invalid=args.skip_invalid,
     )
     if args.out:
         files = write_outputs(rows, sweep, args.out, figures=not args.no_figures)
@@ -736,5 +765,10 @@ def main_sweep(args: Any, settings: Mapping[str, str]) -> int:
     if args.json != "-":
         print(format_table(rows, axes))
         ok = sum(bool(r.get("success")) for r in rows)
-        print(f"{ok}/{len(rows)} grid points succeeded" + (f"; results in {args.out}" if args.out else ""))
+        skipped = sum(bool(r.get("skipped")) for r in rows)
+        print(
+            f"{ok}/{len(rows)} grid points succeeded"
+            + (f" ({skipped} skipped as invalid)" if skipped else "")
+            + (f"; results in {args.out}" if args.out else "")
+        )
     return 0

@@ -222,3 +222,16 @@ def test_grid_axis_is_a_value_object():
     axis = GridAxis("eta", ("1",), (1,))
     with pytest.raises(AttributeError):
         axis.name = "rho0"  # type: ignore[misc]
+
+
+@pytest.mark.skipif(importlib.util.find_spec("qpik.controllers.qp") is None, reason="QP controller not present")
+def test_skip_invalid_leaves_refused_points_empty(tmp_path, capsys):
+    args = ["sweep", "paper", "-c", "qp", "--grid", "xi=0.1,0.3", "--grid", "d_infl=0.2,0.5", "--steps", "3"]
+    assert main([*args, "--no-progress"]) == 2  # ξ = 0.3 > d_infl − d_s = 0.15 is refused
+    assert "grid point xi=0.3, d_infl=0.2" in capsys.readouterr().err
+    assert main([*args, "--skip-invalid", "--json", "-", "--no-progress", "--out", str(tmp_path)]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    skipped = [r["grid"] for r in rows if r.get("skipped")]
+    assert skipped == [{"xi": 0.3, "d_infl": 0.2}]
+    assert all(r["completed_steps"] == 3 for r in rows if not r.get("skipped"))
+    assert (tmp_path / "heatmap_success.png").is_file()
