@@ -647,8 +647,14 @@ def plot_heatmaps(
     if len(axes) == 1:
         fig, panels = plt.subplots(1, 4, figsize=(15, 3.4))
         x = np.arange(shape[0])
+        success = metric_array(rows, shape, "success")
         for ax, (_, key, name, _cmap) in zip(panels, HEATMAPS, strict=True):
-            ax.plot(x, metric_array(rows, shape, key), "o-")
+            if key == "success":  # the arc tracked, marked by success (green) or failure (red)
+                key, name = "arc_deg", "arc tracked [deg] (green: success, red: failure)"
+            values = metric_array(rows, shape, key)
+            ax.plot(x, values, "-", color="0.6")
+            ax.scatter(x, values, c=np.where(success > 0.5, "tab:green", "tab:red"), zorder=3)
+            ax.ticklabel_format(axis="y", useOffset=False)
             ax.set_xticks(x, [_label(v) for v in axes[0].values], rotation=45)
             ax.set_xlabel(axes[0].name)
             ax.set_title(name, fontsize=9)
