@@ -515,8 +515,9 @@ class _ArmDrawing:
             for node, d, a, b in zip(self.pairs, ds.d, ds.p_robot, ds.p_obstacle, strict=True):
                 active = self.influence is not None and d < self.influence
                 T = _segment_transform(np.asarray(a), np.asarray(b))
-                out.append((f"{node}/active", T, bool(active)))
-                out.append((f"{node}/inactive", T, not active))
+                out.append((node, T, None))
+                out.append((f"{node}/active", None, bool(active)))
+                out.append((f"{node}/inactive", None, not active))
         return out
 
     def ee_position(self, state: KinematicState) -> np.ndarray:
@@ -611,45 +612,68 @@ def _animation(scene: _Scene, trajectories: Sequence[Trajectory], fps: float, ma
     Frame f shows sample k = f · stride (the last sample always included); the clip runs at ``fps``
     frames per second.
     """
-    from meshcat.animation import Animation
-
     scenario = scene.scenario
     samples = max(len(t.q) for t in trajectories)
     stride = max(1, math.ceil(samples / max(1, max_frames)))
     ks = list(range(0, samples, stride))
     if ks[-1] != samples - 1:
         ks.append(samples - 1)
-    anim = Animation(default_framerate=fps)
     moving = any(np.any(np.asarray(getattr(o, "velocity", 0.0))) for o in scenario.obstacles)
     states = [KinematicState(scenario.robot, t.q[0]) for t in trajectories]
-    chunks = [_trace_chunks(scene, arm, t, ks) for arm, t in zip(scene.arms, trajectories, strict=True)]
-    for f, k in enumerate(ks):
+    chunks = [_trace_chunks(scene, arm, t) for arm, t in zip(scene.arms, trajectories, strict=True)]
+    tracks: dict[str, dict[str, list]] = {}
+
+    def key(node: str, T: np.ndarray | None, visible: bool | None) -> None:
+        values = tracks.setdefault(node, {})
+        if T is not None:
+            position, quaternion, scale = _decompose(T)
+            values.setdefault("position", []).append(position)
+            values.setdefault("quaternion", []).append(quaternion)
+            values.setdefault("scale", []).append(scale)
+        if visible is not None:
+            values.setdefault("visible", []).append(bool(visible))
+
+    for k in ks:
         obstacles = _obstacles_at(scenario, k) if moving else scenario.obstacles
-        frame = anim.at_frame(scene.vis, f)
         if moving:
             for node, T in scene.obstacle_poses(obstacles):
-                _key(frame[node], T, None)
+                key(node, T, None)
         for arm, traj, state, pieces in zip(scene.arms, trajectories, states, chunks, strict=True):
-            kk = min(k, len(traj.q) - 1)
-            state.update(traj.q[kk])
+            state.update(traj.q[min(k, len(traj.q) - 1)])
             for node, T, visible in arm.poses(state, obstacles):
-                _key(frame[node], T, visible)
+                key(node, T, visible)
             for node, first in pieces:
-                frame[node].set_property("visible", "boolean", bool(k >= first))
+                key(node, None, k >= first)
+    return _compact_animation(scene.vis, tracks, fps)
+
+
+_JSTYPE = {"position": "vector3", "quaternion": "quaternion", "scale": "vector3", "visible": "boolean"}
+
+
+def _compact_animation(vis, tracks: Mapping[str, Mapping[str, list]], fps: float):
+    """An Animation from per-frame values, without the tracks that never change (the static scene
+    already holds the first frame) and with boolean tracks keyed at their changes only."""
+    from meshcat.animation import Animation, AnimationClip, AnimationTrack
+
+    anim = Animation(default_framerate=fps)
+    for node, props in tracks.items():
+        clip = AnimationClip(fps=fps)
+        for prop, values in props.items():
+            if all(v == values[0] for v in values):
+                continue
+            if prop == "visible":
+                frames = [f for f, v in enumerate(values) if f == 0 or v != values[f - 1]]
+                if frames[-1] != len(values) - 1:
+                    frames.append(len(values) - 1)
+            else:
+                frames = list(range(len(values)))
+            clip.tracks[prop] = AnimationTrack(prop, _JSTYPE[prop], frames, [values[f] for f in frames])
+        if clip.tracks:
+            anim.clips[vis[node].path] = clip
     return anim
 
 
-def _key(node, T: np.ndarray | None, visible: bool | None) -> None:
-    if T is not None:
-        position, quaternion, scale = _decompose(T)
-        node.set_property("position", "vector3", position)
-        node.set_property("quaternion", "quaternion", quaternion)
-        node.set_property("scale", "vector3", scale)
-    if visible is not None:
-        node.set_property("visible", "boolean", visible)
-
-
-def _trace_chunks(scene: _Scene, arm: _ArmDrawing, traj: Trajectory, ks: Sequence[int]) -> list[tuple[str, int]]:
+def _trace_chunks(scene: _Scene, arm: _ArmDrawing, traj: Trajectory) -> list[tuple[str, int]]:
     """Draw the trace of ``traj`` in pieces; returns (node, sample at which it appears)."""
     x = np.asarray(traj.x, dtype=float)
     n = len(x)

@@ -201,8 +201,17 @@ def test_export_of_several_runs_animates_one_arm_each(paper, tmp_path):
         track = next(t for t in clips[path]["tracks"] if t["name"] == ".visible")
         return [k["value"] for k in track["keys"]]
 
-    assert any(visible("/meshcat/arms/qp/distances/link4_circle0/active"))
-    assert not any(visible("/meshcat/arms/pinv/distances/link4_circle0/active"))  # no radius: never active
+    # link4 starts 0.73 m from the circle and leaves d_infl = 0.9 m after ~16 samples: shown, then hidden
+    assert visible("/meshcat/arms/qp/distances/link4_circle0/active") == [True, False, False]
+    # without a radius a segment is never active: no track, hidden in the static scene
+    assert "/meshcat/arms/pinv/distances/link4_circle0/active" not in clips
+    hidden = [
+        c["value"]
+        for c in cmds
+        if c["path"] == "/meshcat/arms/pinv/distances/link4_circle0/active" and c["type"] == "set_property"
+    ]
+    assert hidden == [False]
+    assert "/meshcat/arms/pinv/visuals/link0_0" not in clips  # the fixed pedestal needs no track
     trace = visible("/meshcat/arms/pinv/trace/000")
     assert trace[0] is False and trace[-1] is True  # the trace grows with the motion
 
