@@ -128,7 +128,9 @@ class Robot:
         if load_collision:
             try:
                 with captured_stderr() as parser_messages:
-                    collision = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.COLLISION, list(dirs))
+                    collision = pin.buildGeomFromUrdf(
+                        model, str(path), pin.GeometryType.COLLISION, package_dirs=list(dirs)
+                    )
             except (RuntimeError, ValueError) as err:
                 details = [*parser_messages, *str(err).strip().splitlines()]
                 raise RobotLoadError(f"cannot load collision geometry of {path}: {details[0]}") from None
