@@ -37,6 +37,9 @@ from qpik.state import KinematicState, skew
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _XY = np.diag([1.0, 1.0, 0.0])
+_LEVI_CIVITA = np.zeros((3, 3, 3))
+for _i, _j, _k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
+    _LEVI_CIVITA[_i, _j, _k], _LEVI_CIVITA[_i, _k, _j] = 1.0, -1.0
 
 
 # ============================================================================ GPM: Khatib's potential
@@ -200,10 +203,11 @@ def point_jacobian_derivative(state: KinematicState, joint: int, p_world: np.nda
     J = state.joint_jacobian(joint)
     r = p_world - state.data.oMi[joint].translation
     Jw = J[3:]
-    dr = np.cross(Jw.T, r).T  # (3, nv): column k = ω_k × r
-    # [dr_k]× J_ω as a (3, nv, nv) tensor: out[:, l, k] = dr_k × Jw[:, l]
-    cross = -np.cross(Jw.T[:, None, :], dr.T[None, :, :], axis=2).transpose(2, 0, 1)
-    return H[:3] - cross - np.einsum("ij,jlk->ilk", skew(r), H[3:])
+    rx = skew(r)
+    dr = -rx @ Jw  # (3, nv): column k = ω_k × r
+    # [dr_k]× J_ω[:, l] = dr_k × J_ω[:, l], as out[:, l, k]
+    cross = np.einsum("ijm,jk,ml->ilk", _LEVI_CIVITA, dr, Jw)
+    return H[:3] - cross - np.einsum("ij,jlk->ilk", rx, H[3:])
 
 
 # ============================================================================ planar closed form

@@ -326,11 +326,14 @@ class PlanarExtended:
         self._mask3 = self.mask[:, :, None]
         self._S = np.outer(c.sign, c.sign)
         self._maxidx = c._maxidx
+        self._negss_l = (-self._S).tolist()
+        self._maxidx_l = c._maxidx.tolist()
 
     def set_obstacles(self, obstacles) -> None:
         """Obstacles moved."""
         self.centers = np.array([o.center for o in obstacles], dtype=float).reshape(-1, 2)
         self.radii = np.array([o.radius for o in obstacles], dtype=float)
+        self._circles = [((float(c[0]), float(c[1])), float(r)) for c, r in zip(self.centers, self.radii, strict=True)]
 
     # ------------------------------------------------------------------ batched pieces
     def _nullspace(self, JE: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -406,82 +409,138 @@ class PlanarExtended:
         return self._fast_points(q, x_ref)
 
     def _fast_points(self, q: np.ndarray, x_ref: np.ndarray):
-        """Closed-form evaluation for the points objective, written for small n (one configuration).
+        """:meth:`lists` as numpy arrays."""
+        e, JE, N, det, g, grad, fc, Jc = self.lists(q.tolist(), float(x_ref[0]), float(x_ref[1]))
+        return np.array(e), np.array(JE), np.array(N), det, g, np.array(grad), np.array(fc), np.array(Jc)
 
-        With D_k = p − o_k (k ≤ j, else 0), a_k = n·D_k, S = s sᵀ and ρ = ‖p − C‖:
-        ∇d_k = s_k n·(ẑ × D_k),  ∇²d = (S⊙(D Dᵀ) − ∇d ∇dᵀ)/ρ − S⊙a_max(k,l), and
-        ∇²g = Σ_j [(2/d³ + 1/(d²ρ)) ∇d∇dᵀ − S⊙(D Dᵀ)/(d²ρ) + S⊙a_max/d²].
+    def lists(self, qs: list[float], xr: float, yr: float):
+        """Closed-form evaluation for the points objective on Python floats (n is small, so this beats numpy).
+
+        With D_k = p − o_k (k ≤ j, else 0), a_k = n·D_k, s the joint signs and ρ = ‖p − C‖ per pair,
+        ∇d_k = s_k n·(ẑ × D_k) and ∇²d_kl = s_k s_l (D_k·D_l)/ρ − ∇d_k∇d_l/ρ − s_k s_l a_max(k,l), so
+
+            ∇²g_kl = Σ_j (2/d³ + 1/(d²ρ)) ∇d_k∇d_l − s_k s_l [Σ_j (D_k·D_l)/(d²ρ) − Σ_j a_max(k,l)/d²].
+
+        Returns:
+            (e, J_E rows, N rows, det J_a, g, ∇g, f_c, J_c rows) as lists of floats.
+
+        Raises:
+            _Penetration: a control point on or inside a circle.
         """
-        chain = self.chain
         n = self.n
+        rng = range(n)
         beta, sign, off = self._beta_l, self._sign_l, self._off_l
-        qs = q.tolist()
+        ox = oy = phi = 0.0
+        cp, sp = 1.0, 0.0
         origins = []
-        cs = []
-        phi = ox = oy = 0.0
-        c_prev, s_prev = 1.0, 0.0
-        for k in range(n):
+        CS = []
+        for k in rng:
             tx, ty = off[k]
-            ox += c_prev * tx - s_prev * ty
-            oy += s_prev * tx + c_prev * ty
+            ox += cp * tx - sp * ty
+            oy += sp * tx + cp * ty
             phi += beta[k] + sign[k] * qs[k]
-            c_prev, s_prev = math.cos(phi), math.sin(phi)
+            cp, sp = math.cos(phi), math.sin(phi)
             origins.append((ox, oy))
-            cs.append((c_prev, s_prev))
-        pts = []
+            CS.append((cp, sp))
+        Ds = []  # per point: list of (Dx, Dy) for k ≤ j
         for j, (lx, ly) in zip(self._pj_l, self._pl_l, strict=True):
-            c, s = cs[j]
-            o = origins[j]
-            pts.append((o[0] + c * lx - s * ly, o[1] + s * lx + c * ly))
-        P = np.array(pts)  # (P, 2); row 0 is the end-effector
-        D = (P[:, None, :] - np.array(origins)[None]) * self._mask3  # (P, n, 2)
-        sg = chain.sign
-        Dx, Dy = D[..., 0], D[..., 1]
-        JE = np.array([-Dy[0] * sg, Dx[0] * sg])
-        diff = P[None, 1:] - self.centers[:, None, :]  # (O, Pc, 2)
-        rho = np.sqrt((diff * diff).sum(axis=2))
-        nrm = diff / rho[..., None]
-        d = (rho - self.radii[:, None]).ravel()
-        if d.min() <= 0:
-            raise _Penetration(float(d.min()))
-        nx, ny = nrm[..., 0], nrm[..., 1]
-        Dcx, Dcy = Dx[1:], Dy[1:]  # (Pc, n)
-        rows = ((ny[..., None] * Dcx - nx[..., None] * Dcy) * sg).reshape(-1, n)  # (O·Pc, n)
-        a = (nx[..., None] * Dcx + ny[..., None] * Dcy).reshape(-1, n)
-        inv = 1.0 / d
-        w3 = inv * inv
-        rr = rho.ravel()
-        w2 = w3 / rr
-        w1 = 2.0 * w3 * inv + w2
-        # Σ_j w2_j D_j D_jᵀ summed per point first (the pairs of one point share D); a_max is linear in a
-        w2p = w2.reshape(nrm.shape[0], -1).sum(axis=0)
-        Dc = (D[1:] * np.sqrt(w2p)[:, None, None]).transpose(1, 0, 2).reshape(n, -1)  # (n, 2·Pc)
-        hess = (rows.T * w1) @ rows - self._S * (Dc @ Dc.T - (w3 @ a)[self._maxidx])
-        grad = -(w3 @ rows)
-        # N (eq. 3.3) and J_c = ∂(Nᵀ∇g)/∂θ for m = 2
-        a0, b0, c0, d0 = JE[0, 0], JE[0, 1], JE[1, 0], JE[1, 1]
+            c, s = CS[j]
+            px = origins[j][0] + c * lx - s * ly
+            py = origins[j][1] + s * lx + c * ly
+            Ds.append((px, py, [(px - origins[k][0], py - origins[k][1]) for k in range(j + 1)]))
+        # end-effector: J_E and ∂J_E/∂θ
+        pex, pey, DE = Ds[0]
+        JEx = [0.0] * n
+        JEy = [0.0] * n
+        for k, (dx, dy) in enumerate(DE):
+            JEx[k] = -sign[k] * dy
+            JEy[k] = sign[k] * dx
+        # objective over control point × circle pairs
+        grad = [0.0] * n
+        hess = [[0.0] * n for _ in rng]
+        Abar = [0.0] * n
+        G = [[0.0] * n for _ in rng]
+        g = 0.0
+        for px, py, Dp in Ds[1:]:
+            W2 = 0.0
+            for (cx, cy), radius in self._circles:
+                ex, ey = px - cx, py - cy
+                rho = math.sqrt(ex * ex + ey * ey)
+                d = rho - radius
+                if d <= 0.0:
+                    raise _Penetration(d)
+                nx, ny = ex / rho, ey / rho
+                inv = 1.0 / d
+                w3 = inv * inv
+                w2 = w3 / rho
+                w1 = 2.0 * w3 * inv + w2
+                g += inv
+                W2 += w2
+                row = [sign[k] * (ny * dx - nx * dy) for k, (dx, dy) in enumerate(Dp)]
+                for k, (dx, dy) in enumerate(Dp):
+                    Abar[k] += w3 * (nx * dx + ny * dy)
+                    rk = w1 * row[k]
+                    grad[k] -= w3 * row[k]
+                    hk = hess[k]
+                    for m_, rm in enumerate(row):
+                        hk[m_] += rk * rm
+            for k, (dxk, dyk) in enumerate(Dp):
+                Gk = G[k]
+                for m_, (dxm, dym) in enumerate(Dp):
+                    Gk[m_] += W2 * (dxk * dxm + dyk * dym)
+        for k in rng:
+            hk, Gk = hess[k], G[k]
+            for m_ in rng:
+                hk[m_] -= sign[k] * sign[m_] * (Gk[m_] - Abar[k if k > m_ else m_])
+        # N (eq. 3.3), f_c and J_c for m = 2
+        a0, b0, c0, d0 = JEx[0], JEx[1], JEy[0], JEy[1]
         det = a0 * d0 - b0 * c0
-        Jb = JE[:, 2:]
-        N = np.empty((n, n - 2))
-        N[0] = d0 * Jb[0] - b0 * Jb[1]
-        N[1] = -c0 * Jb[0] + a0 * Jb[1]
-        N[2:] = -det * self._eye_r
-        dJE = -self._S * D[0][self._maxidx].transpose(2, 0, 1)  # (2, n, n): ∂J_E[i, l]/∂θ_k
+        r = n - 2
+        N0 = [d0 * JEx[2 + a] - b0 * JEy[2 + a] for a in range(r)]
+        N1 = [-c0 * JEx[2 + a] + a0 * JEy[2 + a] for a in range(r)]
         g0, g1 = grad[0], grad[1]
-        u0 = g0 * dJE[1, 1] - g1 * dJE[1, 0]
-        u1 = -g0 * dJE[0, 1] + g1 * dJE[0, 0]
-        w = (d0 * g0 - c0 * g1, -b0 * g0 + a0 * g1)  # adj(J_a)ᵀ ∇g_top
-        ddet = d0 * dJE[0, 0] + a0 * dJE[1, 1] - b0 * dJE[1, 0] - c0 * dJE[0, 1]
-        Jc = (
-            Jb[0][:, None] * u0
-            + Jb[1][:, None] * u1
-            + w[0] * dJE[0, 2:]
-            + w[1] * dJE[1, 2:]
-            - np.outer(grad[2:], ddet)
-            + N.T @ hess
-        )
-        fc = N.T @ grad
-        return x_ref - P[0], JE, N, det, float(inv.sum()), grad, fc, Jc
+        fc = [N0[a] * g0 + N1[a] * g1 - det * grad[2 + a] for a in range(r)]
+        w0 = d0 * g0 - c0 * g1
+        w1_ = -b0 * g0 + a0 * g1
+        # ∂J_E[i, col]/∂θ_k = −s_col s_k (p_E − o_max(col, k))_i for col, k ≤ j_E, else 0
+        ne = len(DE)
+        dJx = [[0.0] * n for _ in rng]
+        dJy = [[0.0] * n for _ in rng]
+        S, mx = self._negss_l, self._maxidx_l
+        for col in range(ne):
+            Sc, mc, rx, ry = S[col], mx[col], dJx[col], dJy[col]
+            for k in range(ne):
+                D = DE[mc[k]]
+                f = Sc[k]
+                rx[k] = f * D[0]
+                ry[k] = f * D[1]
+        dx0, dx1, dy0, dy1 = dJx[0], dJx[1], dJy[0], dJy[1]
+        u0 = [g0 * dy1[k] - g1 * dy0[k] for k in rng]
+        u1 = [-g0 * dx1[k] + g1 * dx0[k] for k in rng]
+        ddet = [d0 * dx0[k] + a0 * dy1[k] - b0 * dy0[k] - c0 * dx1[k] for k in rng]
+        h0, h1 = hess[0], hess[1]
+        Jc = []
+        for a in range(r):
+            ca = 2 + a
+            Jb0, Jb1 = JEx[ca], JEy[ca]
+            n0, n1 = N0[a], N1[a]
+            h2, dxa, dya = hess[ca], dJx[ca], dJy[ca]
+            ga = grad[ca]
+            Jc.append(
+                [
+                    Jb0 * u0[k]
+                    + Jb1 * u1[k]
+                    + w0 * dxa[k]
+                    + w1_ * dya[k]
+                    - ga * ddet[k]
+                    + n0 * h0[k]
+                    + n1 * h1[k]
+                    - det * h2[k]
+                    for k in rng
+                ]
+            )
+        N = [N0, N1] + [[-det if b == a else 0.0 for b in range(r)] for a in range(r)]
+        return [xr - pex, yr - pey], [JEx, JEy], N, det, g, grad, fc, Jc
 
 
 def make_extended(scenario, task, points, objective: str, hessian: str, kinematics: str, fd_step: float):
@@ -664,54 +723,79 @@ class _EJMBase(Controller):
         }
 
 
+def _stability_note(gamma: float, J_ext: np.ndarray) -> str:
+    """Why a transpose step may blow up: θ ⊕ γJᵀε is stable near a solution only for γ < 2/σ_max(J_ext)²."""
+    bound = 2.0 / float(np.linalg.norm(J_ext, 2)) ** 2
+    if gamma > bound:
+        return f"; γ = {gamma:.3g} exceeds 2/σ_max(J_ext)² = {bound:.3g}, so the iteration diverged"
+    return ""
+
+
 class EJMController(_EJMBase):
     """EJM with the transpose-Jacobian iteration of eq. 3.5 (see the module docstring)."""
 
     name = "ejm"
     Params = EJMParams
 
+    def _eval_lists(self, qs: list[float], reference: Reference, x_ref: np.ndarray):
+        """The evaluation as Python lists (e, J_E rows, N, det J_a, g, ∇g, f_c, J_c rows)."""
+        if self._planar and self.extended.analytic:
+            return self.extended.lists(qs, float(x_ref[0]), float(x_ref[1]))
+        e, JE, N, det, g, grad, fc, Jc = self._eval(np.array(qs), reference, x_ref)
+        return e.tolist(), JE.tolist(), N, det, g, grad, fc.tolist(), Jc.tolist()
+
     def step(self, state: KinematicState, reference: Reference) -> StepResult:
+        # The loop runs on Python floats: n is small, and numpy's per-call overhead would dominate.
         p = self.params
         model = self.robot.model
         q0 = np.array(state.q)
-        q = q0
+        qs = q0.tolist()
         x_ref = _reference_rows(self.task, reference)
-        fcd = self.target(reference.k)
-        m = self.task.dim
+        fcd = self.target(reference.k).tolist()
+        n = model.nv
+        rng = range(n)
         rule = p.step_rule
-        eps = np.empty(model.nv)
+        eps_d2 = p.eps_d * p.eps_d
         try:
-            ev = self._eval(q, reference, x_ref)
+            ev = self._eval_lists(qs, reference, x_ref)
         except _Penetration as err:
-            return StepResult(np.zeros(model.nv), "failed", 0, message=str(err))
+            return StepResult(np.zeros(n), "failed", 0, message=str(err))
         start = None
         it = 0
+        gamma = 0.0
+        rows: list[list[float]] = []
         while True:
             e, JE, _, _, _, _, fc, Jc = ev
-            eps[:m] = e
-            eps[m:] = fcd - fc
-            nrm = float(np.sqrt(eps @ eps))
+            eps = e + [t - f for t, f in zip(fcd, fc, strict=True)]
+            nrm2 = math.fsum(x * x for x in eps)
+            nrm = math.sqrt(nrm2)
             if start is None:
                 start = nrm
-            if nrm <= p.eps_d:
+            if nrm2 <= eps_d2:
                 status, message = "ok", ""
                 break
-            if not np.isfinite(nrm) or nrm > p.divergence * max(start, 1.0):
-                dq = np.zeros(model.nv)
-                msg = (
-                    f"transpose iteration diverged at iteration {it} (‖ε‖ {start:.3g} → {nrm:.3g}); "
-                    f"step rule {rule!r}: γ must stay below 2/σ_max(J_ext)²"
-                )
-                return StepResult(dq, "failed", it, (nrm,), message=msg)
+            if not math.isfinite(nrm) or nrm > p.divergence * max(start, 1.0):
+                msg = f"transpose iteration diverged at iteration {it} (‖ε‖ {start:.3g} → {nrm:.3g})"
+                if it > 0:
+                    msg += _stability_note(gamma, np.array(rows))
+                return StepResult(np.zeros(n), "failed", it, (nrm,), message=msg)
             if it >= p.max_iter:
                 status, message = "max_iter", f"‖ε‖ = {nrm:.3g} > ε_d = {p.eps_d:g} after {it} iterations"
                 break
-            J_ext = np.vstack([JE, Jc])
-            u = J_ext.T @ eps
+            rows = JE + Jc  # J_ext, row by row
+            u = [0.0] * n
+            for ei, row in zip(eps, rows, strict=True):
+                for k in rng:
+                    u[k] += ei * row[k]
             if rule == "optimal":
-                v = J_ext @ u
-                vv = float(v @ v)
-                gamma = float(eps @ v) / vv if vv > 0.0 else 0.0
+                ev_ = vv = 0.0
+                for ei, row in zip(eps, rows, strict=True):
+                    vi = 0.0
+                    for k in rng:
+                        vi += row[k] * u[k]
+                    ev_ += ei * vi
+                    vv += vi * vi
+                gamma = ev_ / vv if vv > 0.0 else 0.0
                 if gamma == 0.0:
                     status, message = "max_iter", f"stationary point of ‖ε‖ (J_extᵀε = 0) with ‖ε‖ = {nrm:.3g}"
                     break
@@ -719,14 +803,17 @@ class EJMController(_EJMBase):
                 gamma = 1.0
             else:
                 gamma = p.step
-            q = pin.integrate(model, q, gamma * u)
+            qs = pin.integrate(model, np.array(qs), gamma * np.array(u)).tolist()
             it += 1
             try:
-                ev = self._eval(q, reference, x_ref)
+                ev = self._eval_lists(qs, reference, x_ref)
             except _Penetration as err:
-                return StepResult(np.zeros(model.nv), "failed", it, message=str(err))
+                msg = f"iteration {it}: {err}" + _stability_note(gamma, np.array(rows))
+                return StepResult(np.zeros(n), "failed", it, (nrm,), message=msg)
+        q = np.array(qs)
         dq = pin.difference(model, q0, q)
-        return StepResult(dq, status, it, (nrm,), info=self._info(q0, q, ev, nrm), message=message)
+        info = self._info(q0, q, tuple(np.asarray(x, dtype=float) for x in ev), nrm)
+        return StepResult(dq, status, it, (nrm,), info=info, message=message)
 
 
 class EJMNewtonController(_EJMBase):
