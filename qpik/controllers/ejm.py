@@ -572,7 +572,9 @@ class EJMParams:
         step_rule: "optimal" (γ = εᵀv/vᵀv, v = J_ext J_extᵀ ε), "unit" (the paper's γ = 1; diverges here)
             or "fixed" (γ = ``step``).
         step: γ of the "fixed" rule.
-        max_iter: iteration cap per sample; reaching it is the status "max_iter".
+        max_iter: iteration cap per sample; reaching it is the status "max_iter". The iteration converges
+            like (1 − 1/κ²)ⁱ with κ = cond(J_ext), so the cap decides where it gives up near an
+            algorithmic singularity; 2000 (≈ twice the typical count) keeps a full run to seconds.
         ramp_samples: K of Seraji's ramp f_cd(k) = (1 − s(k)) f_c(θ0) (0: f_cd = 0, the paper).
         kinematics: "auto" (closed-form planar path when it applies), "planar" or "pinocchio".
         hessian: "analytic" or "fd" (central differences of f_c); the segments objective always uses "fd".
@@ -584,8 +586,8 @@ class EJMParams:
     control_points: tuple[str, ...] = ()
     eps_d: float = 1e-3
     step_rule: str = "optimal"
-    step: float = 1e-3
-    max_iter: int = 20000
+    step: float = 1e-4
+    max_iter: int = 2000
     ramp_samples: int = 0
     kinematics: str = "auto"
     hessian: str = "analytic"

@@ -18,8 +18,10 @@ Choices where the paper is silent:
 - z acts once per sample, so the avoidance per unit of path depends on Δα (the number of samples).
   ``rate_form=True`` applies P z dt instead (η is then a rate [1/s]): runs that keep the duration
   samples·dt fixed then apply the same avoidance whatever Δα.
-- Defaults η = 0.2, ρ0 = 1.5 m: the smallest η of the parameter study (experiments/gpm_ejm_study.py)
-  that keeps every link off the circle for the full 360° on ``paper``.
+- Defaults η = 0.2, ρ0 = 1.5 m: on ``paper`` they complete 360° with a link clearance of 0.43 m and a
+  tracking error below 1.5 mm. The parameter study (experiments/gpm_ejm_study.py) finds every η ≤ 0.2
+  with ρ0 ∈ [1, 3] m successful; η ≥ 0.5 with ρ0 ≥ 1.5 m fails at sample 1, where the first
+  self-motion is so large that its second-order effect moves M_E by more than the 5 mm tolerance.
 
 Per sample, ``StepResult.info`` records σ_min(J_E), ΣU and ‖z‖.
 """
