@@ -606,6 +606,11 @@ def run_scene(task: SceneTask) -> dict[str, Any]:
 
     try:
         scenario = scene_scenario(base_scenario(task.config.base), task.scene, task.config)
+    except InputError as err:  # a ruled-out scene whose path leaves the reach: no Scenario, no run
+        row = failed_row(RunTask(f"scene-{task.scene.index}", task.controller, task.solver, {}, task.steps), str(err))
+        row.update(scene=task.scene.index, feasible=task.scene.reach.feasible, refused=True)
+        return row
+    try:
         cls = controller_class(task.controller)
         controller = cls(scenario, dict(task.params), task.solver if cls.uses_solver else None)
         row = compute_metrics(simulate(controller, scenario, steps=task.steps)).to_dict()
@@ -649,6 +654,7 @@ def summarise(scenes: Sequence[Scene], rows: Sequence[Mapping[str, Any]], contro
                 "medians_success": {k: _median([r.get(k) for r in ok]) for k in MEDIAN_KEYS},
                 "infeasible_runs": len(infeasible),
                 "infeasible_successes": sum(1 for r in infeasible if r.get("success")),
+                "infeasible_refused": sum(1 for r in infeasible if r.get("refused")),
             }
         )
     return {
@@ -770,6 +776,9 @@ def format_summary(result: CampaignResult) -> str:
         lines[-1] += ", ".join(
             f"{r['controller']} {r['infeasible_successes']}/{r['infeasible_runs']} succeeded" for r in s["controllers"]
         )
+        refused = s["controllers"][0]["infeasible_refused"]
+        if refused:
+            lines[-1] += f" ({refused} scenes per controller could not be built: their path leaves the arm's reach)"
     return "\n".join(lines)
 
 
