@@ -155,3 +155,10 @@ def test_parameters_and_solvers_are_validated():
 def test_posture_term_keeps_tracking():
     traj = simulate(QPController(PAPER, {"posture": 1e-3}), PAPER, steps=60)
     assert traj.tracking_error.max() < 1e-3
+
+
+def test_potential_term_pushes_control_points_away():
+    plain = simulate(QPController(PAPER), PAPER, steps=60)
+    pushed = simulate(QPController(PAPER, {"potential": 1e-3}), PAPER, steps=60)
+    assert pushed.clearance_control_points[1:].min() > plain.clearance_control_points[1:].min()
+    assert pushed.tracking_error.max() < 1e-3

@@ -125,20 +125,26 @@ class TaskTerms:
 
 
 def potential_gradient_function(scenario):
-    """∇g(state) of the EJM objective from qpik.potentials (optional module), or raise InputError."""
+    """∇g(state) [m⁻¹/rad] of the EJM objective g = Σ 1/d_j over the control points (qpik.potentials).
+
+    Imported lazily: the QP controllers run without qpik.potentials unless a potential term is asked for.
+
+    Raises:
+        InputError: qpik.potentials is not available, or the scenario has no control points or obstacles.
+    """
     try:
-        from qpik import potentials
+        from qpik.potentials import inverse_distance
     except ImportError:
-        raise InputError("potential > 0 needs qpik.potentials, which is not available") from None
-    for name in ("ejm_objective", "EJMObjective", "Objective"):
-        factory = getattr(potentials, name, None)
-        if factory is not None:
-            obj = factory(scenario)
-            for method in ("gradient", "grad"):
-                fn = getattr(obj, method, None)
-                if fn is not None:
-                    return fn
-    raise InputError("qpik.potentials offers no EJM objective with a gradient(state) method")
+        raise InputError("potential > 0 needs qpik.potentials.inverse_distance, which is not available") from None
+    if not scenario.control_points or not scenario.obstacles:
+        raise InputError(f"potential > 0 needs control points and obstacles; scenario {scenario.name!r} lacks them")
+    model = scenario.control_point_distances()
+
+    def gradient(state: KinematicState) -> np.ndarray:
+        ds = model.evaluate(state)
+        return inverse_distance(np.maximum(ds.d, 1e-6), ds.rows).grad
+
+    return gradient
 
 
 class QPTerms:
