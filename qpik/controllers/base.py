@@ -89,16 +89,19 @@ def _coerce(value: Any, annotation: Any, name: str) -> Any:
                 raise ValueError
             return int(value)
         if annotation is float:
+            if isinstance(value, bool):
+                raise ValueError
             x = float(value)
-            if not math.isfinite(x):
-                raise InputError(f"parameter {name!r} must be finite, got {value!r}")
-            return x
         if annotation is str:
             return str(value)
     except (TypeError, ValueError):
         raise InputError(
             f"parameter {name!r} expects {getattr(annotation, '__name__', annotation)}, got {value!r}"
         ) from None
+    if annotation is float:
+        if not math.isfinite(x):
+            raise InputError(f"parameter {name!r} must be a finite number, got {value!r}")
+        return x
     return value
 
 
