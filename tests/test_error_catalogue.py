@@ -1,0 +1,147 @@
+"""The error catalogue (docs/errors.md): every user mistake, what qpik answers, one test per row.
+
+Each row is run twice: through the library (``cmd_*`` functions called directly, so the exception's class
+is seen) and through ``qpik.cli.main`` (exit status 2, one line on stderr, no traceback).
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+from helpers import PLANAR_URDF, ROOT, paper_toml
+
+from qpik import exceptions as ex
+from qpik.cli import build_parser, main
+
+MESHLESS_URDF = """<robot name="arm">
+  <link name="base"/>
+  <link name="l1"><collision><geometry><mesh filename="{mesh}"/></geometry></collision></link>
+  <link name="tip"/>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/>
+    <limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <joint name="j2" type="fixed"><parent link="l1"/><child link="tip"/><origin xyz="1 0 0"/></joint>
+</robot>
+"""
+
+
+def _scene(tmp: Path, replace: dict[str, str] | None = None, append: str = "") -> str:
+    return str(paper_toml(tmp, replace, append))
+
+
+def _urdf_scene(tmp: Path, urdf_text: str, extra_robot: str = "") -> str:
+    urdf = tmp / "arm.urdf"
+    urdf.write_text(urdf_text)
+    return _scene(tmp, {f'urdf = "{PLANAR_URDF}"': f'urdf = "{urdf}"{extra_robot}'})
+
+
+def _run(*args):
+    return ["run", *args]
+
+
+#: id → (arguments builder, expected exception class, message excerpt (regex))
+CATALOGUE = {
+    "urdf-missing": (lambda t: _run(_scene(t, {str(PLANAR_URDF): "/nowhere/arm.urdf"}), "-c", "pinv"),
+                     ex.RobotLoadError, "URDF file not found: /nowhere/arm.urdf"),
+    "urdf-malformed": (lambda t: _run(_urdf_scene(t, "<robot name='x'><link name='a'>"), "-c", "pinv"),
+                       ex.RobotLoadError, "malformed URDF .*arm.urdf: .*XML"),
+    "urdf-no-movable-joint": (lambda t: _run(_urdf_scene(t, "<robot name='x'><link name='a'/></robot>"), "-c", "pinv"),
+                              ex.RobotLoadError, "has no movable joint"),
+    "urdf-mesh-missing": (lambda t: _run(_urdf_scene(t, MESHLESS_URDF.format(mesh="missing/link.stl"),
+                                                     '\ncollision = true\ncollision_bodies = ["l1"]'), "-c", "pinv"),
+                          ex.RobotLoadError, "cannot load collision geometry"),
+    "frame-unknown": (lambda t: _run(_scene(t, {'end_effector = "M_E"': 'end_effector = "M_EE"'}), "-c", "pinv"),
+                      ex.FrameNotFound, "unknown frame 'M_EE' \\(did you mean 'M_E'\\?\\); known: .*J1"),
+    "control-point-unknown": (lambda t: _run(_scene(t, {'["J3", "J4"]': '["J3", "J5"]'}), "-c", "gpm"),
+                              ex.FrameNotFound, "unknown frame 'J5'"),
+    "joint-unknown": (lambda t: _run(_scene(t, {'end_effector = "M_E"': 'end_effector = "M_E"\nlocked_joints = ["J9"]'
+                                                }), "-c", "pinv"),
+                      ex.UnknownNameError, "unknown joint 'J9'.*known: J1, J2, J3, J4"),
+    "scenario-unknown": (lambda t: _run("papr", "-c", "pinv"), ex.UnknownNameError,
+                         "unknown scenario 'papr' \\(did you mean 'paper'\\?\\); known: .*paper-g2"),
+    "scenario-file-missing": (lambda t: _run(str(t / "none.toml"), "-c", "pinv"), ex.ScenarioError,
+                              "scenario file not found"),
+    "controller-unknown": (lambda t: _run("paper", "-c", "gmp"), ex.UnknownNameError,
+                           "unknown controller 'gmp' \\(did you mean 'gpm'\\?\\)"),
+    "solver-unknown": (lambda t: _run("paper", "-c", "qp", "--solver", "daqpp"), ex.UnknownNameError,
+                       "unknown QP solver 'daqpp' \\(did you mean 'daqp'\\?\\)"),
+    "solver-not-installed": (lambda t: _run("paper", "-c", "qp", "--solver", "mosek"), ex.SolverNotAvailable,
+                             "'mosek' is not installed; install it with: pip install mosek"),
+    "solver-on-closed-form": (lambda t: _run("paper", "-c", "gpm", "--solver", "daqp"), ex.InputError,
+                              "uses no QP solver"),
+    "parameter-unknown": (lambda t: _run("paper", "-c", "gpm", "--set", "etaa=1"), ex.UnknownNameError,
+                          "'etaa' \\(did you mean 'eta'\\?\\)"),
+    "parameter-wrong-type": (lambda t: _run("paper", "-c", "gpm", "--set", "eta=big"), ex.InputError,
+                             "parameter 'eta' expects float, got 'big'"),
+    "parameter-nan": (lambda t: _run("paper", "-c", "gpm", "--set", "eta=nan"), ex.InputError,
+                      "parameter 'eta' must be a finite number"),
+    "parameter-inf": (lambda t: _run("paper", "-c", "qp", "--set", "xi=inf"), ex.InputError,
+                      "parameter 'xi' must be a finite number"),
+    "parameter-out-of-range": (lambda t: _run("paper", "-c", "gpm", "--set", "eta=-1"), ex.InputError,
+                               "eta .* must be > 0"),
+    "set-syntax": (lambda t: _run("paper", "-c", "pinv", "--set", "damping"), ex.InputError, "--set expects key=value"),
+    "q0-nan": (lambda t: _run(_scene(t, {"q0 = [0.5235987755982988,": "q0 = [nan,"}), "-c", "pinv"),
+               ex.InputError, "q0 must be finite"),
+    "q0-inf": (lambda t: _run(_scene(t, {"q0 = [0.5235987755982988,": "q0 = [inf,"}), "-c", "pinv"),
+               ex.InputError, "q0 must be finite"),
+    "q0-wrong-size": (lambda t: _run(_scene(t, {"q0 = [0.5235987755982988,": "q0 = ["}), "-c", "pinv"),
+                      ex.InputError, "q0 must have 4 entries"),
+    "obstacle-nan": (lambda t: _run(_scene(t, {"center = [3.4641016151377544, 2.0]": "center = [nan, 2.0]"}),
+                                    "-c", "pinv"),
+                     ex.InputError, "circle 'circle0' center must be finite"),
+    "obstacle-radius-negative": (lambda t: _run(_scene(t, {"radius = 1.0": "radius = -1.0"}), "-c", "pinv"),
+                                 ex.InputError, "circle 'circle0' radius must be a positive finite number"),
+    "obstacle-radius-inf": (lambda t: _run(_scene(t, {"radius = 1.0": "radius = inf"}), "-c", "pinv"),
+                            ex.InputError, "radius must be a positive finite number"),
+    "obstacle-type-unknown": (lambda t: _run(_scene(t, {'type = "circle"\nname': 'type = "cirle"\nname'}),
+                                             "-c", "pinv"),
+                              ex.UnknownNameError, "unknown obstacle type 'cirle' \\(did you mean 'circle'\\?\\)"),
+    "path-nan": (lambda t: _run(_scene(t, {"center = [3.4641016151377544, 2.0, 0.0]": "center = [nan, 2.0, 0.0]"}),
+                                "-c", "pinv"),
+                 ex.InputError, "circle path center must be 3 finite numbers"),
+    "path-radius-negative": (lambda t: _run(_scene(t, {"radius = 2.0": "radius = -2.0"}), "-c", "pinv"),
+                             ex.InputError, "circle path radius must be positive"),
+    "path-dt-nan": (lambda t: _run(_scene(t, {"dt = 0.01": "dt = nan"}), "-c", "pinv"),
+                    ex.InputError, "dt must be a positive finite number"),
+    "path-samples-zero": (lambda t: _run(_scene(t, {"samples = 360": "samples = 0"}), "-c", "pinv"),
+                          ex.InputError, "samples must be a positive integer"),
+    "path-out-of-reach": (lambda t: _run(_scene(t, {"radius = 2.0": "radius = 5.0"}), "-c", "pinv"),
+                          ex.InputError, "the path leaves the arm's reach"),
+    "ds-not-below-dinfl": (lambda t: _run("paper", "-c", "qp", "--set", "d_s=0.3", "--set", "d_infl=0.2"),
+                           ex.InputError, "d_s < d_infl"),
+    "toml-syntax": (lambda t: _run(_scene(t, {"[path]": "[path"}), "-c", "pinv"),
+                    ex.ScenarioError, "TOML syntax error .*line \\d+"),
+    "toml-key-unknown": (lambda t: _run(_scene(t, {"[task]": "[tsak]"}), "-c", "pinv"), ex.ScenarioError,
+                         "unknown key 'tsak' in the scenario file \\(did you mean 'task'\\?\\)"),
+    "toml-key-missing": (lambda t: _run(_scene(t, {'end_effector = "M_E"\n': ""}), "-c", "pinv"),
+                         ex.ScenarioError, "\\[robot\\] lacks 'end_effector'"),
+    "toml-wrong-type": (lambda t: _run(_scene(t, {'["J3", "J4"]': "3"}), "-c", "pinv"), ex.ScenarioError,
+                        "control_points must be a list of strings"),
+    "trajectory-missing": (lambda t: ["view", str(t / "none.npz")], ex.InputError, "trajectory files not found"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", sorted(CATALOGUE))
+def test_library_raises_the_documented_error(tmp_path, case):
+    make_args, error, message = CATALOGUE[case]
+    args = build_parser().parse_args(make_args(tmp_path))
+    with pytest.raises(error, match=message):
+        args.func(args)
+
+
+@pytest.mark.parametrize("case", sorted(CATALOGUE))
+def test_command_exits_2_with_one_line(tmp_path, capsys, case):
+    make_args, _, message = CATALOGUE[case]
+    code = main(make_args(tmp_path))
+    captured = capsys.readouterr()
+    assert code == 2, captured.err
+    assert re.search(message, captured.err), captured.err
+    assert "Traceback" not in captured.err + captured.out
+    assert len(captured.err.strip().splitlines()) == 1, captured.err
+
+
+def test_catalogue_documents_every_row():
+    doc = (ROOT / "docs" / "errors.md").read_text()
+    documented = set(re.findall(r"^\| `([a-z0-9-]+)` \|", doc, flags=re.M))
+    assert documented == set(CATALOGUE), documented ^ set(CATALOGUE)
