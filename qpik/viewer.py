@@ -483,14 +483,12 @@ class _ArmDrawing:
                     ),
                 )
         self.distances = scenario.link_distances()
-        self.pairs = (
-            [
-                f"{self.root}/distances/{_node_name(n)}"
-                for n in self.distances.evaluate(KinematicState(self.robot, scenario.q0), with_rows=False).names
-            ]
-            if scenario.obstacles
-            else []
-        )
+        # pairs "body/obstacle" (and, with a collision model, "body/body" self-collision pairs): the
+        # inactive ones are drawn grey for obstacles only, self pairs only when they turn active
+        names = self.distances.evaluate(KinematicState(self.robot, scenario.q0), with_rows=False).names
+        obstacle_names = {o.name for o in scenario.obstacles}
+        self.pairs = [f"{self.root}/distances/{_node_name(n)}" for n in names] if scenario.obstacles else []
+        self.pair_to_obstacle = [n.rsplit("/", 1)[-1] in obstacle_names for n in names] if self.pairs else []
         for node in self.pairs:
             vis[f"{node}/inactive"].set_object(
                 mg.Cylinder(1.0, 0.0025 * size), mg.MeshLambertMaterial(color=_rgb_int(INACTIVE_RGB))
@@ -512,12 +510,13 @@ class _ArmDrawing:
             if obstacles is not self.scenario.obstacles:
                 self.distances.set_obstacles(obstacles)
             ds = self.distances.evaluate(state, with_rows=False)
-            for node, d, a, b in zip(self.pairs, ds.d, ds.p_robot, ds.p_obstacle, strict=True):
+            pairs = zip(self.pairs, self.pair_to_obstacle, ds.d, ds.p_robot, ds.p_obstacle, strict=True)
+            for node, to_obstacle, d, a, b in pairs:
                 active = self.influence is not None and d < self.influence
                 T = _segment_transform(np.asarray(a), np.asarray(b))
                 out.append((node, T, None))
                 out.append((f"{node}/active", None, bool(active)))
-                out.append((f"{node}/inactive", None, not active))
+                out.append((f"{node}/inactive", None, bool(to_obstacle and not active)))
         return out
 
     def ee_position(self, state: KinematicState) -> np.ndarray:

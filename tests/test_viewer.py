@@ -340,9 +340,12 @@ def test_live_session_streams_the_run_over_loopback(paper):
         assert _wait_for(lambda: len(moves()) >= steps), len(moves())
         first, last = np.array(moves()[0]), np.array(moves()[-1])
         assert np.linalg.norm(first - last) > 0.1  # the link moved during the run
-        new = listener.messages[before:]
-        traces = [m for m in new if m["type"] == "set_object" and m["path"] == "/meshcat/arms/robot/trace"]
-        assert len(traces) >= steps // 5
+
+        def traces():
+            trace = "/meshcat/arms/robot/trace"
+            return [m for m in listener.messages[before:] if m["type"] == "set_object" and m["path"] == trace]
+
+        assert _wait_for(lambda: len(traces()) >= steps // 5), len(traces())  # re-sent every 5 samples
         # link4 starts 0.73 m from the circle (active, d < d_infl = 0.9 m) and leaves it after ~16 samples
         pair = "/meshcat/arms/robot/distances/link4_circle0/active"
         shown = [m["value"] for m in listener.messages if m["type"] == "set_property" and m["path"] == pair]
