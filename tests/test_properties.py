@@ -1,0 +1,80 @@
+"""Properties over random scenes and configurations: no controller ever returns a NaN or infinite Δq.
+
+Every controller is stepped from random configurations of the paper's arm, among random circles (some
+touching or containing links), towards random references; the step must be finite whatever its status,
+and a status other than "ok" must come with a message.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from qpik.controllers import STATUSES, make_controller
+from qpik.geometry import Circle
+from qpik.paths import Reference
+from qpik.scenarios import load_scenario
+from qpik.state import KinematicState
+
+PAPER = load_scenario("paper")
+CONTROLLERS = {
+    "pinv": {},
+    "gpm": {},
+    "ejm": {"max_iter": 50},  # the cap keeps the property test fast; capped steps must be finite too
+    "ejm-newton": {},
+    "qp": {},
+    "hqp": {},
+}
+
+angles = st.floats(-np.pi, np.pi, allow_nan=False)
+coords = st.floats(-4.0, 8.0, allow_nan=False)
+
+
+@st.composite
+def scenes(draw):
+    q = np.array([draw(angles) for _ in range(4)])
+    circles = tuple(
+        Circle(f"c{i}", center=(draw(coords), draw(coords)), radius=draw(st.floats(0.05, 1.5)))
+        for i in range(draw(st.integers(1, 3)))
+    )
+    target = np.array([draw(coords), draw(coords), 0.0])
+    return q, circles, target
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(scenes(), st.sampled_from(sorted(CONTROLLERS)))
+def test_no_controller_returns_a_non_finite_step(scene, name):
+    q, circles, target = scene
+    scenario = dataclasses.replace(PAPER, obstacles=circles)
+    controller = make_controller(name, scenario, CONTROLLERS[name])
+    state = KinematicState(scenario.robot, q)
+    controller.reset(state)
+    result = controller.step(state, Reference(k=1, t=0.01, position=target, angle=0.0))
+    assert result.dq.shape == (4,)
+    assert np.all(np.isfinite(result.dq)), (name, result.status, result.message)
+    assert result.status in STATUSES
+    if result.status != "ok":
+        assert result.message or result.conflicts, (name, result.status)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(angles, min_size=4, max_size=4), st.sampled_from(["pinv", "gpm", "qp", "hqp"]))
+def test_fixed_point_when_the_task_is_met(q, name):
+    """At a reference equal to the current end-effector position, far from obstacles, the step does not move
+    the end-effector (J Δq = 0): pinv does not move at all; gpm and hqp may move in the null space (GPM's
+    potential is zero here, HQP's lowest level pulls towards its posture), and qp likewise with its
+    posture term."""
+    far = dataclasses.replace(PAPER, obstacles=(Circle("far", center=(50.0, 50.0), radius=1.0),))
+    controller = make_controller(name, far)
+    state = KinematicState(far.robot, np.array(q))
+    position = state.frame_position(far.robot.frame_id("M_E"))
+    result = controller.step(state, Reference(k=1, t=0.01, position=position, angle=0.0))
+    J = far.task().jacobian(state)
+    if np.linalg.svd(J, compute_uv=False)[-1] < 1e-3:
+        return  # near a kinematic singularity the fixed point is not isolated
+    np.testing.assert_allclose(J @ result.dq, 0.0, atol=1e-6)
+    if name == "pinv":
+        np.testing.assert_allclose(result.dq, 0.0, atol=1e-12)
