@@ -81,6 +81,7 @@ def _write_json(obj: Any, target: str) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from qpik.controllers.base import params_dict
     from qpik.metrics import compute_metrics
     from qpik.simulation import simulate
 
@@ -89,7 +90,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.view:
         from qpik.viewer import LiveViewer
 
-        viewer = LiveViewer(scenario)
+        viewer = LiveViewer(scenario, params=params_dict(controller.params))
         print(f"meshcat viewer at {viewer.url}", file=sys.stderr)
     traj = simulate(controller, scenario, steps=args.steps, progress=True, callback=viewer.update if viewer else None)
     metrics = compute_metrics(traj).to_dict()
