@@ -48,19 +48,29 @@ def _fmt(x, spec=".3f"):
 
 
 def part_timing(out: dict) -> None:
-    print("\n== time and iterations per sample on 'paper' (defaults, full runs) ==")
+    print("\n== time and iterations per sample on 'paper' ==")
     print(
-        f"{'controller':12s} {'wall s':>7s} {'med us':>9s} {'p95 us':>10s} {'it mean':>8s} {'it med':>7s} "
-        f"{'it p95':>7s} {'it max':>7s}  outcome"
+        f"{'controller':34s} {'wall s':>7s} {'med us':>9s} {'p95 us':>10s} {'it mean':>8s} {'it med':>7s} "
+        f"{'it p95':>7s} {'it max':>7s} {'us/it':>7s}  outcome"
+    )
+    cases = (
+        ("gpm", {}, None),
+        ("ejm-newton", {}, None),
+        ("ejm", {}, None),
+        ("ejm-newton", {"kinematics": "pinocchio"}, None),
+        ("ejm", {}, 40),
+        ("ejm", {"kinematics": "pinocchio"}, 40),
     )
     rows = {}
-    for name in ("gpm", "ejm-newton", "ejm"):
-        m, traj, wall = run("paper", name)
+    for name, params, steps in cases:
+        m, traj, wall = run("paper", name, params, steps=steps)
         it = traj.iterations
-        rows[name] = {
+        label = name + (f" {params}" if params else "") + (f" ({steps} samples)" if steps else "")
+        r = rows[label] = {
             **{k: m[k] for k in ("step_time_median_us", "step_time_p95_us", "iterations_mean", "iterations_max")},
             "iterations_median": float(np.median(it)),
             "iterations_p95": float(np.percentile(it, 95)),
+            "us_per_iteration": float(np.median(traj.step_time * 1e6 / np.maximum(it, 1))),
             "wall_s": wall,
             "success": m["success"],
             "first_failure_step": m["first_failure_step"],
@@ -69,21 +79,19 @@ def part_timing(out: dict) -> None:
             "min_clearance_links": m["min_clearance_links"],
             "min_clearance_control_points": m["min_clearance_control_points"],
         }
-        r = rows[name]
         outcome = "success" if m["success"] else f"fails: {m['failure_reason']}"
         print(
-            f"{name:12s} {wall:7.1f} {r['step_time_median_us']:9.1f} {r['step_time_p95_us']:10.1f} "
+            f"{label:34s} {wall:7.1f} {r['step_time_median_us']:9.1f} {r['step_time_p95_us']:10.1f} "
             f"{r['iterations_mean']:8.1f} {r['iterations_median']:7.0f} {r['iterations_p95']:7.0f} "
-            f"{r['iterations_max']:7d}  {outcome}"
+            f"{r['iterations_max']:7d} {r['us_per_iteration']:7.1f}  {outcome}"
         )
-    g = rows["gpm"]["step_time_median_us"]
-    for name in ("ejm-newton", "ejm"):
-        r = rows[name]
-        print(
-            f"  {name} / gpm: median time per sample ×{r['step_time_median_us'] / g:.1f}, "
-            f"p95 ×{r['step_time_p95_us'] / rows['gpm']['step_time_p95_us']:.1f}, "
-            f"whole run ×{r['wall_s'] / rows['gpm']['wall_s']:.1f}"
-        )
+    g = rows["gpm"]
+    for label, r in rows.items():
+        if label != "gpm":
+            print(
+                f"  {label} / gpm: median time per sample ×{r['step_time_median_us'] / g['step_time_median_us']:.1f}, "
+                f"p95 ×{r['step_time_p95_us'] / g['step_time_p95_us']:.1f}"
+            )
     out["timing"] = rows
 
 
