@@ -8,6 +8,10 @@ the same runs as the built-ins; example-robot-data's package folders resolve.
 from __future__ import annotations
 
 import functools
+import importlib.util
+import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +26,9 @@ from qpik.simulation import simulate
 from qpik.state import KinematicState
 
 SCENES = {"panda-sphere": "panda_sphere.toml", "ur5-box": "ur5_box.toml"}
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / "qpik" / "scenarios"
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIO_DIR = ROOT / "qpik" / "scenarios"
+EXAMPLE = ROOT / "examples" / "own_arm.py"
 TIMING_KEYS = {"step_time_median_us", "step_time_p95_us", "scenario"}
 
 
@@ -121,3 +127,28 @@ def test_builtin_scenes_load_by_name_and_file():
     for scene, file in SCENES.items():
         assert load_scenario(scene).name == scene
         assert load_scenario(str(SCENARIO_DIR / file)).name == scene
+
+
+def load_example():
+    spec = importlib.util.spec_from_file_location("own_arm", EXAMPLE)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_own_arm_example_avoids_the_box_and_tracks():
+    example = load_example()
+    m = example.run(**example.panda_files())
+    assert m["completed_steps"] == 400 and m["success"]
+    assert 0.02 - 1e-3 <= m["min_clearance_links"] < 0.025
+    assert 0.01 < m["tracking_error_max"] < 0.12  # it went round the box, and came back within tolerance
+
+
+def test_own_arm_example_runs_as_a_script_on_another_urdf():
+    robots = example_robot_data_dir()
+    args = ["--urdf", str(robots / "ur_description" / "urdf" / "ur5_robot.urdf"), "--frame", "tool0", "--steps", "40"]
+    for folder in example_robot_package_dirs():
+        args += ["--package-dir", folder]
+    out = subprocess.run([sys.executable, str(EXAMPLE), *args], capture_output=True, text=True, timeout=120, check=True)
+    m = json.loads(out.stdout)
+    assert m["completed_steps"] == 40 and m["min_clearance_links"] > 0
