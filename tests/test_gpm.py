@@ -189,3 +189,14 @@ def test_cli_gpm_paper_g2_fails_early(capsys):
 def test_cli_bad_gpm_parameter_exits_2(capsys):
     assert main(["run", "paper", "--controller", "gpm", "--set", "eta=-2", "--steps", "2"]) == 2
     assert "eta" in capsys.readouterr().err
+
+
+def test_recorded_sigma_min_is_the_smallest_singular_value(paper):
+    rng = np.random.default_rng(17)
+    gpm = make_controller("gpm", paper)
+    ref = paper.path.reference(1)
+    for _ in range(5):
+        state = KinematicState(paper.robot, rng.uniform(-np.pi, np.pi, 4))
+        result = gpm.step(state, ref)
+        s = np.linalg.svd(gpm.task.jacobian(state), compute_uv=False)
+        assert abs(result.info["sigma_min_JE"] - s[-1]) < 1e-12

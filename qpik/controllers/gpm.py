@@ -87,6 +87,16 @@ def exact_projector(J: np.ndarray, rank_tol: float = 1e-10) -> tuple[np.ndarray,
     return np.eye(J.shape[1]) - Vr.T @ Vr, s, Vt
 
 
+def _sigma_min(JJt: np.ndarray) -> float:
+    """σ_min(J) from J Jᵀ (closed form for 2×2)."""
+    if JJt.shape == (2, 2):
+        a, b, d = JJt[0, 0], JJt[0, 1], JJt[1, 1]
+        lam = 0.5 * (a + d - np.hypot(a - d, 2.0 * b))
+    else:
+        lam = np.linalg.eigvalsh(JJt)[0]
+    return float(np.sqrt(max(lam, 0.0)))
+
+
 class GPMController(Controller):
     """δθ = J⁺ δx + (I − J⁺J) Σ_j F_j (eqs. 2.1–2.5; see the module docstring)."""
 
@@ -124,8 +134,9 @@ class GPMController(Controller):
         z, U = self.null_space_vector(state)
         z = z * self._scale
         if p.damping == 0.0:
+            JJt = J @ J.T
             try:
-                Jp = np.linalg.solve(J @ J.T, J).T
+                Jp = np.linalg.solve(JJt, J).T
             except np.linalg.LinAlgError:
                 return StepResult(
                     np.zeros(self.robot.nv), "singular", message="J Jᵀ is singular (set damping > 0)", info={"U": U}
@@ -134,7 +145,7 @@ class GPMController(Controller):
             dq = Jp @ (dx - J @ z) + z
             if not np.all(np.isfinite(dq)):
                 return StepResult(np.zeros(self.robot.nv), "singular", message="J Jᵀ is numerically singular")
-            sigma = float(np.sqrt(max(np.linalg.eigvalsh(J @ J.T)[0], 0.0)))
+            sigma = _sigma_min(JJt)
         else:
             Uj, s, Vt = np.linalg.svd(J)
             rank = int(np.count_nonzero(s > p.rank_tol * s[0]))
