@@ -186,22 +186,40 @@ def comparison_figures(scenario: Scenario, trajs: list[Trajectory], out: str | P
     fig.tight_layout()
     written.append(_save(fig, out / "step_time.png"))
 
-    with_indicators = [t for t in trajs if t.info]
-    names = sorted({k for t in with_indicators for k in t.info})
-    if names:
-        fig, axes = plt.subplots(1, len(names), figsize=(4.4 * len(names), 3.8), squeeze=False)
-        for ax, name in zip(axes.flat, names, strict=True):
-            for i, traj in enumerate(trajs):
-                if name in traj.info:
-                    ax.plot(_alpha(traj)[1:], traj.info[name], color=colors[i % len(colors)], label=traj.controller)
-            ax.axhline(0, color="k", lw=0.8)
-            ax.set_title(name)
-            ax.set_xlabel("α [deg]")
-            ax.grid(True, alpha=0.3)
-        axes.flat[0].legend(fontsize=8)
-        fig.tight_layout()
-        written.append(_save(fig, out / "indicators.png"))
+    groups = {
+        "singularities.png": ("singularity indicators (EJM)", ["sigma_min_JE", "det_Ja", "det_Jext"]),
+        "residuals.png": (
+            "HQP level residuals",
+            sorted({k for t in trajs for k in t.info if k.startswith("residual_")}),
+        ),
+    }
+    for filename, (title, names) in groups.items():
+        names = [n for n in names if any(n in t.info for t in trajs)]
+        if names:
+            written.append(_indicator_figure(trajs, names, title, out / filename, colors))
     return written
+
+
+def _indicator_figure(trajs: list[Trajectory], names: list[str], title: str, path: Path, colors) -> Path:
+    """Per-sample indicators against α, one panel each (at most three per row)."""
+    rows, cols = _grid(len(names))
+    fig, axes = plt.subplots(rows, cols, figsize=(5.0 * cols, 3.8 * rows), squeeze=False)
+    for ax, name in zip(axes.flat, names, strict=False):
+        for i, traj in enumerate(trajs):
+            if name in traj.info:
+                ax.plot(_alpha(traj)[1:], traj.info[name], color=colors[i % len(colors)], label=traj.controller)
+        ax.axhline(0, color="k", lw=0.8)
+        if name == "det_Jext":
+            ax.set_yscale("symlog", linthresh=10.0)
+        ax.set_title(name)
+        ax.set_xlabel("α [deg]")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    for ax in list(axes.flat)[len(names) :]:
+        ax.axis("off")
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)
 
 
 def _success(traj: Trajectory) -> bool:
