@@ -44,6 +44,7 @@ from qpik.exceptions import InputError, RobotLoadError, UnknownNameError
 from qpik.geometry import Circle, Obstacle, Shape3D, Sphere
 from qpik.robot import Robot
 from qpik.state import KinematicState
+from qpik.vecmath import cross_rows
 
 log = logging.getLogger(__name__)
 
@@ -443,31 +444,61 @@ class CoalDistanceModel:
         # far pairs keep the bounding-sphere gap, along the line of centres
         d = gap
         p_robot = ca - self._ra[:, None] * normal
-        gmodel, gdata, results, compute = self._gmodel, self._gdata, self._results, pin.computeDistance
-        for k in active.tolist():
-            compute(gmodel, gdata, k)
-            res = results[k]
-            n = res.normal  # coal: from body 1 (robot body A) to body 2; ours points towards A
-            norm = n @ n
-            if norm > 1e-18:
-                normal[k] = n / -np.sqrt(norm)
-            d[k] = res.min_distance
-            p_robot[k] = res.getNearestPoint1()
+        n_active = len(active)
+        if n_active:
+            gmodel, gdata, results = self._gmodel, self._gdata, self._results
+            keys = active.tolist()
+            if 6 * n_active >= P:  # one call for every pair costs less than the per-pair calls
+                pin.computeDistances(gmodel, gdata)
+            else:
+                compute = pin.computeDistance
+                for k in keys:
+                    compute(gmodel, gdata, k)
+            dist, normals, points = [], [], []
+            for k in keys:
+                res = results[k]
+                dist.append(res.min_distance)
+                normals.append(res.normal)  # coal: from body 1 (robot body A) to body 2; ours points towards A
+                points.append(res.getNearestPoint1())
+            n = np.array(normals)
+            norm = np.sqrt(np.einsum("ij,ij->i", n, n))
+            everything = n_active == P
+            if norm.min() > 1e-9:
+                n /= -norm[:, None]
+                if everything:
+                    normal = n
+                else:
+                    normal[active] = n
+            else:  # a zero normal (touching): keep the line of centres
+                ok = norm > 1e-9
+                normal[active[ok]] = n[ok] / -norm[ok, None]
+            if everything:
+                d = np.array(dist)
+                p_robot = np.array(points)
+            else:
+                d[active] = dist
+                p_robot[active] = points
         p_obstacle = p_robot - d[:, None] * normal
         if not with_rows:
             rows = np.zeros((P, 0))
-        else:
+        elif not n_active:
             rows = np.zeros((P, nv))
-            if len(active):
-                J = data.J
+        else:
+            # rows nᵀv_c + (p × n)ᵀω_c = [n ; p × n]ᵀ J_world, masked by the columns that move the body
+            J = data.J
+            if n_active == P:
+                rows = np.concatenate((normal, _cross(p_robot, normal)), axis=1) @ J
+                rows *= self._support_a
+            else:
+                rows = np.zeros((P, nv))
                 n = normal[active]
-                nJv = n @ J[:3]
-                rows[active] = (nJv + _cross(p_robot[active], n) @ J[3:]) * self._support_a[active]
-                if len(self._self_rows):
-                    s = self._self_rows
-                    nJv_s = normal[s] @ J[:3]
-                    rows[s] -= (nJv_s + _cross(p_obstacle[s], normal[s]) @ J[3:]) * self._support_b
-                    rows[s[far[s]]] = 0.0
+                N6 = np.concatenate((n, _cross(p_robot[active], n)), axis=1)
+                rows[active] = (N6 @ J) * self._support_a[active]
+            if len(self._self_rows):
+                s = self._self_rows
+                N6 = np.concatenate((normal[s], _cross(p_obstacle[s], normal[s])), axis=1)
+                rows[s] -= (N6 @ J) * self._support_b
+                rows[s[far[s]]] = 0.0
         return DistanceSet(self.names, d, p_robot, p_obstacle, normal, rows, self._velocity, self._pair_a)
 
     def active_pairs(self, state: KinematicState) -> np.ndarray:
@@ -476,14 +507,9 @@ class CoalDistanceModel:
         return np.flatnonzero(gap <= self.activation_distance)
 
 
-_LEVI_CIVITA = np.zeros((3, 3, 3))
-_LEVI_CIVITA[0, 1, 2] = _LEVI_CIVITA[1, 2, 0] = _LEVI_CIVITA[2, 0, 1] = 1.0
-_LEVI_CIVITA[0, 2, 1] = _LEVI_CIVITA[2, 1, 0] = _LEVI_CIVITA[1, 0, 2] = -1.0
-
-
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise cross products a × b of (P, 3) arrays."""
-    return np.einsum("ijk,pj,pk->pi", _LEVI_CIVITA, a, b)
+    return cross_rows(a, b)
 
 
 def coal_distance_factory(
