@@ -146,6 +146,23 @@ class JointPositionLimits(Constraint):
         self._limited_q, self._limited_v = limited_q, limited_v
         self._all = bool(limited_v.all()) and model.nq == model.nv
         self._lo, self._hi = lo, hi
+        # vector-space joints only (revolute, prismatic, …): q_lim ⊖ q = q_lim − q
+        self._vector = self._all and all(model.joints[j].nq == model.joints[j].nv for j in range(1, model.njoints))
+        if self._vector:
+            q = 0.5 * (lo + hi)
+            self._vector = bool(np.array_equal(pin.difference(model, q, hi), hi - q))
+
+    def arrays(self, state: KinematicState) -> tuple[np.ndarray, np.ndarray]:
+        """(q_min ⊖ q, q_max ⊖ q) [rad] as two new arrays, without the Bounds wrapper (the hot path).
+
+        When every joint is a plain vector joint (nq = nv, all limited) the difference is q_lim − q
+        (exactly what pin.difference gives for such joints).
+        """
+        q = state.q
+        if self._vector:
+            return self._lo - q, self._hi - q
+        b = self.evaluate(state)
+        return b.lower, b.upper
 
     def evaluate(self, state: KinematicState, dt: float = 0.0) -> Bounds:
         """(q_min ⊖ q, q_max ⊖ q) [rad]; ``dt`` does not enter."""
@@ -171,6 +188,18 @@ class VelocityLimits(Constraint):
         self.names = velocity_names(robot, "velocity_limit")
         v = np.array(robot.v_max, dtype=float)
         self._v = np.where(np.isfinite(v) & (v > 0), v * scale, np.inf)
+        self._dt: float | None = None
+        self._arrays: tuple[np.ndarray, np.ndarray] = (self._v, self._v)
+
+    def arrays(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """(−q̇_max dt, q̇_max dt) [rad], computed once per dt (read-only arrays, the hot path)."""
+        if dt != self._dt:
+            upper = self._v * dt
+            lower = -upper
+            upper.setflags(write=False)
+            lower.setflags(write=False)
+            self._dt, self._arrays = dt, (lower, upper)
+        return self._arrays
 
     def evaluate(self, state: KinematicState, dt: float) -> Bounds:
         """(−q̇_max dt, q̇_max dt) [rad]."""

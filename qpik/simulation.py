@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -228,7 +229,7 @@ def simulate(
         t0 = time.perf_counter()
         result: StepResult = controller.step(state, reference)
         dq = result.dq
-        finite = bool(np.all(np.isfinite(dq)))
+        finite = math.isfinite(dq.sum()) or bool(np.all(np.isfinite(dq)))
         if finite:
             q = pin.integrate(model, state.q, dq)
             state.update(q)

@@ -31,6 +31,7 @@ measured with experiments/bench_paper.py, see docs/qp.md).
 from __future__ import annotations
 
 import logging
+import math
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
@@ -169,6 +170,7 @@ class DaqpSolver(QPSolver):
         self._bl = np.empty(n + m)
         self._sense = np.zeros(n + m, dtype=np.int32)
         self._eq = np.zeros(m, dtype=bool)
+        self._any_eq = False
         self._settings = {"primal_tol": primal_tol, "iter_limit": 2000}
 
     def reset(self) -> None:
@@ -179,14 +181,18 @@ class DaqpSolver(QPSolver):
         n, bu, bl = self.n, self._bu, self._bl
         bu[:n] = ub
         bl[:n] = lb
+        model = self._model
+        rebuild = model is None
         if self.m:
             bu[n:] = up
             bl[n:] = lo
-            eq = lo == up
-        model = self._model
-        if model is None or (self.m and not np.array_equal(eq, self._eq)):
+            eq = np.equal(lo, up)
+            if eq.any() or self._any_eq:  # the equality pattern decides the constraint senses
+                rebuild = rebuild or not np.array_equal(eq, self._eq)
+        if rebuild:
             if self.m:
                 self._eq = eq
+                self._any_eq = bool(eq.any())
                 self._sense[n:] = np.where(eq, 5, 0)
             model = self._daqp.Model()
             model.settings = self._settings
@@ -196,16 +202,21 @@ class DaqpSolver(QPSolver):
                 return self._failed("failed", 0, t0)
             self._model = model
         elif self.m:
-            model.update(H=H, f=g, A=A, bupper=bu, blower=bl)
+            model.update(H, g, A, bu, bl)
         else:
-            model.update(H=H, f=g, bupper=bu, blower=bl)
+            model.update(H, g, None, bu, bl)
         x, _, flag, info = model.solve()
         iterations = int(info["iterations"])
-        if flag < 1 or not np.all(np.isfinite(x)):
+        if flag < 1 or not _finite(x):
             self._model = None  # a failed solve leaves a useless active set: start cold next time
             status = "infeasible" if flag == -1 else ("max_iter" if flag == -3 else "failed")
             return self._failed(status, iterations, t0)
         return Solution(x, "optimal", iterations, time.perf_counter() - t0, self.name, self.path)
+
+
+def _finite(x: np.ndarray) -> bool:
+    """True when every entry of ``x`` is finite (one reduction when the sum is finite)."""
+    return math.isfinite(x.sum()) or bool(np.all(np.isfinite(x)))
 
 
 # --------------------------------------------------------------------------- proxqp

@@ -48,9 +48,11 @@ class KinematicState:
         q = np.array(q, dtype=float)
         q.setflags(write=False)
         self._q = q
-        pin.computeJointJacobians(self.model, self.data, q)
-        pin.updateFramePlacements(self.model, self.data)
-        self._joint_jacobians.clear()
+        model, data = self.model, self.data
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        if self._joint_jacobians:
+            self._joint_jacobians.clear()
 
     # ----------------------------------------------------------------- placements
     def frame_placement(self, frame_id: int) -> pin.SE3:

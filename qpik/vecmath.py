@@ -8,14 +8,17 @@ from __future__ import annotations
 
 import numpy as np
 
+_I1 = np.array([1, 2, 0])
+_I2 = np.array([2, 0, 1])
+
 
 def cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross products of (K, 3) arrays."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
-    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
-    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-    return out
+    """Row-wise cross products of (K, 3) arrays (or arrays that broadcast, last axis of size 3).
+
+    (a × b)_x = a_y b_z − a_z b_y, … : four ``take`` along the last axis and three products, the
+    cheapest formulation for a few rows (np.cross costs ≈15 µs there).
+    """
+    return a.take(_I1, -1) * b.take(_I2, -1) - a.take(_I2, -1) * b.take(_I1, -1)
 
 
 def dot_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -98,7 +98,12 @@ class QPParams:
 
 
 class TaskTerms:
-    """The tracking task's (J, e), with a lean path for position rows of a FrameTask."""
+    """The tracking task's (J, e), with lean paths for a FrameTask (position rows, or the full pose).
+
+    The lean paths read the Jacobian and the placement straight from the state's data and give the
+    same values as ``task.jacobian`` and ``task.error``; the reference orientation R_ref R₀ is kept
+    while the reference's rotation stays the same object (a path that does not rotate).
+    """
 
     def __init__(self, task, weights: tuple[float, ...]):
         self.task = task
@@ -107,12 +112,20 @@ class TaskTerms:
             raise InputError(f"weights needs {task.dim} entries (one per task row of {task.name}), got {len(weights)}")
         self.w = np.array(weights, dtype=float) if weights else np.ones(task.dim)
         self.sqrt_w = np.sqrt(self.w)
-        self._fast = isinstance(task, FrameTask) and task.rotation_rows.size == 0
+        #: True when every weight is 1 (JᵀW J is then JᵀJ)
+        self.unit_weights = bool(np.all(self.w == 1.0))
+        frame = isinstance(task, FrameTask)
+        self._fast = frame and task.rotation_rows.size == 0
+        self._pose = frame and task.rotation_rows.size == 3 and task.position_rows.size == 3
         if self._fast:
             rows = task.position_rows
             contiguous = np.array_equal(rows, np.arange(rows[0], rows[0] + rows.size))
             self._rows = slice(int(rows[0]), int(rows[0]) + rows.size) if contiguous else rows
+        if self._fast or self._pose:
             self._fid = task.frame_id
+            self._rotation0 = task.rotation0
+            self._last_rotation = None
+            self._R_ref = None
 
     def evaluate(self, state: KinematicState, reference: Reference) -> tuple[np.ndarray, np.ndarray]:
         """(J (dim, nv), e = x_ref − x (dim,))."""
@@ -121,6 +134,15 @@ class TaskTerms:
             J = pin.getFrameJacobian(state.model, data, self._fid, _LWA)[self._rows]
             e = (reference.position - data.oMf[self._fid].translation)[self._rows]
             return J, e
+        if self._pose:
+            data = state.data
+            M = data.oMf[self._fid]
+            rotation = reference.rotation
+            if rotation is not self._last_rotation:
+                self._R_ref = rotation @ self._rotation0
+                self._last_rotation = rotation
+            e = np.concatenate((reference.position - M.translation, pin.log3(self._R_ref @ M.rotation.T)))
+            return pin.getFrameJacobian(state.model, data, self._fid, _LWA), e
         return self.task.jacobian(state), self.task.error(state, reference)
 
 
@@ -180,6 +202,26 @@ class QPTerms:
         if b is None:
             return -self._inf, self._inf, None, None
         return b.lower, b.upper, jl, vl
+
+    def box_arrays(self, state: KinematicState) -> tuple[np.ndarray, np.ndarray, bool]:
+        """(lower, upper) of the intersected box [rad] (new arrays), and whether q is outside its limits.
+
+        The hot path of :meth:`box`: no Bounds objects. The velocity box always contains 0, so q lies
+        outside a joint limit exactly when the intersected box excludes 0 by more than CONFLICT_TOL.
+        """
+        jl, vl = self.joint_limits, self.velocity_limits
+        if jl is not None:
+            lo, hi = jl.arrays(state)
+            if vl is not None:
+                vlo, vhi = vl.arrays(self.dt)
+                np.maximum(lo, vlo, out=lo)
+                np.minimum(hi, vhi, out=hi)
+            outside = bool(lo.max() > CONFLICT_TOL or hi.min() < -CONFLICT_TOL)
+            return lo, hi, outside
+        if vl is not None:
+            vlo, vhi = vl.arrays(self.dt)
+            return vlo.copy(), vhi.copy(), False
+        return -self._inf, self._inf.copy(), False
 
     def posture_error(self, state: KinematicState) -> np.ndarray:
         """q_ref ⊖ q [rad]."""
@@ -255,6 +297,8 @@ class QPController(Controller):
         self._soft: dict[bool, SoftSolver] = {}
         self._l = np.full(self.m, -np.inf)
         self._reg = (p.damping + p.posture) * np.eye(nv)
+        self._posture_coef = p.posture * p.posture_gain
+        self._A0 = np.zeros((0, nv))
         self._potential = potential_gradient_function(self.scenario) if p.potential > 0 else None
         if self._potential is not None:
             self._reg = self._reg + p.potential * np.eye(nv)
@@ -274,12 +318,19 @@ class QPController(Controller):
     def objective(self, state: KinematicState, reference: Reference) -> tuple[np.ndarray, np.ndarray]:
         """(H, g) of the QP's cost ½ΔqᵀHΔq + gᵀΔq at ``state``."""
         p = self.params
-        J, e = self.terms.task.evaluate(state, reference)
-        JtW = J.T * self.terms.task.w
-        H = JtW @ J + self._reg
-        g = JtW @ -e
+        task = self.terms.task
+        J, e = task.evaluate(state, reference)
+        if task.unit_weights:
+            JtW = J.T
+            H = JtW @ J
+        else:
+            JtW = J.T * task.w
+            H = JtW @ J
+        H += self._reg
+        g = JtW @ e
+        np.negative(g, out=g)
         if p.posture > 0:
-            g -= (p.posture * p.posture_gain) * self.terms.posture_error(state)
+            g -= self._posture_coef * self.terms.posture_error(state)
         if self._potential is not None:
             g += (p.potential * p.potential_gain) * self._potential(state)
         return H, g
@@ -287,28 +338,36 @@ class QPController(Controller):
     def step(self, state: KinematicState, reference: Reference) -> StepResult:
         terms = self.terms
         H, g = self.objective(state, reference)
-        ineq = terms.damper.evaluate(state, terms.dt)
-        lo, hi, jl, vl = terms.box(state)
-        sol = self.solver.solve(H, g, ineq.G, self._l, ineq.h, lo, hi)
+        lo, hi, outside = terms.box_arrays(state)
+        if self.m:
+            ineq = terms.damper.evaluate(state, terms.dt)
+            sol = self.solver.solve(H, g, ineq.G, self._l, ineq.h, lo, hi)
+            inside = outside or terms.damper.last_d.min() < terms.damper.d_s
+        else:
+            ineq = None
+            sol = self.solver.solve(H, g, self._A0, self._l, self._l, lo, hi)
+            inside = outside
         if sol.ok:
             dq = sol.x
-            inside = (
-                inside_conflicts(terms, jl)
-                if terms.damper.last_d.min() < terms.damper.d_s
-                or (jl is not None and ((jl.lower > CONFLICT_TOL).any() or (jl.upper < -CONFLICT_TOL).any()))
-                else None
-            )
             self.last_feasible = dq
-            if inside:
+            conflicts = inside_conflicts(terms, self._joint_bounds(state)) if inside else None
+            if conflicts:
                 return StepResult(
                     dq,
                     "relaxed",
                     sol.iterations,
-                    conflicts=tuple(inside),
-                    message="recovering: rows violated at the current state: " + ", ".join(inside),
+                    conflicts=tuple(conflicts),
+                    message="recovering: rows violated at the current state: " + ", ".join(conflicts),
                 )
             return StepResult(dq, "ok", sol.iterations)
+        if ineq is None:
+            ineq = terms.damper.evaluate(state, terms.dt)
+        _, _, jl, vl = terms.box(state)
         return self._relax(H, g, ineq, lo, hi, jl, vl, sol)
+
+    def _joint_bounds(self, state: KinematicState):
+        jl = self.terms.joint_limits
+        return jl.evaluate(state, self.terms.dt) if jl is not None else None
 
     def _relax(self, H, g, ineq, lo, hi, jl, vl, first) -> StepResult:
         terms, p = self.terms, self.params
