@@ -22,7 +22,8 @@ Scenes:
   held); the sphere variant adds a sphere of radius 0.05 m at (0.45, 0.10, 0.40) and the 15 link pairs
   (the collision bodies of panda_link2..panda_link7, panda_hand and the 8 finger boxes; panda_link0 is
   fixed and panda_link1 only turns about its own vertical axis), with safety distance d_s = 0.02 m in
-  the controller defaults. The hand starts 0.31 m from the first reference, so the first samples are
+  the controller defaults; both hold the posture q0 (weight 1e-3, gain 1) and the joint position and
+  velocity limits. The hand starts 0.31 m from the first reference, so the first samples are
   a transient.
 """
 
@@ -56,6 +57,8 @@ PEER_BODIES = (
     "panda_rightfinger",
 )
 UR5_Q0 = (0.0, -1.2, 1.6, -1.97, -1.57, 0.0)
+#: the peer benchmark's posture task: weight w_p [m²/rad²] and gain (the whole q0 ⊖ q per sample)
+PEER_POSTURE = {"posture": 1e-3, "posture_gain": 1.0}
 
 
 def example_robot_data_dir() -> Path:
@@ -196,7 +199,7 @@ def _peer_scene(name: str, with_sphere: bool) -> Scenario:
         links=tuple(robot.chain_segments("panda_hand")),
         control_points=_panda_control_points(robot),
         tolerance=0.35,
-        controller={"type": "qp", "d_s": 0.02} if with_sphere else {},
+        controller={"type": "qp", **PEER_POSTURE, **({"d_s": 0.02} if with_sphere else {})},
         distance_model=coal_distance_factory(bodies=PEER_BODIES),
     )
 
