@@ -152,3 +152,16 @@ def test_own_arm_example_runs_as_a_script_on_another_urdf():
     out = subprocess.run([sys.executable, str(EXAMPLE), *args], capture_output=True, text=True, timeout=120, check=True)
     m = json.loads(out.stdout)
     assert m["completed_steps"] == 40 and m["min_clearance_links"] > 0
+
+
+def test_docs_show_the_example_and_a_readme_example_that_runs(capsys):
+    import inspect
+    import re
+
+    docs = (ROOT / "docs" / "arms.md").read_text()
+    assert inspect.getsource(load_example().run) in docs
+    block = re.search(r"## README example\n\n```python\n(.*?)```", docs, re.S)
+    assert block is not None
+    exec(compile(block.group(1), "README example", "exec"), {})
+    printed = capsys.readouterr().out.split()
+    assert printed[0] == "True" and 0.019 <= float(printed[2]) < 0.025

@@ -1,0 +1,313 @@
+"""Randomised benchmark on the Panda: seeded circle targets with a sphere near the path, per controller.
+
+Run:  python experiments/panda_campaign.py --problems 200 --seed 7 --workers 2 [--out DIR]
+      python experiments/panda_campaign.py --builtin     (the figures of panda-sphere and ur5-box)
+
+Each problem i (generator ``numpy.random.default_rng([seed, i])``) is a panda-sphere-like scene: the
+Panda (fingers locked, 7 DoF) starts at q0 = [0, −0.785, 0, −2.356, 0, 1.571, 0.785] and holds the
+hand's orientation (pose task on panda_hand) along a horizontal circle through the hand's start,
+radius r ~ U(0.05, 0.12) m, start angle ~ U(0, 2π), either direction, 300 samples of dt = 0.01 s
+(one full turn). A sphere of radius ρ ~ U(0.03, 0.06) m is placed near a path sample k* ~ U(60, 240):
+its surface is s ~ U(−0.02, 0.04) m from that sample (s < 0: the path enters it), in a uniformly
+random direction. A draw is redrawn when the arm at q0 is closer than 0.05 m to the sphere. Distances
+are coal's on the convex hulls, self-collision pairs from the SRDF on (as in panda-sphere).
+
+Every controller gets the scene's settings where it has the parameter: d_s = 0.02 m, d_infl = 0.10 m,
+ξ = 0.04 m per sample (the panda-sphere defaults). A run succeeds (DESIGN §2) when every sample is
+done, no body penetrates, no step fails and the tracking error stays within 0.12 m (the path may
+cross the sphere, so the hand must leave it). Also counted: "safe", every body at least d_s − 1e-3 m
+from the sphere and from the other links at every sample, and the tracking error where the path is
+farther than d_infl from the sphere ("far tracking"). Rates come with 95% Wilson intervals
+(:func:`qpik.campaign.wilson_interval`), metrics with medians over all runs of a controller.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from qpik.campaign import wilson_interval
+from qpik.collision import CoalDistanceModel, coal_distance_factory
+from qpik.exceptions import InputError
+from qpik.geometry import Sphere
+from qpik.paths import CirclePath
+from qpik.scenarios.arms import PANDA_Q0, panda, panda_srdf
+from qpik.scenarios.base import Scenario
+from qpik.state import KinematicState
+from qpik.sweep import Progress, run_parallel
+
+log = logging.getLogger("panda_campaign")
+
+SETTINGS = {"d_s": 0.02, "d_infl": 0.10, "xi": 0.04}
+TOLERANCE = 0.12  # [m]
+SAMPLES = 300
+START_CLEARANCE = 0.05  # [m]
+MEDIAN_KEYS = (
+    "tracking_error_max",
+    "far_tracking_error_max",
+    "min_clearance_links",
+    "min_clearance_obstacle",
+    "joint_path_length",
+    "step_time_median_us",
+)
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One seeded problem: the circle and the sphere (metres, radians)."""
+
+    index: int
+    center: tuple[float, float, float]
+    radius: float
+    start_angle: float
+    arc: float
+    sphere_center: tuple[float, float, float]
+    sphere_radius: float
+    draws: int
+
+
+def hand_start() -> np.ndarray:
+    robot = panda()
+    return KinematicState(robot, np.array(PANDA_Q0)).frame_position(robot.frame_id("panda_hand"))
+
+
+def scenario(problem: Problem) -> Scenario:
+    """The problem as a scenario (raises InputError when the path leaves the arm's reach)."""
+    robot = panda()
+    path = CirclePath(
+        center=problem.center,
+        radius=problem.radius,
+        start_angle=problem.start_angle,
+        arc=problem.arc,
+        samples=SAMPLES,
+        dt=0.01,
+    )
+    return Scenario(
+        name=f"panda-random-{problem.index}",
+        description="random Panda problem",
+        robot=robot,
+        q0=np.array(PANDA_Q0),
+        end_effector="panda_hand",
+        task_type="pose",
+        path=path,
+        obstacles=(Sphere("sphere", center=problem.sphere_center, radius=problem.sphere_radius),),
+        links=tuple(robot.chain_segments("panda_hand")),
+        control_points=(
+            robot.body_point("panda_link4"),
+            robot.body_point("panda_link6"),
+            robot.body_point("panda_hand"),
+        ),
+        tolerance=TOLERANCE,
+        controller={"type": "qp", **SETTINGS},
+        distance_model=coal_distance_factory(self_collision=True, srdf=panda_srdf()),
+    )
+
+
+def draw(seed: int, index: int, max_draws: int = 50) -> Problem:
+    """Problem ``index`` of campaign ``seed`` (redrawn until the start is clear and the path reachable)."""
+    rng = np.random.default_rng([seed, index])
+    h0 = hand_start()
+    robot = panda()
+    state = KinematicState(robot, np.array(PANDA_Q0))
+    for attempt in range(1, max_draws + 1):
+        r = rng.uniform(0.05, 0.12)
+        a0 = rng.uniform(0.0, 2 * np.pi)
+        arc = 2 * np.pi * rng.choice([-1.0, 1.0])
+        center = h0 - r * np.array([np.cos(a0), np.sin(a0), 0.0])
+        k = rng.integers(60, 241)
+        angle = a0 + arc * k / SAMPLES
+        point = center + r * np.array([np.cos(angle), np.sin(angle), 0.0])
+        rho = float(rng.uniform(0.03, 0.06))
+        gap = rng.uniform(-0.02, 0.04)
+        u = rng.normal(size=3)
+        u /= np.linalg.norm(u)
+        sphere = Sphere("sphere", center=point + (rho + gap) * u, radius=rho)
+        if CoalDistanceModel(robot, [sphere]).evaluate(state, with_rows=False).d.min() < START_CLEARANCE:
+            continue
+        problem = Problem(index, tuple(center), float(r), float(a0), float(arc), tuple(sphere.center), rho, attempt)
+        try:
+            scenario(problem)
+        except InputError:
+            continue
+        return problem
+    raise InputError(f"problem {index}: no valid draw in {max_draws} attempts")
+
+
+def run_one(task: tuple[Problem, str]) -> dict[str, Any]:
+    """Run one controller on one problem: the DESIGN §2 metrics plus the campaign's own figures."""
+    from qpik.controllers import controller_class
+    from qpik.metrics import compute_metrics
+    from qpik.simulation import simulate
+
+    problem, name = task
+    scene = scenario(problem)
+    cls = controller_class(name)
+    fields = {f.name for f in dataclasses.fields(cls.Params)}
+    params = {k: v for k, v in SETTINGS.items() if k in fields}
+    try:
+        traj = simulate(cls(scene, params, None), scene)
+    except Exception as err:  # one problem must not lose the campaign
+        log.warning("problem %d / %s: %s", problem.index, name, err)
+        return {"problem": problem.index, "controller": name, "error": f"{type(err).__name__}: {err}"}
+    row = compute_metrics(traj).to_dict()
+    sphere = scene.obstacles[0]
+    model = CoalDistanceModel(scene.robot, scene.obstacles)
+    state = KinematicState(scene.robot, scene.q0)
+    obstacle = []
+    for q in traj.q:
+        state.update(q)
+        obstacle.append(model.evaluate(state, with_rows=False).d.min())
+    far = sphere.segment_distance(traj.x_ref, traj.x_ref).d > SETTINGS["d_infl"]
+    error = traj.tracking_error
+    row.update(
+        problem=problem.index,
+        min_clearance_obstacle=float(min(obstacle)),
+        far_samples=int(far.sum()),
+        far_tracking_error_max=float(error[far].max()) if far.any() else None,
+        safe=bool(traj.completed_steps == traj.steps and traj.clearance_links.min() >= SETTINGS["d_s"] - 1e-3),
+    )
+    return row
+
+
+def _median(values) -> float | None:
+    v = np.array([x for x in values if x is not None], dtype=float)
+    v = v[np.isfinite(v)]
+    return float(np.median(v)) if v.size else None
+
+
+def summarise(rows: list[dict[str, Any]], controllers: list[str]) -> list[dict[str, Any]]:
+    """Per controller: success and safe rates with 95% Wilson intervals, medians of MEDIAN_KEYS."""
+    out = []
+    for name in controllers:
+        mine = [r for r in rows if r["controller"] == name]
+        n = len(mine)
+        ok = sum(1 for r in mine if r.get("success"))
+        safe = sum(1 for r in mine if r.get("safe"))
+        far = [r for r in mine if r.get("far_tracking_error_max") is not None]
+        far_ok = sum(1 for r in far if r["far_tracking_error_max"] <= 2e-3)
+        out.append(
+            {
+                "controller": name,
+                "runs": n,
+                "errors": sum(1 for r in mine if "error" in r),
+                "successes": ok,
+                "success_wilson_95": wilson_interval(ok, n),
+                "safe": safe,
+                "safe_wilson_95": wilson_interval(safe, n),
+                "far_runs": len(far),
+                "far_within_2mm": far_ok,
+                "far_wilson_95": wilson_interval(far_ok, len(far)),
+                "medians": {k: _median(r.get(k) for r in mine) for k in MEDIAN_KEYS},
+            }
+        )
+    return out
+
+
+def markdown(summary: list[dict[str, Any]]) -> str:
+    def rate(k, n, ci):
+        return f"{k}/{n} ({ci[0]:.2f}–{ci[1]:.2f})"
+
+    def mm(v):
+        return "–" if v is None else f"{v * 1e3:.1f}"
+
+    lines = [
+        "| controller | success (95% CI) | safe (95% CI) | far tracking ≤ 2 mm (95% CI) | median max error [mm] "
+        "| median far error [mm] | median min clearance [mm] | median step [µs] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for s in summary:
+        m = s["medians"]
+        lines.append(
+            f"| {s['controller']} | {rate(s['successes'], s['runs'], s['success_wilson_95'])} "
+            f"| {rate(s['safe'], s['runs'], s['safe_wilson_95'])} "
+            f"| {rate(s['far_within_2mm'], s['far_runs'], s['far_wilson_95'])} "
+            f"| {mm(m['tracking_error_max'])} | {mm(m['far_tracking_error_max'])} "
+            f"| {mm(m['min_clearance_links'])} | {m['step_time_median_us']:.0f} |"
+        )
+    return "\n".join(lines)
+
+
+def builtin_figures(controllers: list[str]) -> str:
+    """A table of panda-sphere and ur5-box runs: clearances, tracking away from the obstacle, step times."""
+    from qpik.cli import prepare_run
+    from qpik.controllers.qp import QPParams
+    from qpik.metrics import compute_metrics
+    from qpik.simulation import simulate
+
+    lines = [
+        "| scene | controller | d_s / d_infl [m] | min clearance to obstacle [mm] | incl. self pairs [mm] "
+        "| far samples | max error far [mm] | max error [mm] | median step [µs] | success |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name in ("panda-sphere", "ur5-box"):
+        for c in controllers:
+            scene, ctl = prepare_run(name, c, None, {})
+            traj = simulate(ctl, scene)
+            m = compute_metrics(traj)
+            model = CoalDistanceModel(scene.robot, scene.obstacles)
+            state = KinematicState(scene.robot, scene.q0)
+            obstacle = []
+            for q in traj.q:
+                state.update(q)
+                obstacle.append(model.evaluate(state, with_rows=False).d.min())
+            # controllers without dampers: the scene's (or the QP's default) d_s and d_infl
+            d_s = getattr(ctl.params, "d_s", scene.controller.get("d_s", QPParams.d_s))
+            d_infl = getattr(ctl.params, "d_infl", scene.controller.get("d_infl", QPParams.d_infl))
+            x_ref = traj.x_ref
+            far = np.min([o.segment_distance(x_ref, x_ref).d for o in scene.obstacles], axis=0) > d_infl
+            e = traj.tracking_error
+            lines.append(
+                f"| {name} | {c} | {d_s:g} / {d_infl:g} | {min(obstacle) * 1e3:.1f} "
+                f"| {m.min_clearance_links * 1e3:.1f} "
+                f"| {far.sum()}/{len(far)} | {e[far].max() * 1e3:.3f} | {e.max() * 1e3:.1f} "
+                f"| {m.step_time_median_us:.0f} | {m.success} |"
+            )
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--problems", type=int, default=200)
+    parser.add_argument("--seed", type=int, default=7)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--controllers", default="pinv,gpm,ejm-newton,qp,hqp")
+    parser.add_argument("--out", type=Path, help="write problems.json, runs.json, summary.json, summary.md")
+    parser.add_argument("--builtin", action="store_true", help="only print the panda-sphere and ur5-box figures")
+    args = parser.parse_args()
+    logging.basicConfig(level=logging.WARNING)
+    controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    if args.builtin:
+        print(builtin_figures(controllers))
+        return
+    t0 = time.perf_counter()
+    problems = [draw(args.seed, i) for i in range(args.problems)]
+    tasks = [(p, c) for p in problems for c in controllers]
+    rows = run_parallel(run_one, tasks, workers=args.workers, progress=Progress(len(tasks), "panda campaign"))
+    summary = summarise(rows, controllers)
+    wall = time.perf_counter() - t0
+    table = markdown(summary)
+    print(
+        f"{args.problems} problems (seed {args.seed}), {len(controllers)} controllers, "
+        f"{args.workers} workers: {wall:.0f} s; draws per problem: mean "
+        f"{np.mean([p.draws for p in problems]):.2f}; far samples per problem: median "
+        f"{np.median([r.get('far_samples', 0) for r in rows if r['controller'] == controllers[0]]):.0f}"
+    )
+    print(table)
+    if args.out:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "problems.json").write_text(json.dumps([dataclasses.asdict(p) for p in problems], indent=1))
+        (args.out / "runs.json").write_text(json.dumps(rows, indent=1))
+        (args.out / "summary.json").write_text(json.dumps(summary, indent=1))
+        (args.out / "summary.md").write_text(table + "\n")
+
+
+if __name__ == "__main__":
+    main()
