@@ -281,6 +281,7 @@ class CoalDistanceModel:
         self._body_joint = joints
         self._joint_list = np.unique(joints)
         self._joint_ints = [int(j) for j in self._joint_list]
+        self._joint_key = tuple(self._joint_ints)
         self._joint_slot = np.searchsorted(self._joint_list, joints)
         centers, radii = [], []
         for i in used:
@@ -399,13 +400,12 @@ class CoalDistanceModel:
         self._self_rows = np.flatnonzero(self._pair_b >= 0)
         self._support_b = self._support[self._body_joint[self._pair_b[self._self_rows]]]
 
-    def _world_centers(self, data: pin.Data) -> np.ndarray:
-        oMi = data.oMi
-        H = np.array([oMi[j].homogeneous for j in self._joint_ints])[self._joint_slot]
-        return np.matmul(H, self._local_h)[:, :3, 0]
+    def _world_centers(self, state: KinematicState) -> np.ndarray:
+        H = state.joint_transforms(self._joint_key)[self._joint_slot]
+        return np.matmul(H[:, :3], self._local_h)[:, :, 0]
 
-    def _gaps(self, centers: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Bounding-sphere gaps (P,), unit directions other → body (P, 3), body centres (P, 3)."""
+    def _gaps(self, centers: np.ndarray, directions: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Bounding-sphere gaps (P,), unit directions other → body (P, 3) (None unless asked), body centres."""
         ca = centers[self._pair_a]
         cb = self._cb
         if len(self._self_b):
@@ -415,11 +415,12 @@ class CoalDistanceModel:
             diff *= self._mask
         rho = np.sqrt(np.einsum("ij,ij->i", diff, diff))
         gap = rho - self._rab
-        direction = diff / rho[:, None]
+        direction = diff / rho[:, None] if directions else None
         if len(self._half):
             h = self._half
             gap[h] = np.einsum("ij,ij->i", ca[h], self._half_n) - self._half_off - self._ra[h]
-            direction[h] = self._half_n
+            if directions:
+                direction[h] = self._half_n
         return gap, direction, ca
 
     def evaluate(self, state: KinematicState, with_rows: bool = True) -> DistanceSet:
@@ -436,48 +437,54 @@ class CoalDistanceModel:
         if P == 0:
             empty = np.zeros((0, 3))
             return DistanceSet((), np.zeros(0), empty, empty, empty, np.zeros((0, nv)), empty, np.zeros(0, int))
-        gap, normal, ca = self._gaps(self._world_centers(data))
-        far = gap > self.activation_distance
-        active = np.flatnonzero(~far) if with_rows else np.arange(P)
-        if len(active):
-            pin.updateGeometryPlacements(model, data, self._gmodel, self._gdata)
-        # far pairs keep the bounding-sphere gap, along the line of centres
-        d = gap
-        p_robot = ca - self._ra[:, None] * normal
-        n_active = len(active)
+        centers = None
+        if with_rows:
+            centers = self._world_centers(state)
+            gap, _, _ = self._gaps(centers, directions=False)
+            any_far = gap.max() > self.activation_distance
+            far = gap > self.activation_distance if any_far else None
+        else:
+            far, any_far = np.zeros(P, dtype=bool), False
+        if any_far:
+            # far pairs keep the bounding-sphere gap, along the line of centres
+            gap, normal, ca = self._gaps(centers)
+            active = np.flatnonzero(~far)
+            d = gap
+            p_robot = ca - self._ra[:, None] * normal
+        else:
+            active = None
+        n_active = P if active is None else len(active)
         if n_active:
-            gmodel, gdata, results = self._gmodel, self._gdata, self._results
-            keys = active.tolist()
+            gmodel, gdata = self._gmodel, self._gdata
+            pin.updateGeometryPlacements(model, data, gmodel, gdata)
             if 6 * n_active >= P:  # one call for every pair costs less than the per-pair calls
                 pin.computeDistances(gmodel, gdata)
+                results = self._results if active is None else [self._results[k] for k in active.tolist()]
             else:
+                results = []
                 compute = pin.computeDistance
-                for k in keys:
+                for k in active.tolist():
                     compute(gmodel, gdata, k)
-            dist, normals, points = [], [], []
-            for k in keys:
-                res = results[k]
-                dist.append(res.min_distance)
-                normals.append(res.normal)  # coal: from body 1 (robot body A) to body 2; ours points towards A
-                points.append(res.getNearestPoint1())
-            n = np.array(normals)
+                    results.append(self._results[k])
+            # coal's normal points from body 1 (robot body A) to body 2; ours points towards A
+            dist = np.array([r.min_distance for r in results])
+            n = np.array([r.normal for r in results])
+            points = np.array([r.getNearestPoint1() for r in results])
             norm = np.sqrt(np.einsum("ij,ij->i", n, n))
-            everything = n_active == P
-            if norm.min() > 1e-9:
-                n /= -norm[:, None]
-                if everything:
+            if active is None:
+                d, p_robot = dist, points
+                if norm.min() > 1e-9:
+                    n /= -norm[:, None]
                     normal = n
-                else:
-                    normal[active] = n
-            else:  # a zero normal (touching): keep the line of centres
-                ok = norm > 1e-9
-                normal[active[ok]] = n[ok] / -norm[ok, None]
-            if everything:
-                d = np.array(dist)
-                p_robot = np.array(points)
+                else:  # a zero normal (touching): the line of centres
+                    _, normal, _ = self._gaps(self._world_centers(state) if centers is None else centers)
+                    ok = norm > 1e-9
+                    normal[ok] = n[ok] / -norm[ok, None]
             else:
                 d[active] = dist
                 p_robot[active] = points
+                ok = norm > 1e-9
+                normal[active[ok]] = n[ok] / -norm[ok, None]
         p_obstacle = p_robot - d[:, None] * normal
         if not with_rows:
             rows = np.zeros((P, 0))
@@ -486,7 +493,7 @@ class CoalDistanceModel:
         else:
             # rows nᵀv_c + (p × n)ᵀω_c = [n ; p × n]ᵀ J_world, masked by the columns that move the body
             J = data.J
-            if n_active == P:
+            if active is None:
                 rows = np.concatenate((normal, _cross(p_robot, normal)), axis=1) @ J
                 rows *= self._support_a
             else:
@@ -498,12 +505,13 @@ class CoalDistanceModel:
                 s = self._self_rows
                 N6 = np.concatenate((normal[s], _cross(p_obstacle[s], normal[s])), axis=1)
                 rows[s] -= (N6 @ J) * self._support_b
-                rows[s[far[s]]] = 0.0
+                if any_far:
+                    rows[s[far[s]]] = 0.0
         return DistanceSet(self.names, d, p_robot, p_obstacle, normal, rows, self._velocity, self._pair_a)
 
     def active_pairs(self, state: KinematicState) -> np.ndarray:
         """Indices of the pairs the broadphase keeps at ``state`` (the kinematics must be up to date)."""
-        gap, _, _ = self._gaps(self._world_centers(state.data))
+        gap, _, _ = self._gaps(self._world_centers(state), directions=False)
         return np.flatnonzero(gap <= self.activation_distance)
 
 
