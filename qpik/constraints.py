@@ -35,11 +35,9 @@ from qpik.exceptions import InputError
 from qpik.geometry import Circle, Sphere
 from qpik.robot import Robot
 from qpik.state import KinematicState
+from qpik.vecmath import cross_rows
 
 _EPS = 1e-12
-_LEVI_CIVITA = np.zeros((3, 3, 3))
-for _i, _j, _k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
-    _LEVI_CIVITA[_i, _j, _k], _LEVI_CIVITA[_i, _k, _j] = 1.0, -1.0
 
 
 @dataclass(frozen=True)
@@ -219,6 +217,7 @@ class _RoundPairs:
     def __init__(self, model: DistanceModel, pin_model: pin.Model):
         segs = model.segments
         self.joints = [int(s.joint) for s in segs]
+        self._joint_key = tuple(self.joints)
         K = len(segs)
         L = np.zeros((K, 4, 2))
         for k, s in enumerate(segs):
@@ -254,31 +253,33 @@ class _RoundPairs:
         self.velocity = np.repeat(vel, len(self.joints), axis=0)
         self.moving = bool(np.any(vel))
         self._support_all = np.tile(self._support, (O, 1))
-        self._C0 = np.zeros((O, 1, 3, 2))
-        self._C0[:, 0, :, 0] = self._c[:, 0, :]
-        self._mask = self._m[:, 0, :]
-        self._S = np.ones((O, len(self.joints), 2))
 
-    def evaluate(self, data) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def evaluate(self, state: KinematicState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(d (P,), normals (P, 3), rows (P, nv)), obstacle-major like DistanceModel.names.
 
-        With Z = [a − c, u] per pair (a the segment start, u its direction, c the centre) and the
-        metric M = diag(mask) (xy for circles), the closest point is a + s u with
-        s = clip(−(a − c)ᵀM u / uᵀM u, 0, 1); one Gram product gives both dot products.
+        With a the segment start, u its direction, c the centre and M = diag(mask) the metric (xy for
+        circles), the closest point is p = a + s u with s = clip(−(a − c)ᵀM u / uᵀM u, 0, 1); the
+        normal is M(p − c)/‖M(p − c)‖ and the row [n ; p × n]ᵀ J_world on the supporting columns.
         """
-        oMi = data.oMi
-        E = np.array([oMi[j].homogeneous[:3] for j in self.joints]) @ self._L  # (K, 3, 2): [a, u] in world
-        Z = E - self._C0  # (O, K, 3, 2): [a − c, u]
-        G = np.einsum("okxi,ox,okxj->okij", Z, self._mask, Z)
-        s = self._S
-        np.clip(G[:, :, 0, 1] / -np.maximum(G[:, :, 1, 1], _EPS), 0.0, 1.0, out=s[:, :, 1])
-        w = np.einsum("okxi,oki->okx", Z, s)  # p − c
-        diff = w * self._m
-        rho = np.sqrt(np.einsum("okx,okx->ok", diff, diff))
+        E = state.joint_transforms(self._joint_key)[:, :3] @ self._L  # (K, 3, 2): [a, u] in world
+        a, u = E[:, :, 0], E[:, :, 1]
+        mask = self._m  # (O, 1, 3)
+        um = u * mask  # (O, K, 3)
+        w0 = (a - self._c) * mask  # M(a − c)
+        s = (w0 * um).sum(axis=2)
+        den = (um * um).sum(axis=2)
+        np.maximum(den, _EPS, out=den)
+        s /= den
+        np.negative(s, out=s)
+        np.maximum(s, 0.0, out=s)  # np.clip's wrapper costs ≈4 µs here
+        np.minimum(s, 1.0, out=s)
+        s = s[:, :, None]
+        diff = w0 + s * um  # M(p − c)
+        rho = np.sqrt((diff * diff).sum(axis=2))
         n = (diff / np.maximum(rho, _EPS)[:, :, None]).reshape(-1, 3)
-        p = (w + self._c).reshape(-1, 3)
-        N6 = np.concatenate((n, np.einsum("ijk,pj,pk->pi", _LEVI_CIVITA, p, n)), axis=1)  # [n ; p × n]
-        rows = (N6 @ data.J) * self._support_all
+        p = (a + s * u).reshape(-1, 3)
+        rows = np.concatenate((n, cross_rows(p, n)), axis=1) @ state.data.J  # [n ; p × n]ᵀ J_world
+        rows *= self._support_all
         return (rho - self._r).reshape(-1), n, rows
 
 
@@ -349,7 +350,7 @@ class VelocityDamper(Constraint):
         """(d [m], rows nᵀJ [m/rad], normals, obstacle velocities [m/s] or None when all are at rest)."""
         fast = self._fast
         if fast is not None:
-            d, n, rows = fast.evaluate(state.data)
+            d, n, rows = fast.evaluate(state)
             return d, rows, n, (fast.velocity if fast.moving else None)
         ds = self.distances.evaluate(state)
         v = ds.obstacle_velocity

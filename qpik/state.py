@@ -36,6 +36,7 @@ class KinematicState:
         self.data = robot.model.createData()
         self._q = pin.neutral(robot.model)
         self._joint_jacobians: dict[int, np.ndarray] = {}
+        self._placement_refs: dict[tuple[int, ...], list] = {}
         self.update(self._q if q is None else q)
 
     @property
@@ -96,9 +97,17 @@ class KinematicState:
         return (J[:3] - skew(p_world) @ J[3:]) * self.robot.support_mask[joint]
 
     def joint_transforms(self, joints: np.ndarray) -> np.ndarray:
-        """World placements of ``joints`` as homogeneous matrices (K, 4, 4)."""
-        oMi = self.data.oMi
-        return np.array([oMi[int(j)].homogeneous for j in joints])
+        """World placements of ``joints`` as homogeneous matrices (K, 4, 4) (a new array)."""
+        key = tuple(int(j) for j in joints) if not isinstance(joints, tuple) else joints
+        refs = self._placement_refs.get(key)
+        if refs is None:
+            # data.oMi[j] is a live reference into the data: keep it, read it after each update
+            oMi = self.data.oMi
+            refs = self._placement_refs[key] = [oMi[j] for j in key]
+        out = np.empty((len(refs), 4, 4))
+        for i, M in enumerate(refs):
+            out[i] = M.homogeneous
+        return out
 
     def frame_jacobian(self, frame_id: int, reference: pin.ReferenceFrame = _LWA) -> np.ndarray:
         """6×nv Jacobian of frame ``frame_id`` (linear rows first), LOCAL_WORLD_ALIGNED by default."""
