@@ -30,6 +30,7 @@ measured with experiments/bench_paper.py, see docs/qp.md).
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import time
@@ -134,6 +135,13 @@ class QPSolver(ABC):
         self.n = int(n)
         self.m = int(m)
 
+    def __init_subclass__(cls, **kwargs):
+        """Every backend's ``solve`` is wrapped by :func:`_guarded`: a backend that raises, or that
+        claims success with a non-finite x, yields a failed Solution instead (never an exception, never NaN)."""
+        super().__init_subclass__(**kwargs)
+        if "solve" in cls.__dict__:
+            cls.solve = _guarded(cls.__dict__["solve"])
+
     @abstractmethod
     def solve(
         self,
@@ -152,6 +160,25 @@ class QPSolver(ABC):
 
     def _failed(self, status: str, iterations: int, t0: float) -> Solution:
         return Solution(np.zeros(self.n), status, iterations, time.perf_counter() - t0, self.name, self.path)
+
+
+def _guarded(solve):
+    """Wrap a backend's solve so that its faults become statuses (see QPSolver.__init_subclass__)."""
+
+    @functools.wraps(solve)
+    def guarded(self, H, g, A, lo, up, lb, ub) -> Solution:
+        t0 = time.perf_counter()
+        try:
+            sol = solve(self, H, g, A, lo, up, lb, ub)
+        except Exception as err:  # a backend error is a failed solve, never a crash
+            log.warning("QP backend %s raised %s: %s", self.name, type(err).__name__, err)
+            return self._failed("failed", 0, t0)
+        if sol.ok and not math.isfinite(float(np.add.reduce(sol.x))):
+            log.warning("QP backend %s returned a non-finite solution with status %s", self.name, sol.status)
+            return self._failed("failed", sol.iterations, t0)
+        return sol
+
+    return guarded
 
 
 # --------------------------------------------------------------------------- daqp
