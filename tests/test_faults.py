@@ -123,3 +123,5 @@ def test_start_inside_an_obstacle_is_diagnosed_and_left(name):
     assert m.completed_steps == 40 and np.all(np.isfinite(traj.q))
     assert traj.status[0] == "relaxed"
     assert traj.clearance_links[-1] > traj.clearance_links[0]
+    first = make_controller(name, inside).step(KinematicState(inside.robot, inside.q0), inside.path.reference(1))
+    assert first.conflicts == ("damper:link2/blob",) and "damper:link2/blob" in first.message
