@@ -191,6 +191,15 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     return main_campaign(args, _split_settings(args.set))
 
 
+def _add_run_options(parser: argparse.ArgumentParser, set_help: str) -> None:
+    """Options shared by `run` and `compare`."""
+    parser.add_argument("--solver", help="QP backend for the QP controllers (see 'qpik solvers')")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=set_help)
+    parser.add_argument("--steps", type=int, help="run only the first N samples")
+    parser.add_argument("--json", metavar="PATH", help="write the metrics as JSON ('-' for stdout)")
+    parser.add_argument("--html", metavar="FILE.html", help="write a standalone HTML animation")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="qpik", description="Redundant-arm control around obstacles: GPM, EJM and QP controllers.")
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress")
@@ -200,37 +209,17 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run one controller on a scenario")
     run.add_argument("scenario", help="built-in scenario name (see 'qpik scenarios') or a .toml file")
     run.add_argument("--controller", "-c", help="pinv, gpm, ejm, ejm-newton, qp, hqp")
-    run.add_argument("--solver", help="QP backend (see 'qpik solvers')")
-    run.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="set a controller parameter or scenario setting (repeatable)",
-    )
-    run.add_argument("--steps", type=int, help="run only the first N samples")
-    run.add_argument("--json", metavar="PATH", help="write the metrics as JSON ('-' for stdout)")
+    _add_run_options(run, "set a controller parameter or scenario setting (repeatable)")
     run.add_argument("--save", metavar="TRAJ.npz", help="save the trajectory (.npz + .json)")
     run.add_argument("--plot", metavar="FILE.png", help="draw the arm around the path and the clearance")
-    run.add_argument("--html", metavar="FILE.html", help="write a standalone HTML animation")
     run.add_argument("--view", action="store_true", help="show the run live in meshcat")
     run.set_defaults(func=cmd_run)
 
     cmp = sub.add_parser("compare", help="run several controllers on one scenario and compare them")
     cmp.add_argument("scenario", nargs="?", default="paper", help="built-in scenario or .toml file (default: paper)")
     cmp.add_argument("--controllers", default="pinv,gpm,ejm,ejm-newton,qp,hqp", help="comma-separated names")
-    cmp.add_argument("--solver", help="QP backend for the QP controllers")
-    cmp.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="set a parameter for every controller that has it",
-    )
-    cmp.add_argument("--steps", type=int, help="run only the first N samples")
+    _add_run_options(cmp, "set a parameter for every controller that has it (repeatable)")
     cmp.add_argument("--out", metavar="DIR", help="write summary.json, summary.md, figures and animation.html")
-    cmp.add_argument("--html", metavar="FILE.html", help="write the animation of all arms to FILE")
-    cmp.add_argument("--json", metavar="PATH", help="write the list of metrics as JSON ('-' for stdout)")
     cmp.set_defaults(func=cmd_compare)
 
     view = sub.add_parser("view", help="replay saved trajectories in meshcat (several: one arm each)")
