@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import coal
 import numpy as np
@@ -109,64 +110,51 @@ def _round_distance(p: np.ndarray, c: np.ndarray, radius: float, axes: slice) ->
 
 
 @dataclass(frozen=True)
-class Circle(Obstacle):
-    """A circle in the xy-plane (an infinite cylinder along z): centre (x, y) [m], radius [m].
+class _RoundObstacle(Obstacle):
+    """A sphere (``_dim`` = 3) or a planar circle (``_dim`` = 2): centre [m], radius [m], velocity [m/s]."""
 
-    Attributes:
-        velocity: constant velocity of the centre (vx, vy) [m/s].
-    """
-
-    center: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    center: np.ndarray | None = None
     radius: float = 1.0
-    velocity: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    velocity: np.ndarray | None = None
+    _dim: ClassVar[int] = 3
+    _kind: ClassVar[str] = "sphere"
 
     def __post_init__(self):
-        object.__setattr__(self, "center", _finite_vector(self.center, 2, f"circle {self.name!r} center"))
-        object.__setattr__(self, "radius", _positive(self.radius, f"circle {self.name!r} radius"))
-        object.__setattr__(self, "velocity", _finite_vector(self.velocity, 2, f"circle {self.name!r} velocity"))
+        dim, what = self._dim, f"{self._kind} {self.name!r}"
+        center = np.zeros(dim) if self.center is None else self.center
+        velocity = np.zeros(dim) if self.velocity is None else self.velocity
+        object.__setattr__(self, "center", _finite_vector(center, dim, f"{what} center"))
+        object.__setattr__(self, "radius", _positive(self.radius, f"{what} radius"))
+        object.__setattr__(self, "velocity", _finite_vector(velocity, dim, f"{what} velocity"))
 
     @property
     def center3(self) -> np.ndarray:
-        """The centre as a 3D point (z = 0) [m]."""
-        return np.array([self.center[0], self.center[1], 0.0])
+        """The centre as a 3D point (z = 0 for a circle) [m]."""
+        return np.concatenate([self.center, np.zeros(3 - self._dim)])
 
     def segment_distance(self, a: np.ndarray, b: np.ndarray) -> PrimitiveDistance:
-        """Distance in the xy-plane from segments a→b to the circle."""
+        """Distance from segments a→b (in the xy-plane for a circle)."""
         c = self.center3
-        p = closest_on_segments(a, b, c, slice(0, 2))
-        return _round_distance(p, c, self.radius, slice(0, 2))
+        axes = slice(0, self._dim)
+        return _round_distance(closest_on_segments(a, b, c, axes), c, self.radius, axes)
 
-    def moved(self, displacement: np.ndarray) -> Circle:
-        """A copy whose centre is moved by the first two entries of ``displacement`` [m]."""
-        return Circle(self.name, self.center + np.asarray(displacement)[:2], self.radius, self.velocity)
+    def moved(self, displacement: np.ndarray):
+        """A copy whose centre is moved by ``displacement`` [m] (its first two entries for a circle)."""
+        return dataclasses.replace(self, center=self.center + np.asarray(displacement)[: self._dim])
 
 
 @dataclass(frozen=True)
-class Sphere(Obstacle):
+class Circle(_RoundObstacle):
+    """A circle in the xy-plane (an infinite cylinder along z): centre (x, y) [m], radius [m],
+    constant velocity of the centre (vx, vy) [m/s]."""
+
+    _dim: ClassVar[int] = 2
+    _kind: ClassVar[str] = "circle"
+
+
+@dataclass(frozen=True)
+class Sphere(_RoundObstacle):
     """A sphere: centre (x, y, z) [m], radius [m], constant velocity [m/s]."""
-
-    center: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    radius: float = 1.0
-    velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
-
-    def __post_init__(self):
-        object.__setattr__(self, "center", _finite_vector(self.center, 3, f"sphere {self.name!r} center"))
-        object.__setattr__(self, "radius", _positive(self.radius, f"sphere {self.name!r} radius"))
-        object.__setattr__(self, "velocity", _finite_vector(self.velocity, 3, f"sphere {self.name!r} velocity"))
-
-    @property
-    def center3(self) -> np.ndarray:
-        """The centre [m]."""
-        return self.center
-
-    def segment_distance(self, a: np.ndarray, b: np.ndarray) -> PrimitiveDistance:
-        """Euclidean distance from segments a→b to the sphere."""
-        p = closest_on_segments(a, b, self.center, slice(0, 3))
-        return _round_distance(p, self.center, self.radius, slice(0, 3))
-
-    def moved(self, displacement: np.ndarray) -> Sphere:
-        """A copy whose centre is moved by ``displacement`` [m]."""
-        return Sphere(self.name, self.center + np.asarray(displacement)[:3], self.radius, self.velocity)
 
 
 # --------------------------------------------------------------------------- 3D shapes (coal)
