@@ -595,22 +595,27 @@ class EJMParams:
     divergence: float = 1e6
 
     def validate(self) -> None:
-        _check_choice(self.objective, OBJECTIVES, "EJM objective")
+        _validate_shared(self)
         _check_choice(self.step_rule, STEP_RULES, "EJM step rule")
-        _check_choice(self.kinematics, KINEMATICS, "EJM kinematics")
-        _check_choice(self.hessian, HESSIANS, "EJM hessian")
-        if not self.eps_d > 0:
-            raise InputError(f"eps_d (ε_d) must be > 0, got {self.eps_d}")
         if not self.step > 0:
             raise InputError(f"step (γ) must be > 0, got {self.step}")
-        if self.max_iter < 1:
-            raise InputError(f"max_iter must be ≥ 1, got {self.max_iter}")
-        if self.ramp_samples < 0:
-            raise InputError(f"ramp_samples must be ≥ 0, got {self.ramp_samples}")
-        if not self.fd_step > 0:
-            raise InputError(f"fd_step must be > 0, got {self.fd_step}")
         if not self.divergence > 1:
             raise InputError(f"divergence must be > 1, got {self.divergence}")
+
+
+def _validate_shared(p) -> None:
+    """Checks common to the parameters of ``ejm`` and ``ejm-newton``."""
+    _check_choice(p.objective, OBJECTIVES, "EJM objective")
+    _check_choice(p.kinematics, KINEMATICS, "EJM kinematics")
+    _check_choice(p.hessian, HESSIANS, "EJM hessian")
+    if not p.eps_d > 0:
+        raise InputError(f"eps_d (ε_d) must be > 0, got {p.eps_d}")
+    if p.max_iter < 1:
+        raise InputError(f"max_iter must be ≥ 1, got {p.max_iter}")
+    if p.ramp_samples < 0:
+        raise InputError(f"ramp_samples must be ≥ 0, got {p.ramp_samples}")
+    if not p.fd_step > 0:
+        raise InputError(f"fd_step must be > 0, got {p.fd_step}")
 
 
 @dataclass(frozen=True)
@@ -634,19 +639,9 @@ class EJMNewtonParams:
     fd_step: float = 1e-6
 
     def validate(self) -> None:
-        _check_choice(self.objective, OBJECTIVES, "EJM objective")
-        _check_choice(self.kinematics, KINEMATICS, "EJM kinematics")
-        _check_choice(self.hessian, HESSIANS, "EJM hessian")
-        if not self.eps_d > 0:
-            raise InputError(f"eps_d (ε_d) must be > 0, got {self.eps_d}")
+        _validate_shared(self)
         if not self.step_limit > 0:
             raise InputError(f"step_limit must be > 0 [rad], got {self.step_limit}")
-        if self.max_iter < 1:
-            raise InputError(f"max_iter must be ≥ 1, got {self.max_iter}")
-        if self.ramp_samples < 0:
-            raise InputError(f"ramp_samples must be ≥ 0, got {self.ramp_samples}")
-        if not self.fd_step > 0:
-            raise InputError(f"fd_step must be > 0, got {self.fd_step}")
 
 
 class _EJMBase(Controller):
