@@ -11,13 +11,14 @@ from qpik.scenarios.files import load_scenario_file
 from qpik.scenarios.paper import paper, paper_g2, paper_g3
 
 
-def _arm(name: str) -> Callable[[], Scenario]:
+def _arm(name: str, doc: str) -> Callable[[], Scenario]:
     def factory() -> Scenario:
         from qpik.scenarios import arms  # example-robot-data is only needed for these scenes
 
         return getattr(arms, name)()
 
     factory.__name__ = name
+    factory.__doc__ = doc
     return factory
 
 
@@ -26,10 +27,12 @@ BUILTIN: dict[str, Callable[[], Scenario]] = {
     "paper": paper,
     "paper-g2": paper_g2,
     "paper-g3": paper_g3,
-    "panda-sphere": _arm("panda_sphere"),
-    "ur5-box": _arm("ur5_box"),
-    "peer-panda": _arm("peer_panda"),
-    "peer-panda-sphere": _arm("peer_panda_sphere"),
+    "panda-sphere": _arm("panda_sphere", "Panda (7 DoF) tracks a horizontal circle whose path crosses a sphere."),
+    "ur5-box": _arm("ur5_box", "UR5 moves its tool along an arc about its base around a box."),
+    "peer-panda": _arm("peer_panda", "The peers' Panda benchmark (pose task on a circle, posture, limits)."),
+    "peer-panda-sphere": _arm(
+        "peer_panda_sphere", "The peers' Panda benchmark with a sphere, 15 link pairs, d_s = 0.02 m."
+    ),
 }
 
 
