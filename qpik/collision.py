@@ -50,6 +50,8 @@ log = logging.getLogger(__name__)
 
 #: default activation distance of the broadphase [m]
 ACTIVATION_DISTANCE = 0.3
+#: largest number of pairs measured by the direct sphere path (every pair by coal, no bounding spheres)
+SPHERE_PATH_PAIRS = 64
 _CIRCLE_LENGTH = 100.0  # a planar circle is an infinite z-cylinder: a cylinder this long [m]
 
 
@@ -399,6 +401,31 @@ class CoalDistanceModel:
         self._support_a = self._support[self._body_joint[self._pair_a]]
         self._self_rows = np.flatnonzero(self._pair_b >= 0)
         self._support_b = self._support[self._body_joint[self._pair_b[self._self_rows]]]
+        self._prepare_sphere_path()
+
+    def _prepare_sphere_path(self) -> None:
+        """Constants of the direct path: every obstacle a sphere, no self pairs, at most SPHERE_PATH_PAIRS.
+
+        For a sphere of centre c and radius r outside of which lies the robot body's nearest point p
+        (d > −r), p = c + (r + d) n, so n = (p − c)/(r + d) and p × n = c × n: a pair's row is
+        n ᵀ B_c J_world with B_c = [I₃ | [c]×ᵀ] (3×6), so B_c J_world (3×nv) is formed once per sphere.
+        """
+        spheres = [isinstance(o, Sphere) and not isinstance(o, Shape3D) for o in self.obstacles]
+        P = len(self.names)
+        self._sphere_path = bool(self.obstacles and all(spheres) and not len(self._self_a) and P <= SPHERE_PATH_PAIRS)
+        if not self._sphere_path:
+            return
+        n_b = len(self._obstacle_bodies)
+        self._sp_c = np.repeat(np.array([o.center for o in self.obstacles], dtype=float).reshape(-1, 3), n_b, axis=0)
+        self._sp_r = np.repeat(np.array([o.radius for o in self.obstacles], dtype=float), n_b)
+        self._sp_r_col = self._sp_r[:, None].copy()
+        self._sp_inside = 1e-9 - float(self._sp_r.min())  # d ≤ this: a centre may be inside a body
+        blocks = []
+        for k, o in enumerate(self.obstacles):
+            cx, cy, cz = (float(v) for v in o.center)
+            skew_t = np.array([[0.0, cz, -cy], [-cz, 0.0, cx], [cy, -cx, 0.0]])  # [c]×ᵀ
+            blocks.append((slice(k * n_b, (k + 1) * n_b), np.concatenate((np.eye(3), skew_t), axis=1)))
+        self._sp_blocks = blocks
 
     def _world_centers(self, state: KinematicState) -> np.ndarray:
         H = state.joint_transforms(self._joint_key)[self._joint_slot]
@@ -437,6 +464,10 @@ class CoalDistanceModel:
         if P == 0:
             empty = np.zeros((0, 3))
             return DistanceSet((), np.zeros(0), empty, empty, empty, np.zeros((0, nv)), empty, np.zeros(0, int))
+        if with_rows and self._sphere_path:
+            ds = self._evaluate_spheres(state)
+            if ds is not None:
+                return ds
         centers = None
         if with_rows:
             centers = self._world_centers(state)
@@ -507,6 +538,40 @@ class CoalDistanceModel:
                 rows[s] -= (N6 @ J) * self._support_b
                 if any_far:
                     rows[s[far[s]]] = 0.0
+        return DistanceSet(self.names, d, p_robot, p_obstacle, normal, rows, self._velocity, self._pair_a)
+
+    def _evaluate_spheres(self, state: KinematicState) -> DistanceSet | None:
+        """The direct path for sphere obstacles (``_prepare_sphere_path``); None when a sphere's centre
+        is inside a body (then the normal is not (p − c)/(r + d) and the general path reads it).
+
+        Every pair is measured (one coal call); pairs farther than the activation distance get a zero
+        row, as the broadphase gives them. Only two values are read per pair: the distance and the
+        witness point on the robot.
+        """
+        model, data = self._model, state.data
+        pin.updateGeometryPlacements(model, data, self._gmodel, self._gdata)
+        pin.computeDistances(self._gmodel, self._gdata)
+        results = self._results
+        dist = [r.min_distance for r in results]
+        if min(dist) <= self._sp_inside:  # python's min/max on a short list cost less than numpy's
+            return None
+        d = np.array(dist)
+        reach = d + self._sp_r  # ‖p − c‖
+        p_robot = np.array([r.getNearestPoint1() for r in results])
+        normal = p_robot - self._sp_c
+        normal /= reach[:, None]
+        p_obstacle = normal * self._sp_r_col
+        p_obstacle += self._sp_c
+        J = data.J
+        if len(self._sp_blocks) == 1:
+            rows = normal @ (self._sp_blocks[0][1] @ J)
+        else:
+            rows = np.empty((len(d), model.nv))
+            for s, B in self._sp_blocks:
+                rows[s] = normal[s] @ (B @ J)
+        rows *= self._support_a
+        if max(dist) > self.activation_distance:
+            rows[d > self.activation_distance] = 0.0
         return DistanceSet(self.names, d, p_robot, p_obstacle, normal, rows, self._velocity, self._pair_a)
 
     def active_pairs(self, state: KinematicState) -> np.ndarray:

@@ -216,3 +216,70 @@ def test_convex_collision_model_keeps_primitives():
     gm.addGeometryObject(pin.GeometryObject("box", 0, pin.SE3.Identity(), coal.Box(0.1, 0.2, 0.3)))
     out = convex_collision_model(gm)
     assert isinstance(out.geometryObjects[0].geometry, coal.Box)
+
+
+def _general_path(model: CoalDistanceModel, state: KinematicState):
+    """The same evaluation through the general (bounding-sphere, per-result) path."""
+    model._sphere_path = False
+    try:
+        return model.evaluate(state)
+    finally:
+        model._prepare_sphere_path()
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_sphere_path_matches_the_general_path_and_finite_differences(seed):
+    robot = panda()
+    rng = np.random.default_rng(seed)
+    q = np.clip(Q0 + rng.normal(0.0, 0.3, 7), robot.q_min, robot.q_max)
+    spheres = [
+        Sphere("s1", center=HAND + np.array([0.0, 0.18, -0.05]), radius=0.05),
+        Sphere("s2", center=[0.3, -0.3, 0.3], radius=0.08),
+    ]
+    model = CoalDistanceModel(robot, spheres, activation_distance=10.0)
+    assert model._sphere_path
+    state = KinematicState(robot, q)
+    ds = model.evaluate(state)
+    ref = _general_path(model, state)
+    assert ds.names == ref.names
+    np.testing.assert_allclose(ds.d, ref.d, atol=1e-8)
+    # witness points are exact only to ~1e-5 (the distance is flat around them, GJK stops at 1e-9 in d)
+    np.testing.assert_allclose(ds.normal, ref.normal, atol=1e-3)
+    np.testing.assert_allclose(ds.rows, ref.rows, atol=1e-3)
+    np.testing.assert_allclose(np.linalg.norm(ds.normal, axis=1), 1.0, atol=1e-9)
+    np.testing.assert_allclose(ds.p_robot - ds.p_obstacle, ds.d[:, None] * ds.normal, atol=1e-9)
+    radii = np.repeat([0.05, 0.08], len(model.body_names))
+    centres = np.repeat([s.center for s in spheres], len(model.body_names), axis=0)
+    np.testing.assert_allclose(np.linalg.norm(ds.p_obstacle - centres, axis=1), radii, atol=1e-9)
+    fd = finite_difference(model, state, q, eps=1e-4)
+    err = np.abs(fd - ds.rows).max(axis=1)[ds.d > 0]
+    assert np.median(err) < 1e-5 and err.max() < 2e-4
+    for k in range(len(ds)):  # the row is nᵀ J(p) of the robot's witness point
+        joint = robot.collision_model.geometryObjects[int(model._geoms[ds.body_index[k]])].parentJoint
+        np.testing.assert_allclose(ds.rows[k], ds.normal[k] @ state.point_jacobian(joint, ds.p_robot[k]), atol=1e-12)
+
+
+def test_sphere_path_far_pairs_moves_and_centre_inside_a_body():
+    robot = panda()
+    state = KinematicState(robot, Q0)
+    sphere = Sphere("s", center=HAND + np.array([0.0, 0.18, -0.05]), radius=0.05)
+    model = CoalDistanceModel(robot, [sphere], activation_distance=0.1)
+    ds = model.evaluate(state)
+    far = ds.d > 0.1
+    assert far.any() and (~far).any()
+    assert np.all(ds.rows[far] == 0) and np.abs(ds.rows[~far]).max() > 0.01
+    # a moved sphere: the path's constants follow set_obstacles
+    model.set_obstacles([sphere.moved([0.0, 0.05, 0.0])])
+    moved = model.evaluate(state)
+    np.testing.assert_allclose(moved.d, model.evaluate(state, with_rows=False).d, atol=1e-8)
+    # centre inside the hand: the normal is no longer (p − c)/(r + d); the general path answers
+    inside = CoalDistanceModel(robot, [Sphere("in", center=HAND, radius=0.02)], activation_distance=10.0)
+    ds_in = inside.evaluate(state)
+    ref = _general_path(inside, state)
+    assert ds_in.d.min() < -0.02
+    np.testing.assert_allclose(ds_in.d, ref.d, atol=1e-8)
+    np.testing.assert_allclose(ds_in.normal, ref.normal, atol=1e-6)
+    np.testing.assert_allclose(np.linalg.norm(ds_in.normal, axis=1), 1.0, atol=1e-9)
+    # self pairs or other shapes keep the general path
+    assert not CoalDistanceModel(robot, [sphere], self_collision=True)._sphere_path
+    assert not CoalDistanceModel(robot, obstacles_near_hand())._sphere_path
