@@ -28,6 +28,7 @@ Per sample, ``StepResult.info`` records σ_min(J_E), ΣU and ‖z‖.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,6 +37,7 @@ from qpik.controllers.base import Controller, StepResult
 from qpik.distances import DistanceModel
 from qpik.exceptions import InputError
 from qpik.paths import Reference
+from qpik.planar import PlanarGPM, check_kinematics, select_planar
 from qpik.potentials import repulsive_field, select_control_points
 from qpik.state import KinematicState
 
@@ -52,6 +54,9 @@ class GPMParams:
         control_points: frames whose origins are the control points (empty: the scenario's).
         rho_floor: distances below it are taken as it in U and F (a point inside the obstacle) [m].
         rank_tol: singular values of J below rank_tol·σ_max count as zero in the exact projector.
+        kinematics: "auto" (the closed-form planar path of :mod:`qpik.planar` when it applies: a planar
+            chain, an xy task, circles), "planar" (required) or "pinocchio" (always the general path).
+            Both give the same δθ up to rounding.
     """
 
     eta: float = 0.2
@@ -61,8 +66,10 @@ class GPMParams:
     control_points: tuple[str, ...] = ()
     rho_floor: float = 1e-3
     rank_tol: float = 1e-10
+    kinematics: str = "auto"
 
     def validate(self) -> None:
+        check_kinematics(self.kinematics)
         if not self.eta > 0:
             raise InputError(f"eta (η) must be > 0, got {self.eta}")
         if not self.rho0 > 0:
@@ -113,10 +120,21 @@ class GPMController(Controller):
         self.distances = DistanceModel(self.points, scenario.obstacles)
         self._eye = np.eye(n)
         self._scale = scenario.dt if self.params.rate_form else 1.0
+        p = self.params
+        self._planar = select_planar(
+            p.kinematics,
+            lambda: PlanarGPM(self.robot, self.task, self.points, scenario.obstacles, p.eta, p.rho0, p.rho_floor),
+            f"gpm on {scenario.name!r}",
+        )
 
     def set_obstacles(self, obstacles) -> None:
         """Obstacles moved (the simulation calls this)."""
         self.distances.set_obstacles(obstacles)
+        if self._planar is not None:
+            try:
+                self._planar.set_obstacles(self.distances.obstacles)
+            except InputError:
+                self._planar = None
 
     def null_space_vector(self, state: KinematicState) -> tuple[np.ndarray, float]:
         """(z, ΣU) at ``state``: the sum of the repulsive forces (eq. 2.4) and the total potential."""
@@ -129,9 +147,32 @@ class GPMController(Controller):
 
     def step(self, state: KinematicState, reference: Reference) -> StepResult:
         p = self.params
-        J = self.task.jacobian(state)
-        dx = self.task.error(state, reference)
-        z, U = self.null_space_vector(state)
+        if self._planar is not None:
+            if p.damping == 0.0:
+                return self._step_planar(state, reference)
+            J0, J1, dx, z, U = self._planar.evaluate(state.q, reference.position)
+            J = np.array([J0, J1])
+            dx, z = np.array(dx), np.array(z)
+        else:
+            J = self.task.jacobian(state)
+            dx = self.task.error(state, reference)
+            z, U = self.null_space_vector(state)
+        return self._step(J, dx, z, U)
+
+    def _step_planar(self, state: KinematicState, reference: Reference) -> StepResult:
+        """:meth:`_step` with damping = 0 for an xy task, on floats (:meth:`qpik.planar.PlanarGPM.gpm_step`)."""
+        dq, _det, lam, U, zn, finite = self._planar.gpm_step(state.q, reference.position, self._scale)
+        if dq is None:
+            return StepResult(
+                np.zeros(self.robot.nv), "singular", message="J Jᵀ is singular (set damping > 0)", info={"U": U}
+            )
+        if not (finite or bool(np.all(np.isfinite(dq)))):
+            return StepResult(np.zeros(self.robot.nv), "singular", message="J Jᵀ is numerically singular")
+        return StepResult(dq, "ok", 1, info={"sigma_min_JE": math.sqrt(max(lam, 0.0)), "U": U, "z_norm": zn})
+
+    def _step(self, J: np.ndarray, dx: np.ndarray, z: np.ndarray, U: float) -> StepResult:
+        """δθ = J⁺ δx + P z from the task Jacobian J, the task error δx and Khatib's z (unscaled)."""
+        p = self.params
         z = z * self._scale
         if p.damping == 0.0:
             JJt = J @ J.T

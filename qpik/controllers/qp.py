@@ -27,10 +27,11 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from qpik.constraints import JointPositionLimits, VelocityDamper, VelocityLimits
+from qpik.constraints import Inequality, JointPositionLimits, VelocityDamper, VelocityLimits
 from qpik.controllers.base import Controller, StepResult
 from qpik.exceptions import InputError
 from qpik.paths import Reference
+from qpik.planar import PlanarQP, check_kinematics, select_planar
 from qpik.solvers import check_solver, make_solver
 from qpik.state import KinematicState
 from qpik.tasks import FrameTask
@@ -62,6 +63,9 @@ class QPParams:
         velocity_limits: include velocity limits.
         velocity_scale: fraction of the URDF's q̇_max allowed [1].
         slack_weight: ρ, weight of ½‖w‖² on slacks when constraints must be relaxed [1/m²].
+        kinematics: "auto" (the closed-form planar path of :mod:`qpik.planar` when it applies: a
+            planar chain, an xy task, circles, no potential term), "planar" (required) or "pinocchio"
+            (always the general path). Both paths give the same Δq up to rounding.
     """
 
     d_s: float = 0.05
@@ -78,8 +82,10 @@ class QPParams:
     velocity_limits: bool = True
     velocity_scale: float = 1.0
     slack_weight: float = 1e6
+    kinematics: str = "auto"
 
     def validate(self) -> None:
+        check_kinematics(self.kinematics)
         if not (self.d_s >= 0 and self.d_infl > self.d_s):
             raise InputError(f"need 0 ≤ d_s < d_infl [m], got d_s={self.d_s}, d_infl={self.d_infl}")
         if not (0 < self.xi <= self.d_infl - self.d_s + 1e-12):
@@ -288,6 +294,9 @@ class QPController(Controller):
         super().__init__(scenario, params, solver)
         self.solver_name = check_solver(solver)
         self.terms = QPTerms(scenario, self.params)
+        self._planar = select_planar(
+            self.params.kinematics, lambda: PlanarQP(scenario, self.terms, self.params), f"qp on {scenario.name!r}"
+        )
         self._setup()
 
     def _setup(self) -> None:
@@ -312,6 +321,12 @@ class QPController(Controller):
     def set_obstacles(self, obstacles) -> None:
         """Obstacles moved: the dampers follow (the problem is rebuilt if the number of pairs changed)."""
         self.terms.damper.set_obstacles(obstacles)
+        if self._planar is not None:
+            try:
+                self._planar.set_obstacles(self.terms.damper.distances.obstacles)
+            except InputError as err:
+                log.debug("qp: general path from now on (%s)", err)
+                self._planar = None
         if len(self.terms.damper.names) != self.m:
             self._setup()
 
@@ -337,6 +352,8 @@ class QPController(Controller):
 
     def step(self, state: KinematicState, reference: Reference) -> StepResult:
         terms = self.terms
+        if self._planar is not None:
+            return self._step_planar(state, reference)
         H, g = self.objective(state, reference)
         lo, hi, outside = terms.box_arrays(state)
         if self.m:
@@ -348,22 +365,42 @@ class QPController(Controller):
             sol = self.solver.solve(H, g, self._A0, self._l, self._l, lo, hi)
             inside = outside
         if sol.ok:
-            dq = sol.x
-            self.last_feasible = dq
-            conflicts = inside_conflicts(terms, self._joint_bounds(state)) if inside else None
-            if conflicts:
-                return StepResult(
-                    dq,
-                    "relaxed",
-                    sol.iterations,
-                    conflicts=tuple(conflicts),
-                    message="recovering: rows violated at the current state: " + ", ".join(conflicts),
-                )
-            return StepResult(dq, "ok", sol.iterations)
+            return self._accepted(state, sol, inside)
         if ineq is None:
             ineq = terms.damper.evaluate(state, terms.dt)
         _, _, jl, vl = terms.box(state)
         return self._relax(H, g, ineq, lo, hi, jl, vl, sol)
+
+    def _step_planar(self, state: KinematicState, reference: Reference) -> StepResult:
+        """:meth:`step` with every term from :class:`qpik.planar.PlanarQP` (same QP, same solver)."""
+        terms = self.terms
+        H, g, G, h, lo, hi, outside, d, d_min = self._planar.evaluate(state.q, reference.position)
+        if self.m:
+            terms.damper.last_d = d
+            sol = self.solver.solve(H, g, G, self._l, h, lo, hi)
+            inside = outside or d_min < terms.damper.d_s
+        else:
+            sol = self.solver.solve(H, g, self._A0, self._l, self._l, lo, hi)
+            inside = outside
+        if sol.ok:
+            return self._accepted(state, sol, inside)
+        _, _, jl, vl = terms.box(state)
+        return self._relax(H, g, Inequality(G, h, terms.damper.names), lo, hi, jl, vl, sol)
+
+    def _accepted(self, state: KinematicState, sol, inside: bool) -> StepResult:
+        """The step of a successful hard solve; rows already violated at ``state`` make it "relaxed"."""
+        dq = sol.x
+        self.last_feasible = dq
+        conflicts = inside_conflicts(self.terms, self._joint_bounds(state)) if inside else None
+        if conflicts:
+            return StepResult(
+                dq,
+                "relaxed",
+                sol.iterations,
+                conflicts=tuple(conflicts),
+                message="recovering: rows violated at the current state: " + ", ".join(conflicts),
+            )
+        return StepResult(dq, "ok", sol.iterations)
 
     def _joint_bounds(self, state: KinematicState):
         jl = self.terms.joint_limits

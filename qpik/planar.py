@@ -1,0 +1,422 @@
+"""Closed-form per-sample terms for planar chains, on Python floats (the fast path of gpm and qp).
+
+A planar chain (:class:`qpik.potentials.PlanarChain`: serial revolute joints about ±z, placements
+rotated about z only) with an xy point task and circle obstacles (infinite z-cylinders) needs, per
+sample, only a handful of numbers: for n joints, joint k (0-based) with world angle φ_k and origin o_k,
+
+    φ_k = Σ_{i≤k} (β_i + s_i θ_i),   o_k = o_{k−1} + R(φ_{k−1}) t_k,   p = o_j + R(φ_j) l
+
+for a point with local xy coordinates l on joint j, and the point's Jacobian column k ≤ j is
+s_k ẑ × (p − o_k). For a robot point p with unit normal n (from the obstacle, in the xy-plane) the
+distance row nᵀJ_p (the damper's and Khatib's ∇ρ, paper eq. 2.5) is therefore
+
+    (nᵀJ_p)_k = s_k [(p − o_k)_x n_y − (p − o_k)_y n_x]   for k ≤ j,   0 otherwise.
+
+On arms of a few joints these loops over Python floats cost less than the fixed overhead of the
+numpy calls that the general path (Pinocchio data, vectorised over pairs) makes on arrays of four
+rows. The values are the general path's up to rounding (the tests compare Δq to 1e-10).
+
+Classes:
+
+- :class:`PlanarArm`: the chain's constants and the joint frames at q (lists of floats).
+- :class:`PlanarQP`: H, g, the box and the damper rows of :class:`qpik.controllers.qp.QPController`.
+- :class:`PlanarGPM`: J_E, δx, Khatib's z and ΣU of :class:`qpik.controllers.gpm.GPMController`.
+
+Both raise :class:`~qpik.exceptions.InputError` (saying why) when the scenario is not planar in
+that sense; :func:`select_planar` turns that into the ``kinematics`` choice ("auto", "planar",
+"pinocchio").
+"""
+
+from __future__ import annotations
+
+import cmath
+import logging
+import math
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from qpik.exceptions import InputError, UnknownNameError
+from qpik.geometry import Circle
+from qpik.potentials import PlanarChain
+from qpik.robot import BodyPoint, Robot
+from qpik.tasks import FrameTask
+
+log = logging.getLogger(__name__)
+
+#: the ``kinematics`` parameter of gpm and qp
+KINEMATICS = ("auto", "planar", "pinocchio")
+_EPS = 1e-12
+_INF = math.inf
+
+
+def check_kinematics(value: str) -> None:
+    """Raise UnknownNameError unless ``value`` is one of KINEMATICS."""
+    if value not in KINEMATICS:
+        raise UnknownNameError("kinematics", value, KINEMATICS)
+
+
+class PlanarArm:
+    """The constants of a planar chain and its joint frames at q, on Python complex numbers.
+
+    A point (x, y) of the plane is the complex number x + iy; a rotation by φ is the product with
+    e^{iφ}, so o_k = o_{k−1} + e^{iφ_{k−1}} t_k and p = o_j + e^{iφ_j} l.
+
+    Attributes:
+        n: number of joints.
+        beta, sign: per joint, the placement's rotation about z [rad] and the axis sign ±1 (lists).
+        t: per joint, the placement's translation in the parent frame, as x + iy [m] (list).
+
+    Raises:
+        InputError: the robot is not a planar chain (:meth:`PlanarChain.from_robot`).
+    """
+
+    def __init__(self, robot: Robot):
+        chain = PlanarChain.from_robot(robot)
+        self.n = chain.n
+        self.beta = chain.beta.tolist()
+        self.sign = chain.sign.tolist()
+        self.t = [complex(x, y) for x, y in chain.offsets.tolist()]
+
+    def frames(self, q: Sequence[float]) -> tuple[list[complex], list[complex]]:
+        """(o_k, e^{iφ_k}) per joint (lists of n complex numbers) at configuration ``q`` [rad]."""
+        o, w = [], []
+        x = 0j
+        e = 1.0 + 0j
+        phi = 0.0
+        rect = cmath.rect
+        for b, sg, tk, qk in zip(self.beta, self.sign, self.t, q, strict=True):
+            x += e * tk
+            phi += b + sg * qk
+            e = rect(1.0, phi)
+            o.append(x)
+            w.append(e)
+        return o, w
+
+
+def _chain_joint(robot: Robot, joint: int, what: str) -> int:
+    """0-based chain index of Pinocchio joint ``joint`` (−1: fixed to the world)."""
+    if not 0 <= joint < robot.model.njoints:
+        raise InputError(f"{what} is on joint {joint}, which the robot does not have")
+    return joint - 1
+
+
+def _local(local) -> complex:
+    v = np.asarray(local, dtype=float).reshape(-1)
+    return complex(float(v[0]), float(v[1]))
+
+
+def _circles(obstacles) -> list[tuple[complex, float, complex]]:
+    """(centre, radius, velocity) per obstacle (complex xy); InputError unless every obstacle is a Circle."""
+    out = []
+    for o in obstacles:
+        if type(o) is not Circle:
+            raise InputError(f"obstacle {o.name!r} is a {type(o).__name__}, the planar path needs circles")
+        v = np.asarray(o.velocity, dtype=float).reshape(-1)
+        centre = complex(float(o.center[0]), float(o.center[1]))
+        out.append((centre, float(o.radius), complex(float(v[0]), float(v[1]))))
+    return out
+
+
+def _xy_task(task, robot: Robot) -> tuple[int, complex]:
+    """(chain joint, local xy) of an xy FrameTask's frame origin; InputError otherwise."""
+    if not isinstance(task, FrameTask) or list(task.rows) != [0, 1]:
+        raise InputError(f"the planar path needs an xy position task (task type position2d), got {task.name!r}")
+    f = robot.model.frames[task.frame_id]
+    return _chain_joint(robot, int(f.parentJoint), f"frame {f.name!r}"), _local(f.placement.translation)
+
+
+def _support(joints: Sequence[int], sign: Sequence[float], n: int) -> np.ndarray:
+    """(len(joints), n): s_k where joint k supports the row's body (k ≤ j), else 0."""
+    out = np.zeros((len(joints), n))
+    for r, j in enumerate(joints):
+        out[r, : j + 1] = sign[: j + 1]
+    return out
+
+
+class PlanarQP:
+    """H, g, the box and the damper rows of the QP controller for a planar chain (same values as QPTerms).
+
+    Per sample (qpik.controllers.qp): H = JᵀJ + (λ + w_p) I, g = −Jᵀe − w_p k_p (q_ref − q) with J
+    the xy Jacobian of the task point and e = x_ref − x; the box max(q_min − q, −q̇_max dt) ≤ Δq ≤
+    min(q_max − q, q̇_max dt); for every circle × link segment pair the closest point p = a + s u,
+    s = clip(−(a − c)·u/‖u‖², 0, 1), d = ‖p − c‖ − r, n = (p − c)/‖p − c‖ and the damper row
+    −nᵀJ_p Δq ≤ ξ (d − d_s)/(d_infl − d_s) − dt nᵀv_obs (+inf where d ≥ d_infl).
+
+    In complex notation (D_k = p − o_k), J's column k is s_k i D_k and −nᵀJ_p's entry k is
+    s_k Im(n̄ D_k) = s_k [Im(n̄ p) − (n_x o_k,y − n_y o_k,x)]: both are products of a few per-row
+    coefficients with [1, o_x, o_y] (one matrix product for the task and all pairs), masked by s_k
+    on the supporting joints.
+
+    Args:
+        scenario: the scenario (robot, task, links, obstacles, q0).
+        terms: the controller's QPTerms (limits, damper parameters, weights).
+        params: the controller's QPParams.
+
+    Raises:
+        InputError: not a planar chain, not an xy task with unit weights, an obstacle that is not a
+            circle, a link model that is not analytic segments, joint limits that are not plain
+            q_lim − q differences, or a potential term (general path only).
+    """
+
+    def __init__(self, scenario, terms, params):
+        robot = scenario.robot
+        self.arm = PlanarArm(robot)
+        n = self.arm.n
+        self.n = n
+        self.ee = _xy_task(terms.task.task, robot)
+        if not terms.task.unit_weights:
+            raise InputError("the planar path needs unit task weights")
+        if params.potential > 0:
+            raise InputError("the planar path has no potential term (potential > 0 uses the general path)")
+        distances = terms.damper.distances
+        if type(distances).__name__ != "DistanceModel":
+            raise InputError("the planar path needs the analytic link distance model")
+        self.segments = []
+        for seg in distances.segments:
+            j = _chain_joint(robot, int(seg.joint), f"segment {seg.name!r}")
+            a = _local(seg.a)
+            u = _local(seg.b) - a
+            uu = u.real * u.real + u.imag * u.imag
+            self.segments.append((j, a, u, 1.0 / (uu if uu > _EPS else _EPS)))
+        jl, vl = terms.joint_limits, terms.velocity_limits
+        if jl is not None and not jl._vector:
+            raise InputError("the planar path needs finite joint limits on plain vector joints")
+        self.qmin = jl._lo.tolist() if jl is not None else None
+        self.qmax = jl._hi.tolist() if jl is not None else None
+        self.vmax = vl._v.tolist() if vl is not None else None
+        self.reg = (params.damping + params.posture) * np.eye(n)
+        self.posture_coef = params.posture * params.posture_gain
+        self.q_ref = np.asarray(scenario.q0, dtype=float).tolist()
+        self.damper = terms.damper
+        self.dt = terms.dt
+        self._ones = [1.0] * n
+        self.set_obstacles(distances.obstacles)
+
+    def set_obstacles(self, obstacles) -> None:
+        """Obstacles moved (InputError if one is not a circle)."""
+        self.circles = _circles(obstacles)
+        self.moving = any(c[2] != 0 for c in self.circles)
+        joints = [self.ee[0], self.ee[0]] + [seg[0] for _ in self.circles for seg in self.segments]
+        self._mask = _support(joints, self.arm.sign, self.n)
+        self.m = len(self.circles) * len(self.segments)
+
+    def evaluate(self, q_arr: np.ndarray, target: np.ndarray):
+        """(H (n, n), g (n,), G (m, n), h (m,), lower (n,), upper (n,), outside, d (m,), min d) at q.
+
+        ``target``: x_ref [m] (its x and y are used). ``outside``: q lies outside a joint limit by
+        more than 1e-7 rad; min d is +inf without pairs. Arrays are new.
+        """
+        n, m = self.n, self.m
+        q = q_arr.tolist()
+        o, w = self.arm.frames(q)
+        j, lE = self.ee
+        p = o[j] + w[j] * lE if j >= 0 else lE
+        e = complex(target[0], target[1]) - p
+        # coefficients against [1, o_x, o_y]: task rows J_x, J_y, then −nᵀJ_p per pair
+        coef = [-p.imag, 0.0, 1.0, p.real, -1.0, 0.0]
+        # box
+        outside = False
+        if self.qmin is not None:
+            lo = [a - b for a, b in zip(self.qmin, q, strict=True)]
+            hi = [a - b for a, b in zip(self.qmax, q, strict=True)]
+            if self.vmax is not None:
+                dt = self.dt
+                lo = [a if a > -v * dt else -v * dt for a, v in zip(lo, self.vmax, strict=True)]
+                hi = [a if a < v * dt else v * dt for a, v in zip(hi, self.vmax, strict=True)]
+            outside = max(lo) > 1e-7 or min(hi) < -1e-7
+        elif self.vmax is not None:
+            hi = [v * self.dt for v in self.vmax]
+            lo = [-v for v in hi]
+        else:
+            lo, hi = [-_INF] * n, [_INF] * n
+        # dampers, obstacle-major like DistanceModel.names
+        damper = self.damper
+        gain, d_s, d_infl = damper.gain, damper.d_s, damper.d_infl
+        ff = damper.feed_forward and self.moving
+        dt = self.dt
+        h, ds = [], []
+        for c, r, v in self.circles:
+            for sj, aL, uL, inv_uu in self.segments:
+                if sj >= 0:
+                    rot = w[sj]
+                    a = o[sj] + rot * aL
+                    u = rot * uL
+                else:
+                    a, u = aL, uL
+                w0 = a - c
+                t = -(w0.real * u.real + w0.imag * u.imag) * inv_uu
+                t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+                diff = w0 + t * u
+                rho = abs(diff)
+                nrm = diff / (rho if rho > _EPS else _EPS)
+                d = rho - r
+                ds.append(d)
+                pp = a + t * u
+                nx, ny = nrm.real, nrm.imag
+                coef += (nx * pp.imag - ny * pp.real, ny, -nx)
+                if d >= d_infl:
+                    h.append(_INF)
+                elif ff:
+                    h.append(gain * (d - d_s) - dt * (nx * v.real + ny * v.imag))
+                else:
+                    h.append(gain * (d - d_s))
+        eneg = [-e.real, -e.imag]
+        flat = np.array([*self._ones, *(z.real for z in o), *(z.imag for z in o), *coef, *eneg, *lo, *hi, *h, *ds])
+        n3 = 3 * n
+        o2 = n3 + 3 * (m + 2)
+        B = flat[n3:o2].reshape(m + 2, 3) @ flat[:n3].reshape(3, n)
+        B *= self._mask
+        J = B[:2]
+        H = J.T @ J
+        H += self.reg
+        g = flat[o2 : o2 + 2] @ J
+        if self.posture_coef:
+            pc = self.posture_coef
+            g -= np.array([pc * (a - b) for a, b in zip(self.q_ref, q, strict=True)])
+        o3 = o2 + 2
+        return (
+            H,
+            g,
+            B[2:],
+            flat[o3 + 2 * n : o3 + 2 * n + m],
+            flat[o3 : o3 + n],
+            flat[o3 + n : o3 + 2 * n],
+            outside,
+            flat[o3 + 2 * n + m :],
+            min(ds) if ds else _INF,
+        )
+
+
+class PlanarGPM:
+    """J_E, δx, Khatib's z and ΣU of GPM for a planar chain (same values as the general path).
+
+    Per control point j and circle: d_j = ‖p_j − c‖_xy − r, n_j = (p_j − c)/‖p_j − c‖, ρ_j = max(d_j,
+    ρ_floor), U_j = ½η(1/ρ_j − 1/ρ0)² and F_j = η (1/ρ_j − 1/ρ0)/ρ_j² n_jᵀJ_{p_j} for ρ_j ≤ ρ0
+    (eqs. 2.3–2.5), z = Σ_j F_j. In complex notation (D_k = p − o_k) the entry k of nᵀJ_p is
+    −s_k Im(n̄ D_k).
+
+    Raises:
+        InputError: not a planar chain, not an xy task, or an obstacle that is not a circle.
+    """
+
+    def __init__(
+        self, robot: Robot, task, points: Sequence[BodyPoint], obstacles, eta: float, rho0: float, floor: float
+    ):
+        self.arm = PlanarArm(robot)
+        self.n = self.arm.n
+        self.ee = _xy_task(task, robot)
+        self.points = [
+            (_chain_joint(robot, int(p.joint), f"control point {p.name!r}"), _local(p.local)) for p in points
+        ]
+        self.eta, self.rho0, self.floor = float(eta), float(rho0), float(floor)
+        self.set_obstacles(obstacles)
+
+    def set_obstacles(self, obstacles) -> None:
+        """Obstacles moved (InputError if one is not a circle)."""
+        self.circles = _circles(obstacles)
+
+    def _field(self, o: list[complex], w: list[complex]) -> tuple[list[float], float]:
+        """(ζ, ΣU): Khatib's z with z_k = s_k ζ_k, and the total potential."""
+        zeta = [0.0] * self.n
+        U = 0.0
+        eta, rho0, floor = self.eta, self.rho0, self.floor
+        inv0 = 1.0 / rho0
+        for c, r, _ in self.circles:
+            for pj, lp in self.points:
+                p = o[pj] + w[pj] * lp if pj >= 0 else lp
+                diff = p - c
+                rho = abs(diff)
+                d = rho - r
+                rf = d if d > floor else floor
+                if rf > rho0:
+                    continue
+                k1 = 1.0 / rf - inv0
+                U += 0.5 * eta * k1 * k1
+                # w_j n̄ with w_j = η (1/ρ − 1/ρ0)/ρ²; F_j,k = −s_k Im(w_j n̄ D_k)
+                cn = (diff / rho).conjugate() if rho > _EPS else 1.0 + 0j
+                cn *= eta * k1 / (rf * rf)
+                for k in range(pj + 1):
+                    zeta[k] -= (cn * (p - o[k])).imag
+        return zeta, U
+
+    def evaluate(self, q_arr: np.ndarray, target: np.ndarray) -> tuple[list, list, list, list[float], float]:
+        """(J row x, J row y, δx, z, ΣU) as lists of floats (J rows and z of length n) at q."""
+        n = self.n
+        sign = self.arm.sign
+        o, w = self.arm.frames(q_arr.tolist())
+        j, lE = self.ee
+        p = o[j] + w[j] * lE if j >= 0 else lE
+        J0 = [-sign[k] * (p - o[k]).imag for k in range(j + 1)] + [0.0] * (n - j - 1)
+        J1 = [sign[k] * (p - o[k]).real for k in range(j + 1)] + [0.0] * (n - j - 1)
+        zeta, U = self._field(o, w)
+        z = [s * v for s, v in zip(sign, zeta, strict=True)]
+        return J0, J1, [float(target[0]) - p.real, float(target[1]) - p.imag], z, U
+
+    def gpm_step(self, q_arr: np.ndarray, target: np.ndarray, scale: float = 1.0):
+        """GPM's δθ = Jᵀ(J Jᵀ)⁻¹(δx − J z) + z (damping 0) in one pass over the chain, on floats.
+
+        With D_k = p_E − o_k for k ≤ j_E (0 beyond), J's columns are s_k(−D_k,y, D_k,x), so J Jᵀ =
+        [[a, b], [b, d]] with a = Σ D_y², b = −Σ D_x D_y, d = Σ D_x²; writing z_k = s_k ζ_k, J z =
+        (−Σ D_y ζ, Σ D_x ζ) and δθ_k = s_k (D_x c₁ − D_y c₀ + ζ_k) with (c₀, c₁) = (J Jᵀ)⁻¹(δx − J z).
+
+        Args:
+            q_arr: configuration (n,) [rad].
+            target: x_ref (its x and y) [m].
+            scale: factor of z (dt in the rate form, else 1).
+
+        Returns:
+            (δθ (n,) array or None when det(J Jᵀ) = 0, det(J Jᵀ), λ_min(J Jᵀ), ΣU, ‖z‖, whether the
+            sum of δθ is finite).
+        """
+        o, w = self.arm.frames(q_arr.tolist())
+        j, lE = self.ee
+        p = o[j] + w[j] * lE if j >= 0 else lE
+        zeta, U = self._field(o, w)
+        if scale != 1.0:
+            zeta = [scale * v for v in zeta]
+        a = b = d = zz = 0.0
+        jz = 0j  # Σ D_k ζ_k: J z = (−Im, Re)
+        D = []
+        for k in range(j + 1):
+            Dk = p - o[k]
+            D.append(Dk)
+            x, y = Dk.real, Dk.imag
+            a += y * y
+            b -= x * y
+            d += x * x
+            jz += Dk * zeta[k]
+        D += [0j] * (self.n - j - 1)
+        for v in zeta:
+            zz += v * v
+        det = a * d - b * b
+        lam = 0.5 * (a + d - math.hypot(a - d, 2.0 * b))
+        if det == 0.0:
+            return None, det, lam, U, math.sqrt(zz), False
+        r0 = float(target[0]) - p.real + jz.imag
+        r1 = float(target[1]) - p.imag - jz.real
+        cc = complex((a * r1 - b * r0) / det, (d * r0 - b * r1) / det)  # c₁ + i c₀
+        dq = [sg * ((Dk * cc).real + v) for sg, Dk, v in zip(self.arm.sign, D, zeta, strict=True)]
+        total = sum(dq)
+        return np.array(dq), det, lam, U, math.sqrt(zz), math.isfinite(total)
+
+
+def select_planar(kinematics: str, build: Callable[[], object], what: str):
+    """The planar evaluator ``build()`` for ``kinematics`` "auto" or "planar", None for "pinocchio".
+
+    With "auto" a scenario the planar path does not cover gives None (the general path); with
+    "planar" it raises.
+
+    Raises:
+        InputError: ``kinematics="planar"`` and the planar path does not apply (the message says why).
+    """
+    check_kinematics(kinematics)
+    if kinematics == "pinocchio":
+        return None
+    try:
+        return build()
+    except InputError as err:
+        if kinematics == "planar":
+            raise InputError(f"kinematics='planar' does not apply to {what}: {err}") from None
+        log.debug("%s: general path (%s)", what, err)
+        return None

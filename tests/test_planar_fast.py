@@ -1,0 +1,168 @@
+"""The planar fast path (qpik.planar) of gpm and qp gives the general path's Δq (to 1e-10)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from qpik.controllers import make_controller
+from qpik.exceptions import InputError, UnknownNameError
+from qpik.geometry import Circle, Sphere
+from qpik.simulation import simulate
+from qpik.state import KinematicState
+
+TOL = 1e-10
+
+
+def _pair(name, scenario, params=None):
+    params = dict(params or {})
+    fast = make_controller(name, scenario, {**params, "kinematics": "auto"})
+    general = make_controller(name, scenario, {**params, "kinematics": "pinocchio"})
+    assert fast._planar is not None
+    assert general._planar is None
+    return fast, general
+
+
+def _near_circle(scenario, q, rng, gap):
+    """A circle whose surface is ``gap`` [m] from a random point of a random link at q."""
+    state = KinematicState(scenario.robot, q)
+    seg = scenario.links[rng.integers(len(scenario.links))]
+    M = state.joint_placement(seg.joint)
+    a, b = M.act(np.asarray(seg.a)), M.act(np.asarray(seg.b))
+    p = a + rng.uniform(0.2, 0.8) * (b - a)
+    u = (b - a)[:2] / np.linalg.norm((b - a)[:2])
+    side = np.array([-u[1], u[0]]) * rng.choice([-1.0, 1.0])
+    r = rng.uniform(0.3, 1.0)
+    return Circle("near", center=p[:2] + side * (gap + r), radius=r)
+
+
+def test_auto_selects_the_fast_path_and_pinocchio_forces_the_general_one(paper):
+    for name in ("gpm", "qp"):
+        assert make_controller(name, paper)._planar is not None
+        assert make_controller(name, paper, {"kinematics": "pinocchio"})._planar is None
+
+
+def test_planar_is_refused_where_it_does_not_apply(paper):
+    sphere = dataclasses.replace(paper, obstacles=(Sphere("s", center=(2.0, 3.0, 0.0), radius=0.5),))
+    for name in ("gpm", "qp"):
+        assert make_controller(name, sphere)._planar is None  # auto: general path
+        with pytest.raises(InputError, match="kinematics='planar' does not apply"):
+            make_controller(name, sphere, {"kinematics": "planar"})
+    with pytest.raises(InputError, match="potential"):
+        make_controller("qp", paper, {"kinematics": "planar", "potential": 1.0})
+    with pytest.raises(UnknownNameError):
+        make_controller("qp", paper, {"kinematics": "fast"})
+
+
+@pytest.mark.parametrize("name", ["gpm", "qp"])
+def test_random_configurations_active_and_inactive(paper, name):
+    rng = np.random.default_rng(8)
+    active = inactive = 0
+    for i in range(40):
+        q = paper.q0 + rng.uniform(-0.6, 0.6, paper.robot.nv)
+        gap = rng.choice([0.08, 0.15, 0.6, 2.0])  # inside and outside d_infl = 0.3 (and ρ0 = 1.5 for gpm)
+        circle = _near_circle(paper, q, rng, gap)
+        scene = dataclasses.replace(paper, obstacles=(paper.obstacles[0], circle))
+        params = {"posture": 1e-2} if name == "qp" and i % 2 else {}
+        fast, general = _pair(name, scene, params)
+        state = KinematicState(paper.robot, q)
+        ref = paper.path.reference(int(rng.integers(1, paper.samples)))
+        a, b = fast.step(state, ref), general.step(state, ref)
+        assert a.status == b.status
+        assert a.conflicts == b.conflicts
+        # 1e-10 rad, relative to |Δq| where a close circle makes Khatib's force huge
+        np.testing.assert_allclose(a.dq, b.dq, rtol=0, atol=TOL * max(1.0, np.abs(b.dq).max()))
+        for key, value in b.info.items():
+            assert abs(a.info[key] - value) <= 1e-9 * max(1.0, abs(value))
+        if name == "qp":
+            np.testing.assert_allclose(fast.terms.damper.last_d, general.terms.damper.last_d, rtol=0, atol=1e-12)
+            n_active = int(np.sum(general.terms.damper.last_d < general.params.d_infl))
+        else:
+            n_active = int(general.null_space_vector(state)[1] > 0)
+        active += n_active > 0
+        inactive += n_active == 0
+    assert active >= 5 and inactive >= 5
+
+
+def test_qp_terms_equal_the_general_terms(paper):
+    rng = np.random.default_rng(3)
+    fast, general = _pair("qp", paper, {"posture": 1e-2})
+    for _ in range(20):
+        q = paper.q0 + rng.uniform(-1.0, 1.0, paper.robot.nv)
+        state = KinematicState(paper.robot, q)
+        ref = paper.path.reference(int(rng.integers(1, paper.samples)))
+        H, g, G, h, lo, hi, outside, d, d_min = fast._planar.evaluate(state.q, ref.position)
+        H0, g0 = general.objective(state, ref)
+        lo0, hi0, outside0 = general.terms.box_arrays(state)
+        ineq = general.terms.damper.evaluate(state, paper.dt)
+        np.testing.assert_allclose(H, H0, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(g, g0, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(lo, lo0)
+        np.testing.assert_array_equal(hi, hi0)
+        assert outside == outside0
+        np.testing.assert_array_equal(np.isinf(h), np.isinf(ineq.h))
+        np.testing.assert_allclose(h[np.isfinite(h)], ineq.h[np.isfinite(ineq.h)], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(G, ineq.G, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(d, general.terms.damper.last_d, rtol=0, atol=1e-12)
+        assert d_min == pytest.approx(d.min(), abs=0)
+
+
+@pytest.mark.parametrize(
+    "name,params",
+    [
+        ("gpm", {}),
+        ("gpm", {"damping": 0.05}),
+        ("gpm", {"rate_form": True, "eta": 5.0}),
+        ("qp", {}),
+        ("qp", {"d_infl": 0.5, "xi": 0.2, "posture": 1e-3}),
+        ("qp", {"solver": "proxqp"}),
+    ],
+)
+def test_short_run_equals_the_general_path(paper, name, params):
+    params = dict(params)
+    solver = params.pop("solver", None)
+    fast = make_controller(name, paper, {**params, "kinematics": "planar"}, solver=solver)
+    general = make_controller(name, paper, {**params, "kinematics": "pinocchio"}, solver=solver)
+    a, b = simulate(fast, paper, steps=80), simulate(general, paper, steps=80)
+    np.testing.assert_allclose(a.q, b.q, rtol=0, atol=TOL)
+    assert list(a.status) == list(b.status)
+    for key in b.info:
+        np.testing.assert_allclose(a.info[key], b.info[key], rtol=1e-9, atol=1e-12)
+
+
+def test_qp_moving_circle_with_active_dampers(paper):
+    """A circle that sweeps towards the arm: dampers (and the feed-forward) active part of the run."""
+    state = KinematicState(paper.robot, paper.q0)
+    M = state.joint_placement(paper.links[1].joint)
+    mid = M.act(0.5 * (np.asarray(paper.links[1].a) + np.asarray(paper.links[1].b)))
+    circle = Circle("mover", center=mid[:2] + np.array([1.0, 0.0]), radius=0.3, velocity=(-2.0, 0.0))
+    scene = dataclasses.replace(paper, obstacles=(paper.obstacles[0], circle))
+    fast, general = _pair("qp", scene)
+    a, b = simulate(fast, scene, steps=60), simulate(general, scene, steps=60)
+    np.testing.assert_allclose(a.q, b.q, rtol=0, atol=TOL)
+    assert list(a.status) == list(b.status)
+    assert a.clearance_links.min() < general.params.d_infl  # the dampers acted
+
+
+def test_gpm_moving_circle(paper):
+    """The paper's circle drifting: the planar path follows the obstacle like the general one."""
+    circle = dataclasses.replace(paper.obstacles[0], velocity=np.array([0.5, -0.3]))
+    scene = dataclasses.replace(paper, obstacles=(circle,))
+    fast, general = _pair("gpm", scene)
+    a, b = simulate(fast, scene, steps=60), simulate(general, scene, steps=60)
+    np.testing.assert_allclose(a.q, b.q, rtol=0, atol=TOL)
+    np.testing.assert_allclose(a.info["U"], b.info["U"], rtol=1e-9, atol=0)
+
+
+def test_qp_start_inside_the_safety_distance_reports_the_same_conflicts(paper):
+    state = KinematicState(paper.robot, paper.q0)
+    circle = _near_circle(paper, paper.q0, np.random.default_rng(1), 0.01)
+    scene = dataclasses.replace(paper, obstacles=(circle,))
+    fast, general = _pair("qp", scene)
+    ref = paper.path.reference(1)
+    a, b = fast.step(state, ref), general.step(state, ref)
+    assert a.status == b.status == "relaxed"
+    assert a.conflicts == b.conflicts and a.conflicts
+    np.testing.assert_allclose(a.dq, b.dq, rtol=0, atol=TOL)
