@@ -6,6 +6,7 @@ import dataclasses
 import json
 
 import numpy as np
+import pinocchio as pin
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -103,3 +104,81 @@ def test_start_inside_d_s_recovers_with_named_rows():
     assert any(c.startswith("damper:link") for c in res.conflicts)
     traj = simulate(HQPController(scene), scene, steps=40)
     assert traj.clearance_links[-1] > traj.clearance_links[0] + 0.05
+
+
+def _lean_and_reference(scene, params, steps):
+    """Run ``step`` and ``step_reference`` side by side along the same states (the lean run's)."""
+    lean, ref = HQPController(scene, params), HQPController(scene, params)
+    state = KinematicState(scene.robot, scene.q0)
+    out = []
+    for k in range(1, steps + 1):
+        reference = scene.path.reference(k)
+        a, b = lean.step(state, reference), ref.step_reference(state, reference)
+        out.append((a, b))
+        state.update(pin.integrate(scene.robot.model, state.q, a.dq))
+    return out
+
+
+@pytest.mark.parametrize(
+    "levels",
+    [
+        ("dampers+limits", "tracking", "posture"),
+        ("velocity_limits", "dampers+joint_limits", "tracking", "posture"),
+        ("dampers", "tracking+posture", "limits"),
+        ("limits", "tracking", "dampers+posture"),
+    ],
+)
+def test_lean_cascade_matches_the_reference_cascade(levels):
+    """The buffered cascade with closed-form levels gives the plain cascade's Δq, status and residuals."""
+    pairs = _lean_and_reference(PAPER, {"levels": levels}, 120)
+    for a, b in pairs:
+        np.testing.assert_allclose(a.dq, b.dq, atol=1e-9)
+        assert a.status == b.status and a.conflicts == b.conflicts
+        np.testing.assert_allclose(a.residuals, b.residuals, atol=1e-9)
+        assert a.info.keys() == b.info.keys()
+
+
+@pytest.mark.parametrize("depth", [-0.02, 0.03])
+def test_lean_cascade_matches_near_and_inside_the_obstacle(depth):
+    scene = _inside_scene(depth, 0.1)
+    for params in ({}, {"velocity_scale": 0.01}):
+        for a, b in _lean_and_reference(scene, params, 30):
+            np.testing.assert_allclose(a.dq, b.dq, atol=1e-8)
+            assert a.status == b.status and set(a.conflicts) == set(b.conflicts)
+            np.testing.assert_allclose(a.residuals, b.residuals, atol=1e-8)
+
+
+def _count_qps(ctrl):
+    calls = []
+    solve = ctrl._solve_planned
+    ctrl._solve_planned = lambda *a: calls.append(a[0].k) or solve(*a)
+    return calls
+
+
+def test_closed_form_is_used_only_when_it_meets_the_box():
+    """Without pair rows an equality level inside its box needs no QP; a binding box needs one."""
+    scene = load_scenario("peer-panda")
+    state = KinematicState(scene.robot, scene.q0)
+    free = HQPController(scene)
+    calls = _count_qps(free)
+    traj = simulate(free, scene, steps=200)
+    assert traj.completed_steps == 200 and set(traj.status) == {"ok"}
+    assert 0 < len(calls) < 100  # the transient's velocity box binds; then the closed form holds
+    tight = HQPController(scene, {"velocity_scale": 0.01})
+    calls = _count_qps(tight)
+    res = tight.step(state, scene.path.reference(1))
+    ref = HQPController(scene, {"velocity_scale": 0.01}).step_reference(state, scene.path.reference(1))
+    np.testing.assert_allclose(res.dq, ref.dq, atol=1e-9)
+    assert calls and np.abs(res.dq).max() <= 0.01 * scene.robot.v_max.max() * scene.dt + 1e-9
+    # with pair rows (the paper's dampers) every equality level is a QP
+    paper = HQPController(PAPER)
+    calls = _count_qps(paper)
+    paper.step(KinematicState(PAPER.robot, PAPER.q0), PAPER.path.reference(1))
+    assert calls == [1, 2]
+
+
+def test_lean_cascade_on_the_panda_pose_task():
+    scene = load_scenario("peer-panda")
+    for a, b in _lean_and_reference(scene, {}, 60):
+        np.testing.assert_allclose(a.dq, b.dq, atol=1e-9)
+        np.testing.assert_allclose(a.residuals, b.residuals, atol=1e-9)

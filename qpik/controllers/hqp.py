@@ -22,11 +22,28 @@ solve (exact: the minimum of ½‖w‖² is 0). A level-1 slack > 0 means the ha
 its rows are named in ``StepResult.conflicts`` with status "relaxed". Residuals: each level's
 ‖violation‖ (inequalities) plus weighted task error, at the returned Δq, in ``StepResult.residuals``
 and ``info['residual_level1']``, ….
+
+Per sample the cascade (:meth:`HQPController.step`) evaluates every item once and fills buffers laid
+out at construction (each level's H, g, A, bounds, solver workspace; the frozen rows of the levels
+above). An equality level without inequalities of its own is first solved in closed form, from the
+KKT system of its objective and the frozen equalities,
+
+    [H  Eᵀ] [Δq]   [−g]
+    [E  0 ] [ λ] = [ f ],
+
+and that point is the level's QP solution whenever it satisfies the box (the relaxation's optimum
+is feasible, hence optimal; the QP is strictly convex, so its solution is unique): the QP is solved
+only when a bound would be violated or the system is singular. This is done for levels whose QP has
+no pair rows (no dampers at or above the level; with them the closed form is rejected too often to
+pay for its check).
+:meth:`HQPController.step_reference` is the plain cascade (every level's rows stacked anew and
+solved), the same Δq to solver tolerance.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -99,6 +116,70 @@ class LevelRows:
     w: np.ndarray
 
 
+try:  # LAPACK through scipy (a dependency of qpsolvers): ≈1 µs against ≈4 µs for np.linalg.solve's wrapper
+    from scipy.linalg.lapack import dgesv as _dgesv
+    from scipy.linalg.lapack import dposv as _dposv
+
+    def _spd_solve(H: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, int]:
+        """x with H x = b for H symmetric positive definite; info ≠ 0 when H is not."""
+        _, x, info = _dposv(H, b)
+        return x, info
+
+    def _solve(K: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, int]:
+        """x with K x = b (LU with partial pivoting); info ≠ 0 when K is singular."""
+        _, _, x, info = _dgesv(K, b)
+        return x, info
+
+except ImportError:  # pragma: no cover - scipy is installed with qpsolvers
+
+    def _spd_solve(H: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, int]:
+        try:
+            return np.linalg.solve(H, b), 0
+        except np.linalg.LinAlgError:
+            return b, 1
+
+    _solve = _spd_solve
+
+
+@dataclass(eq=False)
+class _LevelPlan:
+    """One level's fixed layout (sizes, row offsets) and its per-sample buffers (see HQPController._plan)."""
+
+    k: int
+    items: tuple[str, ...]
+    dampers: bool
+    box: tuple[str, ...]
+    eq: tuple[str, ...]
+    n_in: int
+    n_box: int
+    n_eq: int
+    ns: int
+    mi: int
+    me: int
+    n: int
+    m: int
+    H: np.ndarray | None = None
+    g: np.ndarray | None = None
+    A: np.ndarray | None = None
+    lo: np.ndarray | None = None
+    up: np.ndarray | None = None
+    lb: np.ndarray | None = None
+    ub: np.ndarray | None = None
+    E: np.ndarray | None = None
+    w: np.ndarray | None = None
+    b: np.ndarray | None = None
+    K: np.ndarray | None = None
+    rhs: np.ndarray | None = None
+    tracking: slice | None = None
+    identity_only: bool = False
+    unit_weights: bool = True
+    single_identity: bool = False
+    Ec: np.ndarray | None = None
+    bc: np.ndarray | None = None
+    closed_form: bool = False
+    solver: object = None
+
+
 class HQPController(Controller):
     """Strict priorities by a cascade of QPs (module doc)."""
 
@@ -124,10 +205,19 @@ class HQPController(Controller):
         self._eye = np.eye(self.nv)
         self._reg = self.params.damping * self._eye
         self._empty_rows = np.zeros((0, self.nv))
+        self._uses_tracking = "tracking" in used
+        self._uses_posture = "posture" in used
+        self._box_lo = np.full(self.nv, -np.inf)
+        self._box_hi = np.full(self.nv, np.inf)
+        self._residual_names = tuple(f"residual_level{i + 1}" for i in range(len(self.levels)))
+        self._plan()
 
     def reset(self, state: KinematicState) -> None:
         for s in self._solvers.values():
             s.reset()
+        for lp in self._plans:
+            if lp.solver is not None:
+                lp.solver.reset()
 
     def set_obstacles(self, obstacles) -> None:
         """Obstacles moved: the dampers follow (solvers are rebuilt if the number of pairs changed)."""
@@ -135,6 +225,7 @@ class HQPController(Controller):
         self.terms.damper.set_obstacles(obstacles)
         if len(self.terms.damper.names) != before:
             self._solvers.clear()
+            self._plan()
 
     def _solver(self, key: tuple, n: int, m: int):
         s = self._solvers.get(key)
@@ -209,8 +300,362 @@ class HQPController(Controller):
             total += float(r @ (rows.w * r))
         return float(np.sqrt(total))
 
-    # ----------------------------------------------------------------- cascade
+    # ----------------------------------------------------------------- lean cascade: layout
+    def _plan(self) -> None:
+        """Lay out every level's QP once (sizes are fixed: pairs, task rows, joints) and its buffers."""
+        nv, t = self.nv, self.terms
+        m_d = len(t.damper.names)
+        inf = np.inf
+        plans: list[_LevelPlan] = []
+        mi = me = 0  # frozen inequality and equality rows before the level
+        for k, items in enumerate(self.levels):
+            box = tuple(i for i in items if i in ("joint_limits", "velocity_limits"))
+            eq = tuple(i for i in items if i in _EQUALITY_ITEMS)
+            n_in = m_d if "dampers" in items else 0
+            n_box = nv if box else 0
+            n_eq = sum(t.task.dim if i == "tracking" else nv for i in eq)
+            ns = n_in + 2 * n_box
+            n, m = nv + ns, mi + me + ns
+            lp = _LevelPlan(k, items, "dampers" in items, box, eq, n_in, n_box, n_eq, ns, mi, me, n, m)
+            lp.H = np.zeros((n, n))
+            if ns:
+                lp.H[nv:, nv:] = np.eye(ns)
+            if not eq:  # an inequality-only level minimises its slacks; the tiny ε only picks a minimiser
+                lp.H[:nv, :nv] = 1e-9 * self._eye
+            lp.g = np.zeros(n)
+            lp.A = np.zeros((m, n))
+            lp.lo = np.full(m, -inf)
+            lp.up = np.full(m, inf)
+            r = mi + me
+            if n_in:
+                lp.A[r : r + n_in, nv : nv + n_in] = -np.eye(n_in)
+                r += n_in
+            if n_box:
+                lp.A[r : r + nv, :nv] = -self._eye
+                lp.A[r : r + nv, nv + n_in : nv + n_in + nv] = -self._eye
+                lp.A[r + nv : r + 2 * nv, :nv] = self._eye
+                lp.A[r + nv : r + 2 * nv, nv + n_in + nv :] = -self._eye
+            lp.lb = np.zeros(n)
+            lp.ub = np.full(n, inf)
+            # equality rows of this level, as they are frozen for the levels below (posture/potential: I)
+            lp.E = np.zeros((n_eq, nv))
+            lp.w = np.ones(n_eq)
+            lp.b = np.zeros(n_eq)
+            r = 0
+            for item in eq:
+                if item == "tracking":
+                    lp.tracking = slice(r, r + t.task.dim)
+                    lp.w[lp.tracking] = t.task.w
+                    r += t.task.dim
+                else:
+                    lp.E[r : r + nv] = self._eye
+                    r += nv
+            lp.identity_only = bool(eq) and "tracking" not in eq
+            lp.single_identity = lp.identity_only and n_eq == nv
+            lp.unit_weights = bool(np.all(lp.w == 1.0))
+            if lp.identity_only:  # H = (k + ε) I, constant
+                lp.H[:nv, :nv] = self._reg + (n_eq // nv) * self._eye
+            # the closed form pays off when checking it costs little: no pair rows, only the box
+            lp.closed_form = bool(eq) and not ns and not mi
+            if lp.closed_form and me:
+                lp.K = np.zeros((nv + me, nv + me))
+                lp.K[:nv, :nv] = lp.H[:nv, :nv]
+                lp.rhs = np.zeros(nv + me)
+            lp.solver = None
+            plans.append(lp)
+            mi += n_in
+            me += n_eq
+        self._plans = plans
+        self._frozen_G = np.zeros((mi, nv))
+        self._frozen_up = np.full(mi, inf)
+        self._frozen_E = np.zeros((me, nv))
+        self._frozen_f = np.zeros(me)
+        for lp in plans:
+            if lp.single_identity:
+                self._frozen_E[lp.me : lp.me + nv] = self._eye
+
+    def _level_solver(self, lp: _LevelPlan):
+        if lp.solver is None or lp.solver.n != lp.n or lp.solver.m != lp.m:
+            lp.solver = make_solver(self.solver_name, lp.n, lp.m)
+        return lp.solver
+
+    # ----------------------------------------------------------------- lean cascade: step
     def step(self, state: KinematicState, reference: Reference) -> StepResult:
+        """One sample of the cascade (module doc): Δq, per-level residuals, level-1 conflicts."""
+        t, nv, p = self.terms, self.nv, self.params
+        plans = self._plans
+        # every item once
+        ineq = t.damper.evaluate(state, t.dt) if len(t.damper.names) else None
+        J = e = None
+        if self._uses_tracking:
+            J, e = t.task.evaluate(state, reference)
+        posture = p.posture_gain * t.posture_error(state) if self._uses_posture else None
+        potential = -p.potential_gain * self._potential(state) if self._potential is not None else None
+        jl_lo = jl_hi = None
+        if t.joint_limits is not None:
+            jl_lo, jl_hi = t.joint_limits.arrays(state)
+        vl = t.velocity_limits.arrays(t.dt) if t.velocity_limits is not None else None
+
+        G_all, h_all = (ineq.G, ineq.h) if ineq is not None else (None, None)
+        frozen_G, frozen_up, frozen_E, frozen_f = self._frozen_G, self._frozen_up, self._frozen_E, self._frozen_f
+        box_lo, box_hi = self._box_lo, self._box_hi
+        box_lo.fill(-np.inf)
+        box_hi.fill(np.inf)
+        x = None  # Δq of the levels solved so far (None: 0, nothing solved yet)
+        iterations = 0
+        conflicts: list[str] = []
+        boxes = []
+        outside = None  # q outside its joint limits (the joint box excludes 0)
+        for lp in plans:
+            mi, me = lp.mi, lp.me
+            lower = upper = None
+            if lp.n_box:
+                lower, upper = self._level_box(lp.box, jl_lo, jl_hi, vl)
+                if outside is None and "joint_limits" in lp.box:
+                    # the velocity box holds 0, so the intersected box excludes 0 iff the joint box does
+                    outside = bool(lower.max() > CONFLICT_TOL or upper.min() < -CONFLICT_TOL)
+            boxes.append((lower, upper))
+            if lp.eq:
+                self._fill_equalities(lp, J, e, posture, potential)
+            else:  # inequality-only: zero slack without a solve when x meets the rows
+                if x is None:  # at Δq = 0: G·0 ≤ h + tol and lower − tol ≤ 0 ≤ upper + tol
+                    ok = not lp.n_in or float(h_all.min()) >= -CONFLICT_TOL
+                    if ok and lp.n_box:
+                        ok = float(lower.max()) <= CONFLICT_TOL and float(upper.min()) >= -CONFLICT_TOL
+                else:
+                    ok = not lp.n_in or bool(np.all(G_all @ x <= h_all + CONFLICT_TOL))
+                    if ok and lp.n_box:
+                        ok = bool(np.all((x >= lower - CONFLICT_TOL) & (x <= upper + CONFLICT_TOL)))
+                if ok:
+                    if lp.n_in:
+                        frozen_G[mi : mi + lp.n_in] = G_all
+                        frozen_up[mi : mi + lp.n_in] = h_all
+                    if lp.n_box:
+                        np.maximum(box_lo, lower, out=box_lo)
+                        np.minimum(box_hi, upper, out=box_hi)
+                    continue
+            if lp.closed_form:
+                x_cf = self._closed_form(lp, frozen_G[:mi], frozen_up[:mi], frozen_E[:me], frozen_f[:me])
+                if x_cf is not None:
+                    x = x_cf
+                    self._freeze_equalities(lp, x)
+                    continue
+            sol = self._solve_planned(lp, G_all, h_all, lower, upper)
+            iterations += sol.iterations
+            if not sol.ok:
+                x0 = np.zeros(nv) if x is None else x
+                return self._fallback(lp.k, sol, self.level_rows(state, reference), iterations, x0)
+            x = sol.x[:nv]
+            slack = sol.x[nv:]
+            if lp.n_in:
+                w_in = slack[: lp.n_in]
+                frozen_G[mi : mi + lp.n_in] = G_all
+                frozen_up[mi : mi + lp.n_in] = h_all + w_in
+                if lp.k == 0:
+                    conflicts += [n for n, s in zip(ineq.names, w_in, strict=True) if s > CONFLICT_TOL]
+            if lp.n_box:
+                n_in = lp.n_in
+                w_lo, w_hi = slack[n_in : n_in + nv], slack[n_in + nv :]
+                np.maximum(box_lo, lower - w_lo, out=box_lo)
+                np.minimum(box_hi, upper + w_hi, out=box_hi)
+                if lp.k == 0:
+                    names = self._box_names(lp.box, state)
+                    conflicts += [n for n, a, b in zip(names, w_lo, w_hi, strict=True) if max(a, b) > CONFLICT_TOL]
+            if lp.eq:
+                self._freeze_equalities(lp, x)
+        if x is None:
+            x = np.zeros(nv)
+        for n in self._inside_lean(state, outside):
+            if n not in conflicts:
+                conflicts.append(n)
+        residuals = tuple(self._residual(lp, x, G_all, h_all, box) for lp, box in zip(plans, boxes, strict=True))
+        info = dict(zip(self._residual_names, residuals, strict=True))
+        if conflicts:
+            message = "level-1 rows relaxed or violated: " + ", ".join(conflicts)
+            return StepResult(x, "relaxed", max(iterations, 1), residuals, tuple(conflicts), info, message)
+        return StepResult(x, "ok", max(iterations, 1), residuals, (), info, "")
+
+    def _freeze_equalities(self, lp: _LevelPlan, x: np.ndarray) -> None:
+        """Freeze the level's equalities for the levels below: E Δq = E Δq*."""
+        rows = slice(lp.me, lp.me + lp.n_eq)
+        if lp.single_identity:
+            self._frozen_f[rows] = x  # E = I (set once in the frozen rows)
+            return
+        self._frozen_E[rows] = lp.Ec
+        np.matmul(lp.Ec, x, out=self._frozen_f[rows])
+
+    def _level_box(self, box, jl_lo, jl_hi, vl):
+        """(lower, upper) of a level's box items [rad] (new arrays or read-only cached ones)."""
+        if box == ("velocity_limits",):
+            return vl
+        if box == ("joint_limits",):
+            return jl_lo, jl_hi
+        return np.maximum(jl_lo, vl[0]), np.minimum(jl_hi, vl[1])
+
+    def _box_names(self, box, state) -> tuple[str, ...]:
+        """Per joint, the name of the item that bounds it (as :meth:`level_rows` names it)."""
+        t = self.terms
+        lower = upper = None
+        names: tuple[str, ...] = ()
+        for item in box:
+            c = t.joint_limits if item == "joint_limits" else t.velocity_limits
+            bnd = c.evaluate(state, t.dt)
+            if names:
+                names = tuple(
+                    b if (lo or hi) else a
+                    for a, b, lo, hi in zip(names, bnd.names, bnd.lower > lower, bnd.upper < upper, strict=True)
+                )
+                lower, upper = np.maximum(lower, bnd.lower), np.minimum(upper, bnd.upper)
+            else:
+                names, lower, upper = bnd.names, bnd.lower, bnd.upper
+        return names
+
+    def _fill_equalities(self, lp: _LevelPlan, J, e, posture, potential) -> None:
+        """The level's equality rows E Δq = b (``lp.Ec``, ``lp.bc``) and its objective
+        ½‖W^{1/2}(EΔq − b)‖² + ½ε‖Δq‖² in H, g.
+
+        A level of identities only (posture, potential; W = 1) has the constant H = (k + ε) I, set once.
+        """
+        nv = self.nv
+        if len(lp.eq) == 1:
+            item = lp.eq[0]
+            lp.Ec, lp.bc = (J, e) if item == "tracking" else (lp.E, posture if item == "posture" else potential)
+        else:
+            b = lp.b
+            r = 0
+            for item in lp.eq:
+                if item == "tracking":
+                    lp.E[lp.tracking] = J
+                    b[lp.tracking] = e
+                    r += len(e)
+                else:
+                    b[r : r + nv] = posture if item == "posture" else potential
+                    r += nv
+            lp.Ec, lp.bc = lp.E, b
+        if lp.identity_only:
+            if lp.n_eq == nv:
+                np.negative(lp.bc, out=lp.g[:nv])
+            else:
+                np.negative(lp.bc.reshape(-1, nv).sum(axis=0), out=lp.g[:nv])
+            return
+        E = lp.Ec
+        EtW = E.T if lp.unit_weights else E.T * lp.w
+        H = lp.H[:nv, :nv]
+        np.matmul(EtW, E, out=H)
+        H += self._reg
+        g = lp.g[:nv]
+        np.matmul(EtW, lp.bc, out=g)
+        np.negative(g, out=g)
+
+    def _closed_form(self, lp: _LevelPlan, G, up, E, f):
+        """The level's solution from its KKT system when it meets the frozen inequalities and the box, else None.
+
+        Without frozen equalities H Δq = −g (Cholesky, LAPACK dposv); with them the KKT system
+        [H Eᵀ; E 0] (LU, dgesv), accepted when E Δq = f holds to 1e-9 (a singular or ill-conditioned
+        system is left to the QP).
+        """
+        nv = self.nv
+        if not len(f):
+            if lp.identity_only:
+                x = lp.g[:nv] / -lp.H[0, 0]
+            else:
+                x, info = _spd_solve(lp.H[:nv, :nv], -lp.g[:nv])
+                if info:
+                    return None
+        else:
+            K, rhs = lp.K, lp.rhs
+            if not lp.identity_only:
+                K[:nv, :nv] = lp.H[:nv, :nv]
+            K[:nv, nv:] = E.T
+            K[nv:, :nv] = E
+            np.negative(lp.g[:nv], out=rhs[:nv])
+            rhs[nv:] = f
+            sol, info = _solve(K, rhs)
+            if info:
+                return None
+            x = sol[:nv]
+            r = E @ x
+            r -= f
+            if not float(r @ r) <= 1e-18:  # also false for NaN
+                return None
+        if len(up) and not bool((G @ x <= up).all()):
+            return None
+        if not bool(((x >= self._box_lo) & (x <= self._box_hi)).all()):  # also false for NaN
+            return None
+        return x
+
+    def _solve_planned(self, lp: _LevelPlan, G_all, h_all, lower, upper):
+        """The level's QP in the buffers laid out by :meth:`_plan`."""
+        nv, mi, me = self.nv, lp.mi, lp.me
+        if not lp.ns and not me:  # only frozen inequalities: their buffers as they are
+            return self._level_solver(lp).solve(
+                lp.H, lp.g, self._frozen_G[:mi], lp.lo, self._frozen_up[:mi], self._box_lo, self._box_hi
+            )
+        A, lo, up = lp.A, lp.lo, lp.up
+        if mi:
+            A[:mi, :nv] = self._frozen_G[:mi]
+            up[:mi] = self._frozen_up[:mi]
+        if me:
+            A[mi : mi + me, :nv] = self._frozen_E[:me]
+            lo[mi : mi + me] = self._frozen_f[:me]
+            up[mi : mi + me] = self._frozen_f[:me]
+        r = mi + me
+        if lp.n_in:
+            A[r : r + lp.n_in, :nv] = G_all
+            up[r : r + lp.n_in] = h_all
+            r += lp.n_in
+        if lp.n_box:
+            np.negative(lower, out=up[r : r + nv])
+            up[r + nv : r + 2 * nv] = upper
+        if not lp.ns:
+            return self._level_solver(lp).solve(lp.H, lp.g, A, lo, up, self._box_lo, self._box_hi)
+        lp.lb[:nv] = self._box_lo
+        lp.ub[:nv] = self._box_hi
+        return self._level_solver(lp).solve(lp.H, lp.g, A, lo, up, lp.lb, lp.ub)
+
+    def _residual(self, lp: _LevelPlan, x, G_all, h_all, box) -> float:
+        """:meth:`level_residual` of a level at x, from the arrays of this sample."""
+        total = 0.0
+        if lp.n_in:
+            v = G_all @ x
+            v -= h_all
+            if v.max() > 0.0:
+                np.maximum(v, 0.0, out=v)
+                total += float(v @ v)
+        if lp.n_box:
+            lower, upper = box
+            v = np.maximum(lower - x, x - upper)
+            if v.max() > 0.0:
+                np.maximum(v, 0.0, out=v)
+                total += float(v @ v)
+        if lp.eq:
+            if lp.single_identity:
+                r = x - lp.bc
+            else:
+                r = lp.Ec @ x
+                r -= lp.bc
+            total += float(r @ r) if lp.unit_weights else float(r @ (lp.w * r))
+        return math.sqrt(total)
+
+    def _inside_lean(self, state, outside: bool | None) -> list[str]:
+        """Rows already violated at the state (see :meth:`_inside`); ``outside``: q outside its joint limits."""
+        t = self.terms
+        if not len(t.damper.last_d):
+            return []
+        if outside is None and t.joint_limits is not None:
+            lo, hi = t.joint_limits.arrays(state)
+            outside = bool(lo.max() > CONFLICT_TOL or hi.min() < -CONFLICT_TOL)
+        if t.damper.last_d.min() >= t.damper.d_s and not outside:
+            return []
+        jl = t.joint_limits.evaluate(state, t.dt) if t.joint_limits is not None else None
+        return inside_conflicts(t, jl)
+
+    # ----------------------------------------------------------------- cascade
+    def step_reference(self, state: KinematicState, reference: Reference) -> StepResult:
+        """The plain cascade: every level's rows stacked anew (:meth:`level_rows`) and solved.
+
+        :meth:`step` gives the same Δq to solver tolerance; this one is kept as its reference.
+        """
         nv = self.nv
         levels = self.level_rows(state, reference)
         # accumulated hard rows: inequalities (h with frozen slack), equalities (frozen residual), box
