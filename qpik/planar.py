@@ -191,6 +191,8 @@ class PlanarQP:
         self.damper = terms.damper
         self.dt = terms.dt
         self._ones = [1.0] * n
+        self._vdt_for: float | None = None
+        self._vdt_list: list[float] = []
         self.set_obstacles(distances.obstacles)
 
     def set_obstacles(self, obstacles) -> None:
@@ -212,30 +214,36 @@ class PlanarQP:
         o, w = self.arm.frames(q)
         j, lE = self.ee
         p = o[j] + w[j] * lE if j >= 0 else lE
-        e = complex(target[0], target[1]) - p
         # coefficients against [1, o_x, o_y]: task rows J_x, J_y, then −nᵀJ_p per pair
         coef = [-p.imag, 0.0, 1.0, p.real, -1.0, 0.0]
-        # box
+        # box: max(q_min − q, −q̇_max dt) ≤ Δq ≤ min(q_max − q, q̇_max dt)
         outside = False
         if self.qmin is not None:
-            lo = [a - b for a, b in zip(self.qmin, q, strict=True)]
-            hi = [a - b for a, b in zip(self.qmax, q, strict=True)]
+            lo, hi = [], []
             if self.vmax is not None:
-                dt = self.dt
-                lo = [a if a > -v * dt else -v * dt for a, v in zip(lo, self.vmax, strict=True)]
-                hi = [a if a < v * dt else v * dt for a, v in zip(hi, self.vmax, strict=True)]
+                for a, b, v, qk in zip(self.qmin, self.qmax, self._vdt(), q, strict=True):
+                    a -= qk
+                    b -= qk
+                    lo.append(a if a > -v else -v)
+                    hi.append(b if b < v else v)
+            else:
+                for a, b, qk in zip(self.qmin, self.qmax, q, strict=True):
+                    lo.append(a - qk)
+                    hi.append(b - qk)
             outside = max(lo) > 1e-7 or min(hi) < -1e-7
         elif self.vmax is not None:
-            hi = [v * self.dt for v in self.vmax]
+            hi = self._vdt()
             lo = [-v for v in hi]
         else:
             lo, hi = [-_INF] * n, [_INF] * n
-        # dampers, obstacle-major like DistanceModel.names
+        # dampers, obstacle-major like DistanceModel.names; a row with h = +inf is inactive, its
+        # coefficients are left at 0 (the solvers never read an inactive row)
         damper = self.damper
         gain, d_s, d_infl = damper.gain, damper.d_s, damper.d_infl
         ff = damper.feed_forward and self.moving
         dt = self.dt
         h, ds = [], []
+        zero3 = (0.0, 0.0, 0.0)
         for c, r, v in self.circles:
             for sj, aL, uL, inv_uu in self.segments:
                 if sj >= 0:
@@ -249,20 +257,23 @@ class PlanarQP:
                 t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
                 diff = w0 + t * u
                 rho = abs(diff)
-                nrm = diff / (rho if rho > _EPS else _EPS)
                 d = rho - r
                 ds.append(d)
+                if d >= d_infl:
+                    h.append(_INF)
+                    coef += zero3
+                    continue
+                nrm = diff / (rho if rho > _EPS else _EPS)
                 pp = a + t * u
                 nx, ny = nrm.real, nrm.imag
                 coef += (nx * pp.imag - ny * pp.real, ny, -nx)
-                if d >= d_infl:
-                    h.append(_INF)
-                elif ff:
+                if ff:
                     h.append(gain * (d - d_s) - dt * (nx * v.real + ny * v.imag))
                 else:
                     h.append(gain * (d - d_s))
-        eneg = [-e.real, -e.imag]
-        flat = np.array([*self._ones, *(z.real for z in o), *(z.imag for z in o), *coef, *eneg, *lo, *hi, *h, *ds])
+        ox = [z.real for z in o]
+        oy = [z.imag for z in o]
+        flat = np.array([*self._ones, *ox, *oy, *coef, p.real - target[0], p.imag - target[1], *lo, *hi, *h, *ds])
         n3 = 3 * n
         o2 = n3 + 3 * (m + 2)
         B = flat[n3:o2].reshape(m + 2, 3) @ flat[:n3].reshape(3, n)
@@ -286,6 +297,13 @@ class PlanarQP:
             flat[o3 + 2 * n + m :],
             min(ds) if ds else _INF,
         )
+
+    def _vdt(self) -> list[float]:
+        """q̇_max dt per joint [rad] (computed once per dt)."""
+        if self._vdt_for != self.dt:
+            self._vdt_list = [v * self.dt for v in self.vmax]
+            self._vdt_for = self.dt
+        return self._vdt_list
 
 
 class PlanarGPM:
@@ -369,26 +387,66 @@ class PlanarGPM:
             (δθ (n,) array or None when det(J Jᵀ) = 0, det(J Jᵀ), λ_min(J Jᵀ), ΣU, ‖z‖, whether the
             sum of δθ is finite).
         """
-        o, w = self.arm.frames(q_arr.tolist())
+        n = self.n
+        arm = self.arm
+        o, w = [], []  # PlanarArm.frames, inlined
+        x = 0j
+        e = 1.0 + 0j
+        phi = 0.0
+        rect = cmath.rect
+        for bk, sg, tk, qk in zip(arm.beta, arm.sign, arm.t, q_arr.tolist(), strict=True):
+            x += e * tk
+            phi += bk + sg * qk
+            e = rect(1.0, phi)
+            o.append(x)
+            w.append(e)
         j, lE = self.ee
         p = o[j] + w[j] * lE if j >= 0 else lE
-        zeta, U = self._field(o, w)
-        if scale != 1.0:
-            zeta = [scale * v for v in zeta]
+        # per joint: A0 = Σ w_j n̄_j and A1 = Σ w_j n̄_j p_j over the points fixed to it, so that
+        # ζ_k = −Σ_{points on joints ≥ k} Im(w_j n̄_j (p_j − o_k)) = Im(S0_k o_k) − Im(S1_k) (suffix sums)
+        A0 = [0j] * n
+        A1 = [0j] * n
+        U = 0.0
+        eta, rho0, floor = self.eta, self.rho0, self.floor
+        inv0 = 1.0 / rho0
+        for c, r, _ in self.circles:
+            for pj, lp in self.points:
+                pp = o[pj] + w[pj] * lp if pj >= 0 else lp
+                diff = pp - c
+                rho = abs(diff)
+                d = rho - r
+                rf = d if d > floor else floor
+                if rf > rho0:
+                    continue
+                k1 = 1.0 / rf - inv0
+                U += 0.5 * eta * k1 * k1
+                if pj < 0:
+                    continue
+                cn = (diff / rho).conjugate() if rho > _EPS else 1.0 + 0j
+                cn *= eta * k1 / (rf * rf)
+                A0[pj] += cn
+                A1[pj] += cn * pp
+        zeta = [0.0] * n
+        s0 = s1 = 0j
         a = b = d = zz = 0.0
         jz = 0j  # Σ D_k ζ_k: J z = (−Im, Re)
-        D = []
-        for k in range(j + 1):
-            Dk = p - o[k]
-            D.append(Dk)
-            x, y = Dk.real, Dk.imag
-            a += y * y
-            b -= x * y
-            d += x * x
-            jz += Dk * zeta[k]
-        D += [0j] * (self.n - j - 1)
-        for v in zeta:
+        for k in range(n - 1, -1, -1):
+            s0 += A0[k]
+            s1 += A1[k]
+            ok = o[k]
+            v = scale * ((s0 * ok).imag - s1.imag)
+            zeta[k] = v
             zz += v * v
+            if k <= j:
+                Dk = p - ok
+                o[k] = Dk  # o now holds D_k = p_E − o_k (0 beyond the task joint)
+                x, y = Dk.real, Dk.imag
+                a += y * y
+                b -= x * y
+                d += x * x
+                jz += Dk * v
+            else:
+                o[k] = 0j
         det = a * d - b * b
         lam = 0.5 * (a + d - math.hypot(a - d, 2.0 * b))
         if det == 0.0:
@@ -396,7 +454,7 @@ class PlanarGPM:
         r0 = float(target[0]) - p.real + jz.imag
         r1 = float(target[1]) - p.imag - jz.real
         cc = complex((a * r1 - b * r0) / det, (d * r0 - b * r1) / det)  # c₁ + i c₀
-        dq = [sg * ((Dk * cc).real + v) for sg, Dk, v in zip(self.arm.sign, D, zeta, strict=True)]
+        dq = [sg * ((Dk * cc).real + v) for sg, Dk, v in zip(arm.sign, o, zeta, strict=True)]
         total = sum(dq)
         return np.array(dq), det, lam, U, math.sqrt(zz), math.isfinite(total)
 

@@ -1,7 +1,10 @@
 """KinematicState: one configuration of a robot and everything computed from it.
 
 ``update(q)`` runs forward kinematics, the joint Jacobians and the frame placements once per sample;
-tasks, constraints and controllers only read from the state afterwards. Jacobians are expressed in
+tasks, constraints and controllers only read from the state afterwards. With ``lazy = True`` (set by
+controllers whose step reads only q, such as the planar paths of gpm and qp) ``update`` records q and
+the same computation runs on the first read of ``data`` or of a placement, so every consumer still
+sees the kinematics of the last update. Jacobians are expressed in
 the world frame (``LOCAL_WORLD_ALIGNED``: linear rows are the velocity of the point in world axes,
 angular rows the angular velocity in world axes), as matrices of shape (rows, nv) mapping a joint
 displacement Δq [rad] to a displacement [m] or rotation [rad].
@@ -27,17 +30,33 @@ class KinematicState:
 
     Attributes:
         robot: the robot described.
-        data: Pinocchio data, valid for the last ``update``.
+        data: Pinocchio data, valid for the last ``update`` (computed on this read when ``lazy``).
+        lazy: defer Pinocchio's computation from ``update`` to the first read (default False).
     """
 
     def __init__(self, robot: Robot, q: np.ndarray | None = None):
         self.robot = robot
         self.model = robot.model
-        self.data = robot.model.createData()
+        self._data = robot.model.createData()
         self._q = pin.neutral(robot.model)
         self._joint_jacobians: dict[int, np.ndarray] = {}
         self._placement_refs: dict[tuple[int, ...], list] = {}
+        self._stale = False
+        self.lazy = False
         self.update(self._q if q is None else q)
+
+    @property
+    def data(self) -> pin.Data:
+        """Pinocchio data at the last update (joint placements, Jacobians ``data.J``, frame placements)."""
+        if self._stale:
+            self._compute()
+        return self._data
+
+    def _compute(self) -> None:
+        model, data = self.model, self._data
+        pin.computeJointJacobians(model, data, self._q)
+        pin.updateFramePlacements(model, data)
+        self._stale = False
 
     @property
     def q(self) -> np.ndarray:
@@ -49,11 +68,15 @@ class KinematicState:
         q = np.array(q, dtype=float)
         q.setflags(write=False)
         self._q = q
-        model, data = self.model, self.data
-        pin.computeJointJacobians(model, data, q)
-        pin.updateFramePlacements(model, data)
         if self._joint_jacobians:
             self._joint_jacobians.clear()
+        if self.lazy:
+            self._stale = True
+            return
+        model, data = self.model, self._data
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        self._stale = False
 
     # ----------------------------------------------------------------- placements
     def frame_placement(self, frame_id: int) -> pin.SE3:
@@ -99,6 +122,8 @@ class KinematicState:
     def joint_transforms(self, joints: np.ndarray) -> np.ndarray:
         """World placements of ``joints`` as homogeneous matrices (K, 4, 4) (a new array)."""
         key = tuple(int(j) for j in joints) if not isinstance(joints, tuple) else joints
+        if self._stale:
+            self._compute()
         refs = self._placement_refs.get(key)
         if refs is None:
             # data.oMi[j] is a live reference into the data: keep it, read it after each update

@@ -104,7 +104,8 @@ def test_qp_terms_equal_the_general_terms(paper):
         assert outside == outside0
         np.testing.assert_array_equal(np.isinf(h), np.isinf(ineq.h))
         np.testing.assert_allclose(h[np.isfinite(h)], ineq.h[np.isfinite(ineq.h)], rtol=0, atol=1e-12)
-        np.testing.assert_allclose(G, ineq.G, rtol=0, atol=1e-12)
+        active = np.isfinite(ineq.h)  # inactive rows (h = +inf) are never read by a solver
+        np.testing.assert_allclose(G[active], ineq.G[active], rtol=0, atol=1e-12)
         np.testing.assert_allclose(d, general.terms.damper.last_d, rtol=0, atol=1e-12)
         assert d_min == pytest.approx(d.min(), abs=0)
 

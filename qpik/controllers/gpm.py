@@ -127,6 +127,10 @@ class GPMController(Controller):
             f"gpm on {scenario.name!r}",
         )
 
+    def reset(self, state: KinematicState) -> None:
+        if self._planar is not None:
+            state.lazy = True  # the planar step reads only q: Pinocchio runs when someone reads its data
+
     def set_obstacles(self, obstacles) -> None:
         """Obstacles moved (the simulation calls this)."""
         self.distances.set_obstacles(obstacles)

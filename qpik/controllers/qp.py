@@ -317,6 +317,8 @@ class QPController(Controller):
         self.solver.reset()
         for s in self._soft.values():
             s.solver.reset()
+        if self._planar is not None:
+            state.lazy = True  # the planar step reads only q: Pinocchio runs when someone reads its data
 
     def set_obstacles(self, obstacles) -> None:
         """Obstacles moved: the dampers follow (the problem is rebuilt if the number of pairs changed)."""
