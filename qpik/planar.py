@@ -211,7 +211,20 @@ class PlanarQP:
         """
         n, m = self.n, self.m
         q = q_arr.tolist()
-        o, w = self.arm.frames(q)
+        arm = self.arm
+        o, w, ox, oy = [], [], [], []  # PlanarArm.frames, inlined, with the origins' x and y
+        x = 0j
+        e = 1.0 + 0j
+        phi = 0.0
+        rect = cmath.rect
+        for bk, sg, tk, qk in zip(arm.beta, arm.sign, arm.t, q, strict=True):
+            x += e * tk
+            phi += bk + sg * qk
+            e = rect(1.0, phi)
+            o.append(x)
+            w.append(e)
+            ox.append(x.real)
+            oy.append(x.imag)
         j, lE = self.ee
         p = o[j] + w[j] * lE if j >= 0 else lE
         # coefficients against [1, o_x, o_y]: task rows J_x, J_y, then −nᵀJ_p per pair
@@ -271,8 +284,6 @@ class PlanarQP:
                     h.append(gain * (d - d_s) - dt * (nx * v.real + ny * v.imag))
                 else:
                     h.append(gain * (d - d_s))
-        ox = [z.real for z in o]
-        oy = [z.imag for z in o]
         flat = np.array([*self._ones, *ox, *oy, *coef, p.real - target[0], p.imag - target[1], *lo, *hi, *h, *ds])
         n3 = 3 * n
         o2 = n3 + 3 * (m + 2)

@@ -167,3 +167,35 @@ def test_qp_start_inside_the_safety_distance_reports_the_same_conflicts(paper):
     assert a.status == b.status == "relaxed"
     assert a.conflicts == b.conflicts and a.conflicts
     np.testing.assert_allclose(a.dq, b.dq, rtol=0, atol=TOL)
+
+
+def test_lazy_state_gives_every_consumer_the_kinematics_of_the_last_update(paper):
+    rng = np.random.default_rng(5)
+    eager = KinematicState(paper.robot, paper.q0)
+    lazy = KinematicState(paper.robot, paper.q0)
+    lazy.lazy = True
+    joints = tuple(int(s.joint) for s in paper.links)
+    lazy.joint_transforms(joints)  # live references cached before the updates
+    fid = paper.robot.frame_id(paper.end_effector)
+    for _ in range(5):
+        q = paper.q0 + rng.uniform(-1, 1, paper.robot.nv)
+        eager.update(q)
+        lazy.update(q)
+        assert lazy._stale  # nothing computed yet
+        np.testing.assert_array_equal(lazy.joint_transforms(joints), eager.joint_transforms(joints))
+        np.testing.assert_array_equal(lazy.frame_position(fid), eager.frame_position(fid))
+        np.testing.assert_array_equal(lazy.data.J, eager.data.J)
+        np.testing.assert_array_equal(lazy.frame_jacobian(fid), eager.frame_jacobian(fid))
+        np.testing.assert_array_equal(paper.link_distances().evaluate(lazy).d, paper.link_distances().evaluate(eager).d)
+
+
+def test_planar_controllers_make_the_simulation_state_lazy(paper):
+    seen = []
+    simulate(make_controller("qp", paper), paper, steps=2, callback=lambda state, k, obs: seen.append(state.lazy))
+    simulate(
+        make_controller("qp", paper, {"kinematics": "pinocchio"}),
+        paper,
+        steps=2,
+        callback=lambda state, k, obs: seen.append(state.lazy),
+    )
+    assert seen == [True, True, False, False]
