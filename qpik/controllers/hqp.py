@@ -43,6 +43,7 @@ solved), the same Δq to solver tolerance.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 from dataclasses import dataclass
 
@@ -52,8 +53,11 @@ from qpik.controllers.base import Controller, StepResult
 from qpik.controllers.qp import CONFLICT_TOL, QPParams, QPTerms, inside_conflicts, potential_gradient_function
 from qpik.exceptions import InputError, UnknownNameError
 from qpik.paths import Reference
+from qpik.planar import PlanarQP, select_planar
 from qpik.solvers import check_solver, make_solver
 from qpik.state import KinematicState
+
+log = logging.getLogger(__name__)
 
 LEVEL_ITEMS = ("dampers", "limits", "joint_limits", "velocity_limits", "tracking", "posture", "potential")
 _EQUALITY_ITEMS = ("tracking", "posture", "potential")
@@ -201,11 +205,18 @@ class HQPController(Controller):
         if "velocity_limits" not in used:
             self.terms.velocity_limits = None
         self._potential = potential_gradient_function(scenario) if "potential" in used else None
+        #: the closed-form planar terms (dampers, box) of qpik.planar, or None (``kinematics``)
+        self._planar = select_planar(
+            self.params.kinematics, lambda: PlanarQP(scenario, self.terms, base), f"hqp on {scenario.name!r}"
+        )
         self._solvers: dict[tuple, object] = {}
         self._eye = np.eye(self.nv)
         self._reg = self.params.damping * self._eye
         self._empty_rows = np.zeros((0, self.nv))
         self._uses_tracking = "tracking" in used
+        self._limits_together = any(
+            len([i for i in lv if i in ("joint_limits", "velocity_limits")]) == 2 for lv in self.levels
+        )
         self._uses_posture = "posture" in used
         self._box_lo = np.full(self.nv, -np.inf)
         self._box_hi = np.full(self.nv, np.inf)
@@ -223,6 +234,12 @@ class HQPController(Controller):
         """Obstacles moved: the dampers follow (solvers are rebuilt if the number of pairs changed)."""
         before = len(self.terms.damper.names)
         self.terms.damper.set_obstacles(obstacles)
+        if self._planar is not None:
+            try:
+                self._planar.set_obstacles(self.terms.damper.distances.obstacles)
+            except InputError as err:
+                log.debug("hqp: general path from now on (%s)", err)
+                self._planar = None
         if len(self.terms.damper.names) != before:
             self._solvers.clear()
             self._plan()
@@ -385,22 +402,33 @@ class HQPController(Controller):
         t, nv, p = self.terms, self.nv, self.params
         plans = self._plans
         # every item once
-        ineq = t.damper.evaluate(state, t.dt) if len(t.damper.names) else None
+        planar_box = None
+        if self._planar is not None:
+            _, _, G_all, h_all, p_lo, p_hi, _, d, _ = self._planar.evaluate(state.q, reference.position)
+            planar_box = (p_lo, p_hi)
+            if len(t.damper.names):
+                t.damper.last_d = d
+            else:
+                G_all = h_all = None
+        elif len(t.damper.names):
+            ineq = t.damper.evaluate(state, t.dt)
+            G_all, h_all = ineq.G, ineq.h
+        else:
+            G_all = h_all = None
         J = e = None
         if self._uses_tracking:
             J, e = t.task.evaluate(state, reference)
         posture = p.posture_gain * t.posture_error(state) if self._uses_posture else None
         potential = -p.potential_gain * self._potential(state) if self._potential is not None else None
         jl_lo = jl_hi = None
-        if t.joint_limits is not None:
+        if t.joint_limits is not None and not (planar_box is not None and self._limits_together):
             jl_lo, jl_hi = t.joint_limits.arrays(state)
         vl = t.velocity_limits.arrays(t.dt) if t.velocity_limits is not None else None
-
-        G_all, h_all = (ineq.G, ineq.h) if ineq is not None else (None, None)
         frozen_G, frozen_up, frozen_E, frozen_f = self._frozen_G, self._frozen_up, self._frozen_E, self._frozen_f
         box_lo, box_hi = self._box_lo, self._box_hi
-        box_lo.fill(-np.inf)
-        box_hi.fill(np.inf)
+        box_fresh = True  # box_lo, box_hi not set yet this sample (±inf)
+        # the frozen pair rows: the dampers' own (G, h) while their level is met without slack
+        frozen_rows = (G_all, h_all)
         x = None  # Δq of the levels solved so far (None: 0, nothing solved yet)
         iterations = 0
         conflicts: list[str] = []
@@ -410,10 +438,14 @@ class HQPController(Controller):
             mi, me = lp.mi, lp.me
             lower = upper = None
             if lp.n_box:
-                lower, upper = self._level_box(lp.box, jl_lo, jl_hi, vl)
+                if planar_box is not None and len(lp.box) == 2:
+                    lower, upper = planar_box  # max(q_min − q, −q̇_max dt), min(q_max − q, q̇_max dt)
+                else:
+                    lower, upper = self._level_box(lp.box, jl_lo, jl_hi, vl)
+                lo_max, hi_min = float(lower.max()), float(upper.min())
                 if outside is None and "joint_limits" in lp.box:
                     # the velocity box holds 0, so the intersected box excludes 0 iff the joint box does
-                    outside = bool(lower.max() > CONFLICT_TOL or upper.min() < -CONFLICT_TOL)
+                    outside = lo_max > CONFLICT_TOL or hi_min < -CONFLICT_TOL
             boxes.append((lower, upper))
             if lp.eq:
                 self._fill_equalities(lp, J, e, posture, potential)
@@ -421,26 +453,33 @@ class HQPController(Controller):
                 if x is None:  # at Δq = 0: G·0 ≤ h + tol and lower − tol ≤ 0 ≤ upper + tol
                     ok = not lp.n_in or float(h_all.min()) >= -CONFLICT_TOL
                     if ok and lp.n_box:
-                        ok = float(lower.max()) <= CONFLICT_TOL and float(upper.min()) >= -CONFLICT_TOL
+                        ok = lo_max <= CONFLICT_TOL and hi_min >= -CONFLICT_TOL
                 else:
                     ok = not lp.n_in or bool(np.all(G_all @ x <= h_all + CONFLICT_TOL))
                     if ok and lp.n_box:
                         ok = bool(np.all((x >= lower - CONFLICT_TOL) & (x <= upper + CONFLICT_TOL)))
                 if ok:
-                    if lp.n_in:
-                        frozen_G[mi : mi + lp.n_in] = G_all
-                        frozen_up[mi : mi + lp.n_in] = h_all
                     if lp.n_box:
-                        np.maximum(box_lo, lower, out=box_lo)
-                        np.minimum(box_hi, upper, out=box_hi)
+                        if box_fresh:
+                            box_lo[:] = lower
+                            box_hi[:] = upper
+                            box_fresh = False
+                        else:
+                            np.maximum(box_lo, lower, out=box_lo)
+                            np.minimum(box_hi, upper, out=box_hi)
                     continue
+            if box_fresh:
+                box_lo.fill(-np.inf)
+                box_hi.fill(np.inf)
+                box_fresh = False
             if lp.closed_form:
-                x_cf = self._closed_form(lp, frozen_G[:mi], frozen_up[:mi], frozen_E[:me], frozen_f[:me])
+                G_f, up_f = frozen_rows if mi else (None, None)
+                x_cf = self._closed_form(lp, G_f, up_f, frozen_E[:me], frozen_f[:me])
                 if x_cf is not None:
                     x = x_cf
                     self._freeze_equalities(lp, x)
                     continue
-            sol = self._solve_planned(lp, G_all, h_all, lower, upper)
+            sol = self._solve_planned(lp, G_all, h_all, lower, upper, frozen_rows)
             iterations += sol.iterations
             if not sol.ok:
                 x0 = np.zeros(nv) if x is None else x
@@ -451,8 +490,9 @@ class HQPController(Controller):
                 w_in = slack[: lp.n_in]
                 frozen_G[mi : mi + lp.n_in] = G_all
                 frozen_up[mi : mi + lp.n_in] = h_all + w_in
+                frozen_rows = (frozen_G, frozen_up)
                 if lp.k == 0:
-                    conflicts += [n for n, s in zip(ineq.names, w_in, strict=True) if s > CONFLICT_TOL]
+                    conflicts += [n for n, s in zip(t.damper.names, w_in, strict=True) if s > CONFLICT_TOL]
             if lp.n_box:
                 n_in = lp.n_in
                 w_lo, w_hi = slack[n_in : n_in + nv], slack[n_in + nv :]
@@ -578,23 +618,23 @@ class HQPController(Controller):
             r -= f
             if not float(r @ r) <= 1e-18:  # also false for NaN
                 return None
-        if len(up) and not bool((G @ x <= up).all()):
+        if up is not None and not bool((G @ x <= up).all()):
             return None
         if not bool(((x >= self._box_lo) & (x <= self._box_hi)).all()):  # also false for NaN
             return None
         return x
 
-    def _solve_planned(self, lp: _LevelPlan, G_all, h_all, lower, upper):
-        """The level's QP in the buffers laid out by :meth:`_plan`."""
+    def _solve_planned(self, lp: _LevelPlan, G_all, h_all, lower, upper, frozen_rows):
+        """The level's QP in the buffers laid out by :meth:`_plan`; ``frozen_rows``: (G, h + w*) of the
+        pair rows frozen above (the only source of frozen inequalities: dampers sit in one level)."""
         nv, mi, me = self.nv, lp.mi, lp.me
-        if not lp.ns and not me:  # only frozen inequalities: their buffers as they are
-            return self._level_solver(lp).solve(
-                lp.H, lp.g, self._frozen_G[:mi], lp.lo, self._frozen_up[:mi], self._box_lo, self._box_hi
-            )
+        if not lp.ns and not me:  # only frozen inequalities: their arrays as they are
+            G, up = frozen_rows if mi else (self._empty_rows, lp.up)
+            return self._level_solver(lp).solve(lp.H, lp.g, G, lp.lo, up, self._box_lo, self._box_hi)
         A, lo, up = lp.A, lp.lo, lp.up
         if mi:
-            A[:mi, :nv] = self._frozen_G[:mi]
-            up[:mi] = self._frozen_up[:mi]
+            A[:mi, :nv] = frozen_rows[0]
+            up[:mi] = frozen_rows[1]
         if me:
             A[mi : mi + me, :nv] = self._frozen_E[:me]
             lo[mi : mi + me] = self._frozen_f[:me]
