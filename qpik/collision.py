@@ -426,6 +426,10 @@ class CoalDistanceModel:
             skew_t = np.array([[0.0, cz, -cy], [-cz, 0.0, cx], [cy, -cx, 0.0]])  # [c]×ᵀ
             blocks.append((slice(k * n_b, (k + 1) * n_b), np.concatenate((np.eye(3), skew_t), axis=1)))
         self._sp_blocks = blocks
+        o = self.obstacles[0]
+        self._sp_single = (
+            (np.array(o.center, dtype=float).reshape(3), float(o.radius), blocks[0][1]) if len(blocks) == 1 else None
+        )
 
     def _world_centers(self, state: KinematicState) -> np.ndarray:
         H = state.joint_transforms(self._joint_key)[self._joint_slot]
@@ -556,19 +560,24 @@ class CoalDistanceModel:
         if min(dist) <= self._sp_inside:  # python's min/max on a short list cost less than numpy's
             return None
         d = np.array(dist)
-        reach = d + self._sp_r  # ‖p − c‖
         p_robot = np.array([r.getNearestPoint1() for r in results])
-        normal = p_robot - self._sp_c
-        normal /= reach[:, None]
-        p_obstacle = normal * self._sp_r_col
-        p_obstacle += self._sp_c
         J = data.J
-        if len(self._sp_blocks) == 1:
-            rows = normal @ (self._sp_blocks[0][1] @ J)
+        single = self._sp_single
+        if single is not None:  # one sphere: scalars and (3,) vectors broadcast at less cost
+            c, radius, B = single
+            normal = p_robot - c
+            normal /= (d + radius)[:, None]  # ‖p − c‖ = r + d
+            p_obstacle = normal * radius
+            p_obstacle += c
+            rows = normal @ (B @ J)
         else:
+            normal = p_robot - self._sp_c
+            normal /= (d + self._sp_r)[:, None]
+            p_obstacle = normal * self._sp_r_col
+            p_obstacle += self._sp_c
             rows = np.empty((len(d), model.nv))
-            for s, B in self._sp_blocks:
-                rows[s] = normal[s] @ (B @ J)
+            for s, B_c in self._sp_blocks:
+                rows[s] = normal[s] @ (B_c @ J)
         rows *= self._support_a
         if max(dist) > self.activation_distance:
             rows[d > self.activation_distance] = 0.0
