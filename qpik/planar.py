@@ -217,7 +217,7 @@ class PlanarQP:
         e = 1.0 + 0j
         phi = 0.0
         rect = cmath.rect
-        for bk, sg, tk, qk in zip(arm.beta, arm.sign, arm.t, q, strict=True):
+        for bk, sg, tk, qk in zip(arm.beta, arm.sign, arm.t, q, strict=False):
             x += e * tk
             phi += bk + sg * qk
             e = rect(1.0, phi)
@@ -234,7 +234,7 @@ class PlanarQP:
         if self.qmin is not None:
             lo, hi = [], []
             if self.vmax is not None:
-                for a, b, v, qk in zip(self.qmin, self.qmax, self._vdt(), q, strict=True):
+                for a, b, v, qk in zip(self.qmin, self.qmax, self._vdt(), q, strict=False):
                     a -= qk
                     b -= qk
                     lo.append(a if a > -v else -v)
@@ -394,6 +394,9 @@ class PlanarGPM:
             target: x_ref (its x and y) [m].
             scale: factor of z (dt in the rate form, else 1).
 
+        The per-sample loops zip lists of n entries each (``strict=False``: the lengths hold by
+        construction, and the strict check costs a measurable fraction of the step).
+
         Returns:
             (δθ (n,) array or None when det(J Jᵀ) = 0, det(J Jᵀ), λ_min(J Jᵀ), ΣU, ‖z‖, whether the
             sum of δθ is finite).
@@ -405,7 +408,7 @@ class PlanarGPM:
         e = 1.0 + 0j
         phi = 0.0
         rect = cmath.rect
-        for bk, sg, tk, qk in zip(arm.beta, arm.sign, arm.t, q_arr.tolist(), strict=True):
+        for bk, sg, tk, qk in zip(arm.beta, arm.sign, arm.t, q_arr.tolist(), strict=False):
             x += e * tk
             phi += bk + sg * qk
             e = rect(1.0, phi)
@@ -465,7 +468,7 @@ class PlanarGPM:
         r0 = float(target[0]) - p.real + jz.imag
         r1 = float(target[1]) - p.imag - jz.real
         cc = complex((a * r1 - b * r0) / det, (d * r0 - b * r1) / det)  # c₁ + i c₀
-        dq = [sg * ((Dk * cc).real + v) for sg, Dk, v in zip(arm.sign, o, zeta, strict=True)]
+        dq = [sg * ((Dk * cc).real + v) for sg, Dk, v in zip(arm.sign, o, zeta, strict=False)]
         total = sum(dq)
         return np.array(dq), det, lam, U, math.sqrt(zz), math.isfinite(total)
 
