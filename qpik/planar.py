@@ -425,7 +425,7 @@ class PlanarGPM:
         inv0 = 1.0 / rho0
         for c, r, _ in self.circles:
             for pj, lp in self.points:
-                pp = o[pj] + w[pj] * lp if pj >= 0 else lp
+                pp = lp if pj < 0 else (o[pj] + w[pj] * lp if lp else o[pj])  # J3, J4: joint origins
                 diff = pp - c
                 rho = abs(diff)
                 d = rho - r
