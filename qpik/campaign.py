@@ -879,34 +879,3 @@ def write_outputs(result: CampaignResult, out_dir: str | Path) -> list[Path]:
     (out / "summary.md").write_text(format_summary(result) + "\n")
     files = [out / n for n in ("scenes.json", "runs.json", "summary.json", "summary.md")]
     return files + plot_campaign(result, out)
-
-
-def main_campaign(args: Any, settings: Mapping[str, str]) -> int:
-    """The ``qpik campaign`` command (arguments as parsed by :func:`qpik.cli.build_parser`)."""
-    import sys
-
-    controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
-    config = CampaignConfig(scenes=args.scenes, seed=args.seed, base=args.scenario)
-    result = run_campaign(
-        config,
-        controllers,
-        settings=settings,
-        solver=args.solver,
-        steps=args.steps,
-        run_infeasible=args.run_infeasible,
-        workers=args.workers,
-        scheduler=args.scheduler,
-        progress=not args.no_progress,
-    )
-    if args.out:
-        files = write_outputs(result, args.out)
-        log.info("campaign: wrote %s", ", ".join(str(f) for f in files))
-    if args.json:
-        text = json.dumps(result.summary_dict(), indent=2)
-        if args.json == "-":
-            sys.stdout.write(text + "\n")
-        else:
-            Path(args.json).write_text(text + "\n")
-    if args.json != "-":
-        print(format_summary(result))
-    return 0

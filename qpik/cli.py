@@ -180,15 +180,60 @@ def cmd_solvers(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from qpik.sweep import main_sweep
+    from qpik.sweep import Sweep, format_table, parse_grids, run_sweep, write_json
+    from qpik.sweep import write_outputs as write_sweep
 
-    return main_sweep(args, _split_settings(args.set))
+    settings = _split_settings(args.set)
+    axes = parse_grids(args.grid, settings)
+    sweep = Sweep(args.scenario, args.controller, axes, dict(settings), args.solver, args.steps)
+    rows = run_sweep(
+        sweep,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        progress=not args.no_progress,
+        skip_invalid=args.skip_invalid,
+    )
+    if args.out:
+        files = write_sweep(rows, sweep, args.out, figures=not args.no_figures)
+        log.info("sweep: wrote %s", ", ".join(str(f) for f in files))
+    if args.json:
+        write_json(rows, args.json)
+    if args.json != "-":
+        print(format_table(rows, axes))
+        ok = sum(bool(r.get("success")) for r in rows)
+        skipped = sum(bool(r.get("skipped")) for r in rows)
+        print(
+            f"{ok}/{len(rows)} grid points succeeded"
+            + (f" ({skipped} skipped as invalid)" if skipped else "")
+            + (f"; results in {args.out}" if args.out else "")
+        )
+    return 0
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
-    from qpik.campaign import main_campaign
+    from qpik.campaign import CampaignConfig, format_summary, run_campaign
+    from qpik.campaign import write_outputs as write_campaign
 
-    return main_campaign(args, _split_settings(args.set))
+    controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
+    result = run_campaign(
+        CampaignConfig(scenes=args.scenes, seed=args.seed, base=args.scenario),
+        controllers,
+        settings=_split_settings(args.set),
+        solver=args.solver,
+        steps=args.steps,
+        run_infeasible=args.run_infeasible,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        progress=not args.no_progress,
+    )
+    if args.out:
+        files = write_campaign(result, args.out)
+        log.info("campaign: wrote %s", ", ".join(str(f) for f in files))
+    if args.json:
+        _write_json(result.summary_dict(), args.json)
+    if args.json != "-":
+        print(format_summary(result))
+    return 0
 
 
 def _add_run_options(parser: argparse.ArgumentParser, set_help: str) -> None:

@@ -743,38 +743,3 @@ def format_table(rows: Iterable[Mapping[str, Any]], axes: Sequence[GridAxis]) ->
     text = ["  ".join(h.rjust(w) for h, w in zip(head, widths, strict=True))]
     text += ["  ".join(c.rjust(w) for c, w in zip(line, widths, strict=True)) for line in lines]
     return "\n".join(text)
-
-
-def main_sweep(args: Any, settings: Mapping[str, str]) -> int:
-    """The ``qpik sweep`` command (arguments as parsed by :func:`qpik.cli.build_parser`)."""
-    axes = parse_grids(args.grid, settings)
-    sweep = Sweep(
-        scenario=args.scenario,
-        controller=args.controller,
-        axes=axes,
-        settings=dict(settings),
-        solver=args.solver,
-        steps=args.steps,
-    )
-    rows = run_sweep(
-        sweep,
-        workers=args.workers,
-        scheduler=args.scheduler,
-        progress=not args.no_progress,
-        skip_invalid=args.skip_invalid,
-    )
-    if args.out:
-        files = write_outputs(rows, sweep, args.out, figures=not args.no_figures)
-        log.info("sweep: wrote %s", ", ".join(str(f) for f in files))
-    if args.json:
-        write_json(rows, args.json)
-    if args.json != "-":
-        print(format_table(rows, axes))
-        ok = sum(bool(r.get("success")) for r in rows)
-        skipped = sum(bool(r.get("skipped")) for r in rows)
-        print(
-            f"{ok}/{len(rows)} grid points succeeded"
-            + (f" ({skipped} skipped as invalid)" if skipped else "")
-            + (f"; results in {args.out}" if args.out else "")
-        )
-    return 0
