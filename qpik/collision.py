@@ -39,7 +39,7 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from qpik.distances import DistanceSet
+from qpik.distances import DistanceSet, obstacle_velocity3
 from qpik.exceptions import InputError, RobotLoadError, UnknownNameError
 from qpik.geometry import Circle, Obstacle, Shape3D, Sphere
 from qpik.robot import Robot
@@ -193,11 +193,6 @@ def _shape_key(obstacle: Obstacle) -> tuple:
     )
 
 
-def _velocity3(obstacle: Obstacle) -> np.ndarray:
-    v = np.asarray(getattr(obstacle, "velocity", np.zeros(3)), dtype=float).reshape(-1)
-    return np.concatenate([v, np.zeros(3 - v.size)]) if v.size < 3 else v[:3]
-
-
 def _bounding_gap(obstacle: Obstacle, centers: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Lower bounds of the distance from spheres to ``obstacle`` and the unit directions obstacle → sphere."""
     if isinstance(obstacle, Shape3D):
@@ -349,7 +344,7 @@ class CoalDistanceModel:
         self._n_obstacle_pairs = n_o * n_b
         velocity = np.zeros((len(self.names), 3))
         for k, o in enumerate(obstacles):
-            velocity[k * n_b : (k + 1) * n_b] = _velocity3(o)
+            velocity[k * n_b : (k + 1) * n_b] = obstacle_velocity3(o)
         velocity.setflags(write=False)
         self._velocity = velocity
         self._pair_a.setflags(write=False)
@@ -529,16 +524,16 @@ class CoalDistanceModel:
             # rows nᵀv_c + (p × n)ᵀω_c = [n ; p × n]ᵀ J_world, masked by the columns that move the body
             J = data.J
             if active is None:
-                rows = np.concatenate((normal, _cross(p_robot, normal)), axis=1) @ J
+                rows = np.concatenate((normal, cross_rows(p_robot, normal)), axis=1) @ J
                 rows *= self._support_a
             else:
                 rows = np.zeros((P, nv))
                 n = normal[active]
-                N6 = np.concatenate((n, _cross(p_robot[active], n)), axis=1)
+                N6 = np.concatenate((n, cross_rows(p_robot[active], n)), axis=1)
                 rows[active] = (N6 @ J) * self._support_a[active]
             if len(self._self_rows):
                 s = self._self_rows
-                N6 = np.concatenate((normal[s], _cross(p_obstacle[s], normal[s])), axis=1)
+                N6 = np.concatenate((normal[s], cross_rows(p_obstacle[s], normal[s])), axis=1)
                 rows[s] -= (N6 @ J) * self._support_b
                 if any_far:
                     rows[s[far[s]]] = 0.0
@@ -587,11 +582,6 @@ class CoalDistanceModel:
         """Indices of the pairs the broadphase keeps at ``state`` (the kinematics must be up to date)."""
         gap, _, _ = self._gaps(self._world_centers(state), directions=False)
         return np.flatnonzero(gap <= self.activation_distance)
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross products a × b of (P, 3) arrays."""
-    return cross_rows(a, b)
 
 
 def coal_distance_factory(

@@ -103,7 +103,7 @@ class DistanceModel:
 
     def _velocities(self) -> np.ndarray:
         if self._velocity_cache is None:
-            self._velocity_cache = np.array([_velocity3(o) for o in self.obstacles]).reshape(-1, 3)
+            self._velocity_cache = np.array([obstacle_velocity3(o) for o in self.obstacles]).reshape(-1, 3)
         return self._velocity_cache
 
     def world_segments(self, state: KinematicState) -> tuple[np.ndarray, np.ndarray]:
@@ -131,8 +131,9 @@ class DistanceModel:
         return DistanceSet(self.names, d, p_robot, p_obstacle, normal, rows, velocity, body_index)
 
 
-def _velocity3(obstacle: Obstacle) -> np.ndarray:
-    v = np.asarray(getattr(obstacle, "velocity", np.zeros(3)), dtype=float)
+def obstacle_velocity3(obstacle: Obstacle) -> np.ndarray:
+    """The obstacle's velocity as a 3-vector [m/s] (zero for a static shape; z = 0 for a circle)."""
+    v = np.asarray(getattr(obstacle, "velocity", np.zeros(3)), dtype=float).reshape(-1)
     return np.concatenate([v, np.zeros(3 - v.size)]) if v.size < 3 else v[:3]
 
 
