@@ -67,29 +67,46 @@ def count_hue(png: Path, rgb, tolerance_deg: float = 8.0, min_saturation: float 
     return int(np.count_nonzero((diff < tolerance_deg) & (sat > min_saturation) & (mx > 0.25)))
 
 
-def screenshot(url: str, png: Path, budget_ms: int = 2500) -> Path:
-    """Headless Chromium screenshot of ``url`` (SwiftShader WebGL, no network, fresh profile)."""
-    profile = png.parent / f"profile-{png.stem}"
-    cmd = [
-        CHROMIUM,
-        "--headless",
-        "--no-sandbox",
-        "--use-angle=swiftshader",
-        "--enable-unsafe-swiftshader",
-        "--disable-gpu",
-        f"--virtual-time-budget={budget_ms}",
-        f"--screenshot={png}",
-        "--window-size=900,700",
-        "--disable-background-networking",
-        "--disable-component-update",
-        "--disable-sync",
-        "--no-first-run",
-        f"--user-data-dir={profile}",
-        url,
-    ]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
-    assert png.is_file(), f"chromium wrote no screenshot (exit {proc.returncode}): {proc.stderr[-800:]}"
-    return png
+def screenshot(url: str, png: Path, budget_ms: int = 2500, attempts: int = 5) -> Path:
+    """Headless Chromium screenshot of ``url`` (SwiftShader WebGL, no network, fresh profile).
+
+    Headless Chromium now and then hangs (about one start in ten here, writing nothing): each attempt gets 15 s
+    and a fresh profile, its process group is killed on time-out, and a screenshot written before the hang
+    counts.
+    """
+    errors = []
+    for attempt in range(attempts):
+        profile = png.parent / f"profile-{png.stem}-{attempt}"
+        cmd = [
+            CHROMIUM,
+            "--headless",
+            "--no-sandbox",
+            "--use-angle=swiftshader",
+            "--enable-unsafe-swiftshader",
+            "--disable-gpu",
+            "--disable-dev-shm-usage",
+            f"--virtual-time-budget={budget_ms}",
+            f"--screenshot={png}",
+            "--window-size=900,700",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--no-first-run",
+            f"--user-data-dir={profile}",
+            url,
+        ]
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+        try:
+            _, err = proc.communicate(timeout=15)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            _, err = proc.communicate()
+            errors.append(f"attempt {attempt + 1} timed out")
+        else:
+            errors.append(f"attempt {attempt + 1} exit {proc.returncode}: {err.decode(errors='replace')[-300:]}")
+        if png.is_file() and png.stat().st_size > 0:
+            return png
+    raise AssertionError("chromium wrote no screenshot: " + "; ".join(errors))
 
 
 def html_commands(html: str) -> list[dict]:
