@@ -18,15 +18,11 @@ from qpik.controllers.ejm import (
     adjugate_nullspace_derivative,
 )
 from qpik.exceptions import InputError, UnknownNameError
-from qpik.geometry import Sphere
 from qpik.metrics import compute_metrics
-from qpik.paths import CirclePath
-from qpik.robot import Robot
 from qpik.scenarios import load_scenario
-from qpik.scenarios.base import Scenario
 from qpik.simulation import simulate
 from qpik.state import KinematicState
-from tests.test_potentials import ARM3D_URDF
+from tests.test_potentials import arm5_scene
 
 
 def _evaluators(scenario, objective, hessian="analytic"):
@@ -44,24 +40,7 @@ def _fd(f, q, h=1e-6):
 @pytest.fixture(scope="module")
 def arm3d_scene(tmp_path_factory):
     """A 5-joint spatial arm, 3D position task (m = 3, r = 2), a sphere near its elbow."""
-    path = tmp_path_factory.mktemp("arm") / "arm5.urdf"
-    path.write_text(ARM3D_URDF)
-    robot = Robot.from_urdf(path)
-    q0 = np.array([0.2, 0.5, -0.6, 0.3, 0.1])
-    state = KinematicState(robot, q0)
-    tip = state.frame_position(robot.frame_id("tip"))
-    return Scenario(
-        name="arm5",
-        description="test arm",
-        robot=robot,
-        q0=q0,
-        end_effector="tip",
-        task_type="position",
-        path=CirclePath(center=tip - np.array([0.05, 0, 0]), radius=0.05, arc=1.0, samples=10),
-        obstacles=(Sphere("ball", center=state.data.oMi[3].translation + np.array([0.0, 0.3, 0.0]), radius=0.1),),
-        links=tuple(robot.chain_segments("tip")),
-        control_points=(robot.body_point("j3"), robot.body_point("j4")),
-    )
+    return arm5_scene(tmp_path_factory.mktemp("arm"), samples=10, ball_offset_y=0.3)
 
 
 # ----------------------------------------------------------------------------- THEORY §5

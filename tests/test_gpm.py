@@ -11,12 +11,9 @@ from qpik.cli import main
 from qpik.controllers import make_controller
 from qpik.controllers.gpm import exact_projector
 from qpik.exceptions import InputError, UnknownNameError
-from qpik.geometry import Sphere
-from qpik.robot import Robot
-from qpik.scenarios.base import Scenario
 from qpik.simulation import simulate
 from qpik.state import KinematicState
-from tests.test_potentials import ARM3D_URDF
+from tests.test_potentials import arm5_scene
 
 
 def test_first_step_matches_theory_vector(paper):
@@ -128,29 +125,8 @@ def test_bad_parameters_are_input_errors(paper, bad):
 
 def test_gpm_on_a_3d_arm(tmp_path):
     """Any arm with n > m: a 5-joint spatial arm with a 3D position task and a sphere."""
-    path = tmp_path / "arm5.urdf"
-    path.write_text(ARM3D_URDF)
-    robot = Robot.from_urdf(path)
-    q0 = np.array([0.2, 0.5, -0.6, 0.3, 0.1])
-    state = KinematicState(robot, q0)
-    tip = state.frame_position(robot.frame_id("tip"))
-    from qpik.paths import CirclePath
-
-    path_ = CirclePath(center=tip - [0.05, 0, 0], radius=0.05, normal=(0, 0, 1), start_angle=0.0, arc=1.0, samples=20)
-    sc = Scenario(
-        name="arm5",
-        description="test arm",
-        robot=robot,
-        q0=q0,
-        end_effector="tip",
-        task_type="position",
-        path=path_,
-        obstacles=(Sphere("ball", center=state.data.oMi[3].translation + np.array([0.0, 0.25, 0.0]), radius=0.1),),
-        links=tuple(robot.chain_segments("tip")),
-        control_points=(robot.body_point("j3"), robot.body_point("j4")),
-        tolerance=5e-3,
-        controller={},
-    )
+    sc = arm5_scene(tmp_path, samples=20, ball_offset_y=0.25)
+    state = KinematicState(sc.robot, sc.q0)
     gpm = make_controller("gpm", sc, {"eta": 0.01, "rho0": 0.5})
     z, U = gpm.null_space_vector(state)
     assert U > 0 and np.linalg.norm(z) > 0

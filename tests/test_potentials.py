@@ -51,6 +51,33 @@ ARM3D_URDF = """<?xml version="1.0"?>
 """
 
 
+def arm5_scene(directory, samples: int, ball_offset_y: float):
+    """A 5-joint spatial arm (ARM3D_URDF written into ``directory``) with a 3D position task along a small
+    circle from its tip (m = 3, r = 2) and a 0.1 m sphere ``ball_offset_y`` beside its elbow."""
+    from qpik.paths import CirclePath
+    from qpik.scenarios.base import Scenario
+
+    path = directory / "arm5.urdf"
+    path.write_text(ARM3D_URDF)
+    robot = Robot.from_urdf(path)
+    q0 = np.array([0.2, 0.5, -0.6, 0.3, 0.1])
+    state = KinematicState(robot, q0)
+    tip = state.frame_position(robot.frame_id("tip"))
+    elbow = state.data.oMi[3].translation
+    return Scenario(
+        name="arm5",
+        description="test arm",
+        robot=robot,
+        q0=q0,
+        end_effector="tip",
+        task_type="position",
+        path=CirclePath(center=tip - np.array([0.05, 0, 0]), radius=0.05, arc=1.0, samples=samples),
+        obstacles=(Sphere("ball", center=elbow + np.array([0.0, ball_offset_y, 0.0]), radius=0.1),),
+        links=tuple(robot.chain_segments("tip")),
+        control_points=(robot.body_point("j3"), robot.body_point("j4")),
+    )
+
+
 @pytest.fixture(scope="module")
 def arm3d(tmp_path_factory):
     path = tmp_path_factory.mktemp("arm") / "arm5.urdf"
