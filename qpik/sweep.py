@@ -49,26 +49,6 @@ log = logging.getLogger(__name__)
 #: keys of a run object that depend on the machine's speed and load, not on the computation
 TIMING_KEYS = ("step_time_median_us", "step_time_p95_us")
 
-#: scalar metrics written to the CSV, in order
-CSV_METRICS = (
-    "success",
-    "completed_steps",
-    "steps",
-    "first_failure_step",
-    "arc_deg",
-    "tracking_error_max",
-    "tracking_error_rms",
-    "min_clearance_links",
-    "min_clearance_control_points",
-    "penetration_steps",
-    "joint_path_length",
-    "max_joint_step",
-    "step_time_median_us",
-    "step_time_p95_us",
-    "iterations_mean",
-    "iterations_max",
-    "failure_reason",
-)
 
 #: the DESIGN §2 keys every run object carries (a run that raised has them too, as None)
 RUN_KEYS = (
@@ -94,6 +74,9 @@ RUN_KEYS = (
     "iterations_mean",
     "iterations_max",
 )
+
+#: scalar metrics written to the CSV, in order (the run keys without the identifying ones)
+CSV_METRICS = tuple(k for k in RUN_KEYS if k not in ("scenario", "controller", "solver", "params"))
 
 #: heatmaps: (file stem, metric key, title, colour map)
 HEATMAPS = (
