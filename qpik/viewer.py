@@ -96,8 +96,9 @@ class LoopbackBridge(zs.ZMQWebSocketBridge):
         ])
 
 bridge = LoopbackBridge(host="127.0.0.1")
-print("zmq_url=" + bridge.zmq_url, flush=True)
-print("web_url=" + bridge.web_url, flush=True)
+# handshake with the parent process, which reads these two lines from this child's stdout
+sys.stdout.write("zmq_url=" + bridge.zmq_url + "\nweb_url=" + bridge.web_url + "\n")
+sys.stdout.flush()
 devnull = open(os.devnull, "w")
 sys.stdout = sys.stderr = devnull
 bridge.run()
