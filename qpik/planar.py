@@ -19,8 +19,15 @@ rows. The values are the general path's up to rounding (the tests compare Δq to
 Classes:
 
 - :class:`PlanarArm`: the chain's constants and the joint frames at q (lists of floats).
-- :class:`PlanarQP`: H, g, the box and the damper rows of :class:`qpik.controllers.qp.QPController`.
+- :class:`PlanarQP`: H, g, the box and the damper rows of :class:`qpik.controllers.qp.QPController`
+  (and J, e for :class:`qpik.controllers.hqp.HQPController`), as a :class:`PlanarTerms`.
 - :class:`PlanarGPM`: J_E, δx, Khatib's z and ΣU of :class:`qpik.controllers.gpm.GPMController`.
+
+The same per-sample computations exist twice: here in Python, and compiled in
+``qpik/_planar_kernel.c`` (built at install when a C compiler is present; :data:`NATIVE_KERNEL` tells).
+The evaluators use the compiled kernel when it is built (``native=None``, the default) and this
+module's Python otherwise; ``native=False`` forces the Python, which the tests compare the kernel
+with (to rounding, 1e-12).
 
 Both raise :class:`~qpik.exceptions.InputError` (saying why) when the scenario is not planar in
 that sense; :func:`select_planar` turns that into the ``kinematics`` choice ("auto", "planar",
@@ -46,8 +53,34 @@ log = logging.getLogger(__name__)
 
 #: the ``kinematics`` parameter of gpm and qp
 KINEMATICS = ("auto", "planar", "pinocchio")
+
+#: the packing of qpik/_planar_kernel.c this module writes (the kernel's LAYOUT must match)
+_KERNEL_LAYOUT = 1
+try:
+    from qpik import _planar_kernel as _kernel
+except ImportError:  # not built (no C compiler at install): the Python below does the same
+    _kernel = None
+if _kernel is not None and getattr(_kernel, "LAYOUT", None) != _KERNEL_LAYOUT:
+    log.warning(
+        "qpik._planar_kernel is stale (layout %s, expected %s): reinstall qpik; using the Python path",
+        getattr(_kernel, "LAYOUT", None),
+        _KERNEL_LAYOUT,
+    )
+    _kernel = None
+
+#: True when the compiled planar kernel is built and current
+NATIVE_KERNEL = _kernel is not None
 _EPS = 1e-12
 _INF = math.inf
+
+
+def _use_native(native: bool | None) -> bool:
+    """Whether an evaluator runs the compiled kernel (``native``: None = when built)."""
+    if native is None:
+        return NATIVE_KERNEL
+    if native and not NATIVE_KERNEL:
+        raise InputError("the compiled planar kernel (qpik._planar_kernel) is not built: reinstall qpik with gcc")
+    return bool(native)
 
 
 def check_kinematics(value: str) -> None:
@@ -134,6 +167,46 @@ def _support(joints: Sequence[int], sign: Sequence[float], n: int) -> np.ndarray
     return out
 
 
+class PlanarTerms:
+    """The QP terms of one sample of a planar chain (:meth:`PlanarQP.evaluate`), in Δq units.
+
+    One object per evaluator, refilled by every evaluate: its arrays are the evaluator's buffers,
+    valid until the next call (copy what must be kept).
+
+    Attributes:
+        H: (n, n) Hessian JᵀJ + (λ + w_p) I [m²/rad²].
+        g: (n,) gradient −Jᵀe − w_p k_p (q_ref − q).
+        G: (m, n) damper rows −nᵀJ_p (obstacle-major; zero rows where inactive) [m/rad].
+        h: (m,) damper bounds ξ (d − d_s)/(d_infl − d_s) − dt nᵀv_obs, +inf where d ≥ d_infl [m].
+        lower, upper: (n,) the box max(q_min − q, −q̇_max dt), min(q_max − q, q̇_max dt) [rad].
+        d: (m,) pair distances [m].
+        J: (2, n) xy Jacobian of the task point [m/rad].
+        e: (2,) task error x_ref − x [m].
+        outside: q lies outside a joint limit by more than 1e-7 rad.
+        d_min: the smallest pair distance [m] (+inf without pairs).
+    """
+
+    __slots__ = ("G", "H", "J", "d", "d_min", "e", "g", "h", "lower", "outside", "upper")
+
+    def __init__(self, buffer: np.ndarray, n: int, m: int):
+        """Views of ``buffer`` laid out as qpik/_planar_kernel.c's qp_terms writes it."""
+        sizes = {"H": n * n, "g": n, "G": m * n, "h": m, "lower": n, "upper": n, "d": m, "J": 2 * n, "e": 2}
+        offset = 0
+        for name, size in sizes.items():
+            setattr(self, name, buffer[offset : offset + size])
+            offset += size
+        self.H = self.H.reshape(n, n)
+        self.G = self.G.reshape(m, n)
+        self.J = self.J.reshape(2, n)
+        self.outside = False
+        self.d_min = _INF
+
+    @staticmethod
+    def size(n: int, m: int) -> int:
+        """Length of the buffer for n joints and m pairs (the last entry holds ``outside``)."""
+        return n * n + 5 * n + m * n + 2 * m + 3
+
+
 class PlanarQP:
     """H, g, the box and the damper rows of the QP controller for a planar chain (same values as QPTerms).
 
@@ -153,13 +226,18 @@ class PlanarQP:
         terms: the controller's QPTerms (limits, damper parameters, weights).
         params: the controller's QPParams.
 
+    Args:
+        native: run the compiled kernel (None: when it is built; see the module doc).
+
     Raises:
         InputError: not a planar chain, not an xy task with unit weights, an obstacle that is not a
             circle, a link model that is not analytic segments, joint limits that are not plain
-            q_lim − q differences, or a potential term (general path only).
+            q_lim − q differences, or a potential term (general path only); ``native=True`` without
+            the compiled kernel.
     """
 
-    def __init__(self, scenario, terms, params):
+    def __init__(self, scenario, terms, params, native: bool | None = None):
+        self.native = _use_native(native)
         robot = scenario.robot
         self.arm = PlanarArm(robot)
         n = self.arm.n
@@ -201,14 +279,45 @@ class PlanarQP:
         self.moving = any(c[2] != 0 for c in self.circles)
         joints = [self.ee[0], self.ee[0]] + [seg[0] for _ in self.circles for seg in self.segments]
         self._mask = _support(joints, self.arm.sign, self.n)
-        self.m = len(self.circles) * len(self.segments)
+        m = len(self.circles) * len(self.segments)
+        if getattr(self, "m", None) != m or not hasattr(self, "_buffer"):
+            self.m = m
+            self._buffer = np.zeros(PlanarTerms.size(self.n, m))
+            self.terms = PlanarTerms(self._buffer, self.n, m)
+        if self.native:
+            self._consts = self._pack()
 
-    def evaluate(self, q_arr: np.ndarray, target: np.ndarray):
-        """(H (n, n), g (n,), G (m, n), h (m,), lower (n,), upper (n,), outside, d (m,), min d) at q.
+    def _pack(self) -> np.ndarray:
+        """The constants in the layout of qpik/_planar_kernel.c's qp_terms (header, joints, segments, circles)."""
+        n, damper = self.n, self.damper
+        j, lE = self.ee
+        inf = [_INF] * n
+        header = [n, len(self.segments), len(self.circles), j, lE.real, lE.imag, damper.gain, damper.d_s]
+        header += [damper.d_infl, float(damper.feed_forward and self.moving), self.dt, self.reg[0, 0]]
+        header += [self.posture_coef, float(self.qmin is not None), float(self.vmax is not None)]
+        vdt = self._vdt() if self.vmax is not None else inf
+        qmin, qmax = self.qmin or [-_INF] * n, self.qmax or inf
+        out = list(map(float, header))
+        arm = self.arm
+        for k in range(n):
+            out += [arm.beta[k], arm.sign[k], arm.t[k].real, arm.t[k].imag, qmin[k], qmax[k], vdt[k], self.q_ref[k]]
+        for sj, a, u, inv_uu in self.segments:
+            out += [float(sj), a.real, a.imag, u.real, u.imag, inv_uu]
+        for c, r, v in self.circles:
+            out += [c.real, c.imag, r, v.real, v.imag]
+        return np.array(out)
 
-        ``target``: x_ref [m] (its x and y are used). ``outside``: q lies outside a joint limit by
-        more than 1e-7 rad; min d is +inf without pairs. Arrays are new.
-        """
+    def evaluate(self, q_arr: np.ndarray, target: np.ndarray) -> PlanarTerms:
+        """The terms at q (:class:`PlanarTerms`, refilled in place); ``target``: x_ref [m] (x and y used)."""
+        if self.native:
+            t = self.terms
+            t.d_min = _kernel.qp_terms(self._consts, q_arr, target, self._buffer)
+            t.outside = self._buffer[-1] != 0.0
+            return t
+        return self._evaluate_python(q_arr, target)
+
+    def _evaluate_python(self, q_arr: np.ndarray, target: np.ndarray) -> PlanarTerms:
+        """:meth:`evaluate` on Python complex numbers (the reference of the compiled kernel)."""
         n, m = self.n, self.m
         q = q_arr.tolist()
         arm = self.arm
@@ -290,24 +399,25 @@ class PlanarQP:
         B = flat[n3:o2].reshape(m + 2, 3) @ flat[:n3].reshape(3, n)
         B *= self._mask
         J = B[:2]
-        H = J.T @ J
-        H += self.reg
-        g = flat[o2 : o2 + 2] @ J
+        out = self.terms
+        np.matmul(J.T, J, out=out.H)
+        out.H += self.reg
+        np.matmul(flat[o2 : o2 + 2], J, out=out.g)
         if self.posture_coef:
             pc = self.posture_coef
-            g -= np.array([pc * (a - b) for a, b in zip(self.q_ref, q, strict=True)])
+            out.g -= np.array([pc * (a - b) for a, b in zip(self.q_ref, q, strict=True)])
         o3 = o2 + 2
-        return (
-            H,
-            g,
-            B[2:],
-            flat[o3 + 2 * n : o3 + 2 * n + m],
-            flat[o3 : o3 + n],
-            flat[o3 + n : o3 + 2 * n],
-            outside,
-            flat[o3 + 2 * n + m :],
-            min(ds) if ds else _INF,
-        )
+        out.G[:] = B[2:]
+        out.h[:] = flat[o3 + 2 * n : o3 + 2 * n + m]
+        out.lower[:] = flat[o3 : o3 + n]
+        out.upper[:] = flat[o3 + n : o3 + 2 * n]
+        out.d[:] = flat[o3 + 2 * n + m :]
+        out.J[:] = J
+        np.negative(flat[o2 : o2 + 2], out=out.e)
+        out.outside = outside
+        self._buffer[-1] = float(outside)
+        out.d_min = min(ds) if ds else _INF
+        return out
 
     def _vdt(self) -> list[float]:
         """q̇_max dt per joint [rad] (computed once per dt)."""
@@ -325,13 +435,26 @@ class PlanarGPM:
     (eqs. 2.3–2.5), z = Σ_j F_j. In complex notation (D_k = p − o_k) the entry k of nᵀJ_p is
     −s_k Im(n̄ D_k).
 
+    Args:
+        native: run the compiled kernel in :meth:`gpm_step` (None: when it is built; see the module doc).
+
     Raises:
-        InputError: not a planar chain, not an xy task, or an obstacle that is not a circle.
+        InputError: not a planar chain, not an xy task, or an obstacle that is not a circle;
+            ``native=True`` without the compiled kernel.
     """
 
     def __init__(
-        self, robot: Robot, task, points: Sequence[BodyPoint], obstacles, eta: float, rho0: float, floor: float
+        self,
+        robot: Robot,
+        task,
+        points: Sequence[BodyPoint],
+        obstacles,
+        eta: float,
+        rho0: float,
+        floor: float,
+        native: bool | None = None,
     ):
+        self.native = _use_native(native)
         self.arm = PlanarArm(robot)
         self.n = self.arm.n
         self.ee = _xy_task(task, robot)
@@ -344,6 +467,22 @@ class PlanarGPM:
     def set_obstacles(self, obstacles) -> None:
         """Obstacles moved (InputError if one is not a circle)."""
         self.circles = _circles(obstacles)
+        if self.native:
+            self._consts = self._pack()
+            self._dq = np.zeros(self.n)
+
+    def _pack(self) -> np.ndarray:
+        """The constants in the layout of qpik/_planar_kernel.c's gpm_step (header, joints, points, circles)."""
+        j, lE = self.ee
+        out = [self.n, len(self.points), len(self.circles), j, lE.real, lE.imag, self.eta, self.rho0, self.floor]
+        arm = self.arm
+        for k in range(self.n):
+            out += [arm.beta[k], arm.sign[k], arm.t[k].real, arm.t[k].imag]
+        for pj, lp in self.points:
+            out += [pj, lp.real, lp.imag, float(lp == 0)]
+        for c, r, _ in self.circles:
+            out += [c.real, c.imag, r]
+        return np.array(out, dtype=float)
 
     def _field(self, o: list[complex], w: list[complex]) -> tuple[list[float], float]:
         """(ζ, ΣU): Khatib's z with z_k = s_k ζ_k, and the total potential."""
@@ -401,6 +540,9 @@ class PlanarGPM:
             (δθ (n,) array or None when det(J Jᵀ) = 0, det(J Jᵀ), λ_min(J Jᵀ), ΣU, ‖z‖, whether the
             sum of δθ is finite).
         """
+        if self.native:
+            det, lam, U, zn, finite = _kernel.gpm_step(self._consts, q_arr, target, scale, self._dq)
+            return (self._dq.copy() if det != 0.0 else None), det, lam, U, zn, finite
         n = self.n
         arm = self.arm
         o, w = [], []  # PlanarArm.frames, inlined

@@ -10,6 +10,7 @@ import pytest
 from qpik.controllers import make_controller
 from qpik.exceptions import InputError, UnknownNameError
 from qpik.geometry import Circle, Sphere
+from qpik.planar import NATIVE_KERNEL, PlanarGPM, PlanarQP
 from qpik.simulation import simulate
 from qpik.state import KinematicState
 
@@ -93,7 +94,11 @@ def test_qp_terms_equal_the_general_terms(paper):
         q = paper.q0 + rng.uniform(-1.0, 1.0, paper.robot.nv)
         state = KinematicState(paper.robot, q)
         ref = paper.path.reference(int(rng.integers(1, paper.samples)))
-        H, g, G, h, lo, hi, outside, d, d_min = fast._planar.evaluate(state.q, ref.position)
+        t = fast._planar.evaluate(state.q, ref.position)
+        H, g, G, h, lo, hi, outside, d, d_min = t.H, t.g, t.G, t.h, t.lower, t.upper, t.outside, t.d, t.d_min
+        J0, e0 = general.terms.task.evaluate(state, ref)
+        np.testing.assert_allclose(t.J, J0, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(t.e, e0, rtol=0, atol=1e-12)
         H0, g0 = general.objective(state, ref)
         lo0, hi0, outside0 = general.terms.box_arrays(state)
         ineq = general.terms.damper.evaluate(state, paper.dt)
@@ -199,3 +204,81 @@ def test_planar_controllers_make_the_simulation_state_lazy(paper):
         callback=lambda state, k, obs: seen.append(state.lazy),
     )
     assert seen == [True, True, False, False]
+
+
+def test_the_compiled_kernel_is_built():
+    assert NATIVE_KERNEL, "qpik._planar_kernel is not built (no C compiler at install?): the slower Python path runs"
+
+
+def _terms_pair(scene, params):
+    ctrl = make_controller("qp", scene, params)
+    return PlanarQP(scene, ctrl.terms, ctrl.params, native=True), PlanarQP(scene, ctrl.terms, ctrl.params, native=False)
+
+
+@pytest.mark.parametrize("params", [{}, {"posture": 1e-2, "damping": 1e-4}])
+def test_compiled_qp_terms_equal_the_python_terms(paper, params):
+    rng = np.random.default_rng(21)
+    fields = ("H", "g", "G", "h", "lower", "upper", "d", "J", "e")
+    for i in range(30):
+        q = paper.q0 + rng.uniform(-1.2, 1.2, paper.robot.nv)
+        near = _near_circle(paper, q, rng, rng.choice([0.05, 0.2, 1.0]))
+        moving = dataclasses.replace(near, velocity=tuple(rng.uniform(-0.5, 0.5, 2)))
+        scene = dataclasses.replace(paper, obstacles=(paper.obstacles[0], moving if i % 2 else near))
+        native, python = _terms_pair(scene, params)
+        ref = paper.path.reference(int(rng.integers(1, paper.samples)))
+        a = native.evaluate(np.asarray(q), ref.position)
+        b = python.evaluate(np.asarray(q), ref.position)
+        for name in fields:
+            np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=0, atol=1e-12, err_msg=name)
+        assert a.outside == b.outside
+        assert a.d_min == pytest.approx(b.d_min, abs=1e-12)
+
+
+def test_compiled_qp_terms_outside_the_joint_limits(paper):
+    native, python = _terms_pair(paper, {})
+    q = np.array(paper.robot.model.upperPositionLimit) + 0.1
+    a, b = native.evaluate(q, paper.path.reference(1).position), python.evaluate(q, paper.path.reference(1).position)
+    assert a.outside and b.outside
+    np.testing.assert_array_equal(a.upper, b.upper)
+
+
+def test_compiled_gpm_step_equals_the_python_step(paper):
+    rng = np.random.default_rng(5)
+    ctrl = make_controller("gpm", paper)
+    for i in range(30):
+        q = paper.q0 + rng.uniform(-1.2, 1.2, paper.robot.nv)
+        circle = _near_circle(paper, q, rng, rng.choice([-0.01, 0.05, 0.5, 3.0]))  # inside, near, far, beyond ρ0
+        p = ctrl.params
+        args = (paper.robot, ctrl.task, ctrl.points, (paper.obstacles[0], circle), p.eta, p.rho0, p.rho_floor)
+        native, python = PlanarGPM(*args, native=True), PlanarGPM(*args, native=False)
+        ref = paper.path.reference(int(rng.integers(1, paper.samples)))
+        scale = 0.01 if i % 2 else 1.0
+        a, b = native.gpm_step(np.asarray(q), ref.position, scale), python.gpm_step(np.asarray(q), ref.position, scale)
+        np.testing.assert_allclose(a[0], b[0], rtol=0, atol=1e-11 * max(1.0, np.abs(b[0]).max()))
+        for x, y in zip(a[1:5], b[1:5], strict=True):
+            assert x == pytest.approx(y, rel=1e-11, abs=1e-12)
+        assert a[5] == b[5]
+
+
+def test_compiled_gpm_step_at_a_singular_task_jacobian(paper):
+    ctrl = make_controller("gpm", paper)
+    p = ctrl.params
+    native = PlanarGPM(paper.robot, ctrl.task, ctrl.points, paper.obstacles, p.eta, p.rho0, p.rho_floor, native=True)
+    q = np.zeros(paper.robot.nv)  # stretched straight: J Jᵀ is singular
+    dq, det, *_rest, finite = native.gpm_step(q, paper.path.reference(1).position)
+    assert dq is None and det == pytest.approx(0.0, abs=1e-9) and not finite
+
+
+def test_the_kernel_refuses_bad_buffers(paper):
+    from qpik import _planar_kernel
+
+    native, _ = _terms_pair(paper, {})
+    q = np.asarray(paper.q0, dtype=float)
+    with pytest.raises(TypeError, match="float64"):
+        _planar_kernel.qp_terms(native._consts, q.astype(np.float32), q, native._buffer)
+    with pytest.raises(ValueError, match="values"):
+        _planar_kernel.qp_terms(native._consts, q, q, native._buffer[:-1])  # the buffer is exactly the layout
+    with pytest.raises(ValueError, match="packed"):
+        _planar_kernel.qp_terms(native._consts[:20], q, q, native._buffer)
+    with pytest.raises(TypeError, match="4 arguments"):
+        _planar_kernel.qp_terms(native._consts, q)

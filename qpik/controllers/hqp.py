@@ -404,10 +404,11 @@ class HQPController(Controller):
         # every item once
         planar_box = None
         if self._planar is not None:
-            _, _, G_all, h_all, p_lo, p_hi, _, d, _ = self._planar.evaluate(state.q, reference.position)
-            planar_box = (p_lo, p_hi)
+            pt = self._planar.evaluate(state.q, reference.position)
+            G_all, h_all = pt.G, pt.h
+            planar_box = (pt.lower, pt.upper)
             if len(t.damper.names):
-                t.damper.last_d = d
+                t.damper.last_d = pt.d
             else:
                 G_all = h_all = None
         elif len(t.damper.names):

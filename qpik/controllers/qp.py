@@ -376,18 +376,18 @@ class QPController(Controller):
     def _step_planar(self, state: KinematicState, reference: Reference) -> StepResult:
         """:meth:`step` with every term from :class:`qpik.planar.PlanarQP` (same QP, same solver)."""
         terms = self.terms
-        H, g, G, h, lo, hi, outside, d, d_min = self._planar.evaluate(state.q, reference.position)
+        pt = self._planar.evaluate(state.q, reference.position)
         if self.m:
-            terms.damper.last_d = d
-            sol = self.solver.solve(H, g, G, self._l, h, lo, hi)
-            inside = outside or d_min < terms.damper.d_s
+            terms.damper.last_d = pt.d
+            sol = self.solver.solve(pt.H, pt.g, pt.G, self._l, pt.h, pt.lower, pt.upper)
+            inside = pt.outside or pt.d_min < terms.damper.d_s
         else:
-            sol = self.solver.solve(H, g, self._A0, self._l, self._l, lo, hi)
-            inside = outside
+            sol = self.solver.solve(pt.H, pt.g, self._A0, self._l, self._l, pt.lower, pt.upper)
+            inside = pt.outside
         if sol.ok:
             return self._accepted(state, sol, inside)
         _, _, jl, vl = terms.box(state)
-        return self._relax(H, g, Inequality(G, h, terms.damper.names), lo, hi, jl, vl, sol)
+        return self._relax(pt.H, pt.g, Inequality(pt.G, pt.h, terms.damper.names), pt.lower, pt.upper, jl, vl, sol)
 
     def _accepted(self, state: KinematicState, sol, inside: bool) -> StepResult:
         """The step of a successful hard solve; rows already violated at ``state`` make it "relaxed"."""
