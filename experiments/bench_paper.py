@@ -2,10 +2,12 @@
 
 A sample's time is the whole control step as the simulation measures it (controller step,
 integration and kinematics update). Each configuration runs ``--repeat`` full passes of the
-scene (360 samples); the figures are the median and 95th percentile over all samples of all
-passes, in microseconds, and the ratios to qp with the default backend.
+scene (360 samples on paper), interleaved round-robin with the other configurations after one warm-up
+pass each; the figures are the median and 95th percentile over all samples of all passes, in
+microseconds, and the ratios to qp with the default backend.
 
     python experiments/bench_paper.py [--repeat 3] [--scenario paper] [--steps N] [--controllers a,b]
+        [--no-backends]
 
 ``--steps`` shortens the slow iterative controllers' runs (ejm iterates ~10³ times per sample).
 """
@@ -24,13 +26,25 @@ from qpik.simulation import simulate
 from qpik.solvers import DEFAULT_SOLVER, NATIVE_SOLVERS, installed_solvers
 
 
-def _times(name: str, scenario, solver: str | None, repeat: int, steps: int | None = None) -> np.ndarray:
-    samples = []
+def _pass(name: str, scenario, solver: str | None, steps: int | None) -> np.ndarray:
+    """One full pass of a fresh controller: every sample's step time [µs]."""
+    ctrl = make_controller(name, scenario, solver=solver)
+    return simulate(ctrl, scenario, steps=steps).step_time * 1e6
+
+
+def _interleaved(configs: list[tuple[str, str | None, int | None]], scenario, repeat: int) -> list[np.ndarray]:
+    """Step times of every configuration, passes interleaved round-robin (one warm-up pass each first).
+
+    Interleaving spreads the machine's slow phases over every configuration alike, so the ratios between
+    configurations hold even when the absolute figures drift.
+    """
+    for name, solver, steps in configs:
+        _pass(name, scenario, solver, steps)
+    times: list[list[np.ndarray]] = [[] for _ in configs]
     for _ in range(repeat):
-        ctrl = make_controller(name, scenario, solver=solver)
-        traj = simulate(ctrl, scenario, steps=steps)
-        samples.append(traj.step_time)
-    return np.concatenate(samples) * 1e6
+        for i, (name, solver, steps) in enumerate(configs):
+            times[i].append(_pass(name, scenario, solver, steps))
+    return [np.concatenate(t) for t in times]
 
 
 def _available(name: str) -> str | None:
@@ -49,11 +63,13 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=None, help="samples per pass (default: the whole path)")
     parser.add_argument("--slow-steps", type=int, default=60, help="samples per pass for ejm (default 60)")
     parser.add_argument("--controllers", default=",".join(CONTROLLERS), help="comma-separated controller names")
+    parser.add_argument("--no-backends", action="store_true", help="only the default backend (no qp [solver] rows)")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     scenario = load_scenario(args.scenario)
 
-    rows: list[tuple[str, float, float]] = []
+    configs: list[tuple[str, str | None, int | None]] = []
+    labels: list[str] = []
     notes: list[str] = []
     for name in [c.strip() for c in args.controllers.split(",") if c.strip()]:
         if name not in CONTROLLERS:
@@ -63,18 +79,18 @@ def main() -> None:
         if missing:
             notes.append(f"{name}: skipped ({missing})")
             continue
-        cls = controller_class(name)
-        solver = DEFAULT_SOLVER if cls.uses_solver else None
+        solver = DEFAULT_SOLVER if controller_class(name).uses_solver else None
         steps = args.slow_steps if name.startswith("ejm") and args.steps is None else args.steps
-        t = _times(name, scenario, solver, args.repeat, steps)
-        label = name if solver is None else f"{name} [{solver}]"
-        rows.append((label, float(np.median(t)), float(np.percentile(t, 95))))
-    backends = installed_solvers() + [f"qpsolvers:{b}" for b in NATIVE_SOLVERS if b in installed_solvers()]
-    for solver in backends:
-        if solver == DEFAULT_SOLVER:
-            continue
-        t = _times("qp", scenario, solver, args.repeat, args.steps)
-        rows.append((f"qp [{solver}]", float(np.median(t)), float(np.percentile(t, 95))))
+        configs.append((name, solver, steps))
+        labels.append(name if solver is None else f"{name} [{solver}]")
+    if not args.no_backends:
+        backends = installed_solvers() + [f"qpsolvers:{b}" for b in NATIVE_SOLVERS if b in installed_solvers()]
+        for solver in backends:
+            if solver != DEFAULT_SOLVER:
+                configs.append(("qp", solver, args.steps))
+                labels.append(f"qp [{solver}]")
+    times = _interleaved(configs, scenario, args.repeat)
+    rows = [(label, float(np.median(t)), float(np.percentile(t, 95))) for label, t in zip(labels, times, strict=True)]
 
     ref = next((r for r in rows if r[0] == f"qp [{DEFAULT_SOLVER}]"), rows[0])
     print(f"scene {scenario.name}: {scenario.samples} samples x {args.repeat} passes; times in microseconds")
@@ -83,7 +99,7 @@ def main() -> None:
         print(f"{label:28s} {med:9.1f} {p95:9.1f} {med / ref[1]:7.2f}")
     hqp = next((r for r in rows if r[0].startswith("hqp")), None)
     if hqp is not None:
-        print(f"hqp (3 levels) / qp = {hqp[1] / ref[1]:.2f} (target <= 2.5); qp median {ref[1]:.1f} us (target <= 25)")
+        print(f"hqp (3 levels) / qp = {hqp[1] / ref[1]:.2f} (target <= 2); qp median {ref[1]:.1f} us")
     for note in notes:
         print("note:", note)
 

@@ -130,10 +130,33 @@ class QPSolver(ABC):
 
     name: str = ""
     path: str = "native"
+    #: the backend's solve checks its own x for finiteness (the guard then does not check again)
+    checks_finite: bool = False
 
     def __init__(self, n: int, m: int):
         self.n = int(n)
         self.m = int(m)
+        self.equalities: np.ndarray | None = None
+
+    def declare_equalities(self, rows: np.ndarray | None) -> None:
+        """Fix which rows are equalities (l = u) for every later solve; None: found from l and u at each call.
+
+        A caller whose row kinds never change (the dampers are always inequalities; an HQP level's frozen
+        task rows always equalities) declares them once, so that the backends that must tell the two
+        apart (daqp's constraint senses) do not compare l and u every sample.
+
+        Args:
+            rows: boolean mask (m,), True where l = u, or None.
+
+        Raises:
+            ValueError: a mask of the wrong length.
+        """
+        if rows is not None:
+            rows = np.asarray(rows, dtype=bool).reshape(-1)
+            if rows.size != self.m:
+                raise ValueError(f"declare_equalities: {rows.size} flags for {self.m} rows")
+        self.equalities = rows
+        self.reset()
 
     def __init_subclass__(cls, **kwargs):
         """Every backend's ``solve`` is wrapped by :func:`_guarded`: a backend that raises, or that
@@ -141,6 +164,8 @@ class QPSolver(ABC):
         super().__init_subclass__(**kwargs)
         if "solve" in cls.__dict__:
             cls.solve = _guarded(cls.__dict__["solve"])
+            if "checks_finite" not in cls.__dict__:  # a solve of its own is checked unless it says it checks
+                cls.checks_finite = False
 
     @abstractmethod
     def solve(
@@ -173,7 +198,7 @@ def _guarded(solve):
         except Exception as err:  # a backend error is a failed solve, never a crash
             log.warning("QP backend %s raised %s: %s", self.name, type(err).__name__, err)
             return self._failed("failed", 0, t0)
-        if sol.ok and not math.isfinite(float(np.add.reduce(sol.x))):
+        if sol.ok and not self.checks_finite and not _finite(sol.x):
             log.warning("QP backend %s returned a non-finite solution with status %s", self.name, sol.status)
             return self._failed("failed", sol.iterations, t0)
         return sol
@@ -186,6 +211,7 @@ class DaqpSolver(QPSolver):
     """Persistent ``daqp.Model``: ``setup`` once, ``update`` + ``solve`` every sample (warm active set)."""
 
     name = "daqp"
+    checks_finite = True
 
     def __init__(self, n: int, m: int, primal_tol: float = 1e-10):
         super().__init__(n, m)
@@ -213,9 +239,13 @@ class DaqpSolver(QPSolver):
         if self.m:
             bu[n:] = up
             bl[n:] = lo
-            eq = np.equal(lo, up)
-            if eq.any() or self._any_eq:  # the equality pattern decides the constraint senses
-                rebuild = rebuild or not np.array_equal(eq, self._eq)
+            declared = self.equalities
+            if declared is not None:
+                eq = declared
+            else:
+                eq = np.equal(lo, up)
+                if eq.any() or self._any_eq:  # the equality pattern decides the constraint senses
+                    rebuild = rebuild or not np.array_equal(eq, self._eq)
         if rebuild:
             if self.m:
                 self._eq = eq
@@ -242,8 +272,10 @@ class DaqpSolver(QPSolver):
 
 
 def _finite(x: np.ndarray) -> bool:
-    """True when every entry of ``x`` is finite (one reduction when the sum is finite)."""
-    return math.isfinite(x.sum()) or bool(np.all(np.isfinite(x)))
+    """True when every entry of ``x`` is finite: the sum of the entries is finite (a NaN or ±inf entry makes
+    it NaN or ±inf), or, when the sum overflows, every entry is. On Python floats: for the few entries
+    of a Δq this is cheaper than a numpy reduction."""
+    return math.isfinite(sum(x.tolist())) or bool(np.all(np.isfinite(x)))
 
 
 # --------------------------------------------------------------------------- proxqp

@@ -89,6 +89,32 @@ def test_native_solver_keeps_its_workspace_and_recovers(backend):
     assert solver.solve(*problem).ok  # a failure never poisons the next sample
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_declared_equalities_give_the_detected_solution(backend):
+    detected, declared = make_solver(backend, 4, 6), make_solver(backend, 4, 6)
+    rows = np.zeros(6, dtype=bool)
+    rows[5] = True  # _problem's equality row
+    declared.declare_equalities(rows)
+    for seed in range(3):
+        problem = _problem(seed)
+        a, b = detected.solve(*problem), declared.solve(*problem)
+        assert a.ok and b.ok
+        np.testing.assert_allclose(a.x, b.x, rtol=0, atol=TOL.get(backend, 1e-7))
+    with pytest.raises(ValueError, match="5 flags for 6 rows"):
+        declared.declare_equalities(np.zeros(5, dtype=bool))
+
+
+def test_a_backend_subclass_with_its_own_solve_is_checked_for_finiteness():
+    class Nan(DaqpSolver):
+        def solve(self, H, g, A, lo, up, lb, ub):
+            sol = super().solve(H, g, A, lo, up, lb, ub)
+            return type(sol)(sol.x * np.nan, sol.status, sol.iterations, sol.solve_time, sol.solver, sol.path)
+
+    assert DaqpSolver.checks_finite and not Nan.checks_finite
+    sol = Nan(4, 6).solve(*_problem(0))
+    assert sol.status == "failed" and np.all(sol.x == 0.0)
+
+
 def test_daqp_without_rows():
     solver = DaqpSolver(3, 0)
     H, g = np.eye(3), np.array([1.0, -1.0, 0.0])

@@ -394,6 +394,9 @@ class HQPController(Controller):
     def _level_solver(self, lp: _LevelPlan):
         if lp.solver is None or lp.solver.n != lp.n or lp.solver.m != lp.m:
             lp.solver = make_solver(self.solver_name, lp.n, lp.m)
+            equalities = np.zeros(lp.m, dtype=bool)  # the frozen task rows of the levels above
+            equalities[lp.mi : lp.mi + lp.me] = True
+            lp.solver.declare_equalities(equalities)
         return lp.solver
 
     # ----------------------------------------------------------------- lean cascade: step
@@ -418,7 +421,7 @@ class HQPController(Controller):
             G_all = h_all = None
         J = e = None
         if self._uses_tracking:
-            J, e = t.task.evaluate(state, reference)
+            J, e = (pt.J, pt.e) if self._planar is not None else t.task.evaluate(state, reference)
         posture = p.posture_gain * t.posture_error(state) if self._uses_posture else None
         potential = -p.potential_gain * self._potential(state) if self._potential is not None else None
         jl_lo = jl_hi = None

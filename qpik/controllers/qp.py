@@ -197,6 +197,11 @@ class QPTerms:
         self.q_ref = np.array(scenario.q0)
         self.box_names_lo = ()
         self._inf = np.full(self.nv, np.inf)
+        # vector-space joints only (revolute, prismatic): q_ref ⊖ q = q_ref − q, without pin.difference
+        model = robot.model
+        self._vector_q = model.nq == model.nv and all(
+            model.joints[j].nq == model.joints[j].nv for j in range(1, model.njoints)
+        )
 
     def box(self, state: KinematicState) -> tuple[np.ndarray, np.ndarray, object, object]:
         """(lower, upper) of the intersected box [rad], and the two Bounds (or None)."""
@@ -230,7 +235,9 @@ class QPTerms:
         return -self._inf, self._inf.copy(), False
 
     def posture_error(self, state: KinematicState) -> np.ndarray:
-        """q_ref ⊖ q [rad]."""
+        """q_ref ⊖ q [rad] (a new array; q_ref − q when every joint is a vector-space joint)."""
+        if self._vector_q:
+            return self.q_ref - state.q
         return pin.difference(self.model, state.q, self.q_ref)
 
 
@@ -255,6 +262,7 @@ class SoftSolver:
         ns = rows + (2 * nv if soft_limits else 0)
         self.ns = ns
         self.solver = make_solver(solver_name, nv + ns, ns)
+        self.solver.declare_equalities(np.zeros(ns, dtype=bool))  # every row an inequality
         self.H = np.zeros((nv + ns, nv + ns))
         self.H[nv:, nv:] = rho * np.eye(ns)
         self.g = np.zeros(nv + ns)
@@ -303,6 +311,7 @@ class QPController(Controller):
         p, nv = self.params, self.terms.nv
         self.m = len(self.terms.damper.names)
         self.solver = make_solver(self.solver_name, nv, self.m)
+        self.solver.declare_equalities(np.zeros(self.m, dtype=bool))  # damper rows: inequalities only
         self._soft: dict[bool, SoftSolver] = {}
         self._l = np.full(self.m, -np.inf)
         self._reg = (p.damping + p.posture) * np.eye(nv)
