@@ -23,7 +23,8 @@ Both libraries solve the same QP in Δq with the same backend (daqp by default):
 Both runs are interleaved pass by pass (one pass = the whole 400-sample circle from q0) after one warm-up
 pass each, for ``--repeat`` rounds of ``--passes`` passes; the figures are the median and 95th percentile of
 every timed step, the tracking error ‖x_ref − x‖ of panda_hand, and the smallest link clearance measured
-by qpik's own distance model at every sample of both runs (outside the timed part).
+by qpik's own distance model at every sample of both runs. Both loops record only the configuration
+between steps and measure tracking and clearances after the pass.
 
     python benchmarks/bench_peers.py [--scene peer-panda|peer-panda-sphere|both] [--passes 5] [--repeat 3]
         [--core 1] [--solver daqp] [--json FILE]
@@ -152,9 +153,8 @@ class PinkRunner:
             )
         else:
             config = pink.Configuration(self.model, data, q0)
-        times, tracking, clearance = [], [], []
+        times, configurations = [], []
         failures = 0
-        state = _state(scenario, q0)
         for k in range(1, scenario.samples + 1):
             ref = scenario.path.reference(k)
             self.ee_task.set_target(pin.SE3(ref.rotation @ self.rotation0, np.array(ref.position)))
@@ -176,8 +176,15 @@ class PinkRunner:
             config.integrate_inplace(v, dt)
             t1 = time.perf_counter()
             times.append(t1 - t0)
-            state.update(config.q)
-            tracking.append(float(np.linalg.norm(ref.position - state.frame_position(self.frame_id))))
+            configurations.append(np.array(config.q))
+        # measured after the pass, as qpik's simulation records its metrics: no bookkeeping between steps
+        tracking, clearance = [], []
+        state = _state(scenario, q0)
+        for k, q in enumerate(configurations, start=1):
+            state.update(q)
+            tracking.append(
+                float(np.linalg.norm(scenario.path.reference(k).position - state.frame_position(self.frame_id)))
+            )
             if scenario.obstacles:
                 clearance.append(self.link_model.evaluate(state, with_rows=False).min())
         return {

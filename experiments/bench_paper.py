@@ -20,19 +20,21 @@ import logging
 
 import numpy as np
 
-from qpik.controllers import CONTROLLERS, controller_class, make_controller
+from qpik.cli import prepare_run
+from qpik.controllers import CONTROLLERS, controller_class
 from qpik.scenarios import load_scenario
 from qpik.simulation import simulate
 from qpik.solvers import DEFAULT_SOLVER, NATIVE_SOLVERS, installed_solvers
 
 
 def _pass(name: str, scenario, solver: str | None, steps: int | None) -> np.ndarray:
-    """One full pass of a fresh controller: every sample's step time [µs]."""
-    ctrl = make_controller(name, scenario, solver=solver)
-    return simulate(ctrl, scenario, steps=steps).step_time * 1e6
+    """One full pass of a fresh controller, with the scene's own controller parameters (its d_s, posture, …,
+    as ``qpik run`` applies them): every sample's step time [µs]."""
+    scene, ctrl = prepare_run(scenario, name, solver, {})
+    return simulate(ctrl, scene, steps=steps).step_time * 1e6
 
 
-def _interleaved(configs: list[tuple[str, str | None, int | None]], scenario, repeat: int) -> list[np.ndarray]:
+def _interleaved(configs: list[tuple[str, str | None, int | None]], scenario: str, repeat: int) -> list[np.ndarray]:
     """Step times of every configuration, passes interleaved round-robin (one warm-up pass each first).
 
     Interleaving spreads the machine's slow phases over every configuration alike, so the ratios between
@@ -89,7 +91,7 @@ def main() -> None:
             if solver != DEFAULT_SOLVER:
                 configs.append(("qp", solver, args.steps))
                 labels.append(f"qp [{solver}]")
-    times = _interleaved(configs, scenario, args.repeat)
+    times = _interleaved(configs, args.scenario, args.repeat)
     rows = [(label, float(np.median(t)), float(np.percentile(t, 95))) for label, t in zip(labels, times, strict=True)]
 
     ref = next((r for r in rows if r[0] == f"qp [{DEFAULT_SOLVER}]"), rows[0])

@@ -2,8 +2,10 @@
 
 Per sample k = 1..S, from θ(k−1): the controller computes Δq for the reference of sample k, the
 configuration is integrated (θ(k) = pin.integrate(θ(k−1), Δq)) and the kinematics updated. The step
-time is the whole control step (controller and kinematics update); recording the metrics' distances
-is bookkeeping, outside the timed part.
+time is the whole control step (controller and kinematics update). The loop records q, the status and
+the controller's indicators only; the metrics' end-effector positions and clearances are computed after
+it, from the recorded q (on a state of their own), so that no bookkeeping runs between two control
+steps (with ``stop_on_failure`` the clearances of each sample are also measured in the loop, untimed).
 
 A :class:`Trajectory` holds every sample's q, end-effector position, reference, clearances, status,
 iterations, time and the controller's scalar indicators; it saves to ``.npz`` (arrays) with a ``.json``
@@ -161,12 +163,28 @@ def _jsonable(value: Any) -> Any:
     return str(value)
 
 
-def _clearances(scenario: Scenario, link_model, cp_model, state: KinematicState) -> tuple[np.ndarray, float]:
-    per_link = link_model.evaluate(state, with_rows=False).per_body_min(len(link_model.body_names))
-    cp = np.nan
-    if scenario.control_points and scenario.obstacles:
-        cp = cp_model.evaluate(state, with_rows=False).min()
-    return per_link, cp
+class _Measurer:
+    """What the trajectory records of one sample: the end-effector position, the clearance of every link
+    and the smallest control-point clearance, at q with the obstacles of that sample (on a state of its
+    own, so the controller's state is never touched)."""
+
+    def __init__(self, scenario: Scenario, link_model, cp_model, frame: int):
+        self.scenario, self.link_model, self.cp_model, self.frame = scenario, link_model, cp_model, frame
+        self.state = KinematicState(scenario.robot, scenario.q0)
+        self.obstacles = tuple(scenario.obstacles)
+        self.with_points = bool(scenario.control_points and scenario.obstacles)
+
+    def __call__(self, q: np.ndarray, obstacles: tuple) -> tuple[np.ndarray, np.ndarray, float]:
+        """(x [m], per-link clearance [m], control-point clearance [m] or nan)."""
+        if obstacles is not self.obstacles:
+            self.link_model.set_obstacles(obstacles)
+            self.cp_model.set_obstacles(obstacles)
+            self.obstacles = obstacles
+        state = self.state
+        state.update(q)
+        per_link = self.link_model.evaluate(state, with_rows=False).per_body_min(len(self.link_model.body_names))
+        cp = self.cp_model.evaluate(state, with_rows=False).min() if self.with_points else np.nan
+        return state.frame_position(self.frame), per_link, cp
 
 
 def simulate(
@@ -206,26 +224,22 @@ def simulate(
     path = scenario.path
 
     qs = [np.array(scenario.q0)]
-    xs = [state.frame_position(frame)]
     refs = [path.reference(0).position]
-    per_link, cp = _clearances(scenario, link_model, cp_model, state)
-    links = [per_link]
-    cps = [cp]
+    obstacles = tuple(scenario.obstacles)
+    scene_log = [obstacles]  # the obstacles of each sample (the same tuple while they rest)
     statuses: list[str] = []
     iterations: list[int] = []
     times: list[float] = []
     info: dict[str, list[float]] = {}
     stop_reason = ""
-    obstacles = tuple(scenario.obstacles)
     moving = obstacle_motion and any(np.any(getattr(o, "velocity", 0)) for o in obstacles)
+    measure = _Measurer(scenario, link_model, cp_model, frame)
     controller.reset(state)
     for k in range(1, total + 1):
         reference = path.reference(k)
         if moving:
             obstacles = tuple(o.moved(np.asarray(o.velocity) * scenario.dt) for o in obstacles)
             set_obstacles(controller, obstacles)
-            link_model.set_obstacles(obstacles)
-            cp_model.set_obstacles(obstacles)
         t0 = time.perf_counter()
         result: StepResult = controller.step(state, reference)
         dq = result.dq
@@ -238,12 +252,9 @@ def simulate(
             stop_reason = f"step {k}: controller returned a non-finite Δq ({result.status}: {result.message})"
             log.error(stop_reason)
             break
-        qs.append(np.array(state.q))
-        xs.append(state.frame_position(frame))
+        qs.append(state.q)  # a new read-only array per update
         refs.append(reference.position)
-        per_link, cp = _clearances(scenario, link_model, cp_model, state)
-        links.append(per_link)
-        cps.append(cp)
+        scene_log.append(obstacles)
         statuses.append(result.status)
         iterations.append(result.iterations)
         times.append(t1 - t0)
@@ -257,11 +268,19 @@ def simulate(
         if progress and k % max(1, total // 10) == 0:
             log.info("%s/%s: sample %d of %d", scenario.name, controller.name, k, total)
         if stop_on_failure:
-            error = float(np.linalg.norm(reference.position - xs[-1]))
+            x, per_link, _ = measure(state.q, obstacles)
+            error = float(np.linalg.norm(reference.position - x))
             if per_link.min() < 0 or error > scenario.tolerance or result.status == "failed":
                 stop_reason = f"step {k}: failure (stop_on_failure)"
                 break
 
+    # the metrics' kinematics and clearances, after the loop (bookkeeping, not part of any step)
+    xs, links, cps = [], [], []
+    for q, scene in zip(qs, scene_log, strict=True):
+        x, per_link, cp = measure(q, scene)
+        xs.append(x)
+        links.append(per_link)
+        cps.append(cp)
     per_link_arr = np.array(links)
     return Trajectory(
         scenario=scenario.name,
