@@ -1,7 +1,9 @@
-"""Build hook for the optional compiled kernel of qpik.planar (the metadata is in pyproject.toml).
+"""Build hook for the optional compiled kernels (the metadata is in pyproject.toml).
 
-``qpik._planar_kernel`` is plain C on the CPython API (no numpy headers). It is optional: without a C
-compiler the package installs without it and qpik.planar computes the same terms in Python.
+``qpik._planar_kernel`` (the per-sample terms of qpik.planar) and ``qpik._cascade_kernel`` (the dense
+closed forms and residuals of the HQP cascade) are plain C on the CPython API (no numpy headers). Both
+are optional: without a C compiler the package installs without them and the same computations run in
+Python (qpik/planar.py, qpik/controllers/hqp.py).
 """
 
 from setuptools import Extension, setup
@@ -13,6 +15,12 @@ setup(
             sources=["qpik/_planar_kernel.c"],
             extra_compile_args=["-O2"],
             optional=True,
-        )
+        ),
+        Extension(
+            "qpik._cascade_kernel",
+            sources=["qpik/_cascade_kernel.c"],
+            extra_compile_args=["-O2"],
+            optional=True,
+        ),
     ]
 )

@@ -156,7 +156,7 @@ def _count_qps(ctrl):
 
 
 def test_closed_form_is_used_only_when_it_meets_the_box():
-    """Without pair rows an equality level inside its box needs no QP; a binding box needs one."""
+    """Without (active) pair rows an equality level inside its box needs no QP; a binding box needs one."""
     scene = load_scenario("peer-panda")
     state = KinematicState(scene.robot, scene.q0)
     free = HQPController(scene)
@@ -170,11 +170,17 @@ def test_closed_form_is_used_only_when_it_meets_the_box():
     ref = HQPController(scene, {"velocity_scale": 0.01}).step_reference(state, scene.path.reference(1))
     np.testing.assert_allclose(res.dq, ref.dq, atol=1e-9)
     assert calls and np.abs(res.dq).max() <= 0.01 * scene.robot.v_max.max() * scene.dt + 1e-9
-    # with pair rows (the paper's dampers) every equality level is a QP
-    paper = HQPController(PAPER)
-    calls = _count_qps(paper)
-    paper.step(KinematicState(PAPER.robot, PAPER.q0), PAPER.path.reference(1))
-    assert calls == [1, 2]
+    # with active pair rows (the paper's dampers, d < d_infl) every equality level is a QP; with every pair
+    # row inactive (d ≥ d_infl: h = +inf) the closed form applies again, and gives the plain cascade's Δq
+    start = KinematicState(PAPER.robot, PAPER.q0)
+    for d_infl, expected in ((5.0, [1, 2]), (0.3, [])):
+        paper = HQPController(PAPER, {"d_infl": d_infl})
+        calls = _count_qps(paper)
+        res = paper.step(start, PAPER.path.reference(1))
+        assert (paper.terms.damper.last_d.min() < d_infl) == bool(expected)
+        assert calls == expected
+        ref = HQPController(PAPER, {"d_infl": d_infl}).step_reference(start, PAPER.path.reference(1))
+        np.testing.assert_allclose(res.dq, ref.dq, atol=1e-9)
 
 
 def test_lean_cascade_on_the_panda_pose_task():

@@ -10,7 +10,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def test_wheel_contains_the_urdfs(tmp_path):
+def test_wheel_contains_the_urdfs_and_the_compiled_kernels(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "pip", "wheel", "--no-deps", "-w", str(tmp_path), str(ROOT)],
         capture_output=True,
@@ -22,6 +22,8 @@ def test_wheel_contains_the_urdfs(tmp_path):
     assert "qpik/urdf/planar4.urdf" in names
     assert "qpik/urdf/planar4_textbook.urdf" in names
     assert "qpik/cli.py" in names
+    for kernel in ("_planar_kernel", "_cascade_kernel"):  # the compiled kernels are built into the wheel
+        assert any(n.startswith(f"qpik/{kernel}.") and n.endswith(".so") for n in names), names
 
 
 def test_builtin_urdf_resolves():

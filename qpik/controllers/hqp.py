@@ -59,6 +59,11 @@ from qpik.state import KinematicState
 
 log = logging.getLogger(__name__)
 
+try:  # the closed forms and residuals compiled (qpik/_cascade_kernel.c); the numpy below does the same
+    from qpik import _cascade_kernel as _cascade
+except ImportError:  # not built (no C compiler at install)
+    _cascade = None
+
 LEVEL_ITEMS = ("dampers", "limits", "joint_limits", "velocity_limits", "tracking", "posture", "potential")
 _EQUALITY_ITEMS = ("tracking", "posture", "potential")
 
@@ -143,6 +148,17 @@ except ImportError:  # pragma: no cover - scipy is installed with qpsolvers
             return b, 1
 
     _solve = _spd_solve
+
+
+def _contiguous(a: np.ndarray) -> np.ndarray:
+    """``a`` itself when C-contiguous (the compiled kernel reads it in place), else a contiguous copy."""
+    return a if a.flags.c_contiguous else np.ascontiguousarray(a)
+
+
+def _within(x: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> bool:
+    """lower ≤ x ≤ upper entrywise (False for a NaN), on Python floats: for the few entries of a Δq
+    this costs a third of the numpy comparisons."""
+    return all(a <= v <= b for v, a, b in zip(x.tolist(), lower.tolist(), upper.tolist(), strict=False))
 
 
 @dataclass(eq=False)
@@ -372,8 +388,9 @@ class HQPController(Controller):
             lp.unit_weights = bool(np.all(lp.w == 1.0))
             if lp.identity_only:  # H = (k + ε) I, constant
                 lp.H[:nv, :nv] = self._reg + (n_eq // nv) * self._eye
-            # the closed form pays off when checking it costs little: no pair rows, only the box
-            lp.closed_form = bool(eq) and not ns and not mi
+            # the closed form pays off when checking it costs little: no pair rows of its own, and the
+            # frozen pair rows only in samples where every one of them is inactive (``step``)
+            lp.closed_form = bool(eq) and not ns
             if lp.closed_form and me:
                 lp.K = np.zeros((nv + me, nv + me))
                 lp.K[:nv, :nv] = lp.H[:nv, :nv]
@@ -433,6 +450,8 @@ class HQPController(Controller):
         box_fresh = True  # box_lo, box_hi not set yet this sample (±inf)
         # the frozen pair rows: the dampers' own (G, h) while their level is met without slack
         frozen_rows = (G_all, h_all)
+        # every pair row inactive (h = +inf: every d ≥ d_infl): they bound nothing, as if absent
+        pairs_idle = h_all is None or not len(h_all) or min(h_all.tolist()) == math.inf
         x = None  # Δq of the levels solved so far (None: 0, nothing solved yet)
         iterations = 0
         conflicts: list[str] = []
@@ -446,22 +465,23 @@ class HQPController(Controller):
                     lower, upper = planar_box  # max(q_min − q, −q̇_max dt), min(q_max − q, q̇_max dt)
                 else:
                     lower, upper = self._level_box(lp.box, jl_lo, jl_hi, vl)
-                lo_max, hi_min = float(lower.max()), float(upper.min())
+                lo_max, hi_min = max(lower.tolist()), min(upper.tolist())
                 if outside is None and "joint_limits" in lp.box:
                     # the velocity box holds 0, so the intersected box excludes 0 iff the joint box does
                     outside = lo_max > CONFLICT_TOL or hi_min < -CONFLICT_TOL
             boxes.append((lower, upper))
+            objective = False  # lp.H, lp.g filled for this sample
             if lp.eq:
-                self._fill_equalities(lp, J, e, posture, potential)
+                self._level_tasks(lp, J, e, posture, potential)
             else:  # inequality-only: zero slack without a solve when x meets the rows
                 if x is None:  # at Δq = 0: G·0 ≤ h + tol and lower − tol ≤ 0 ≤ upper + tol
-                    ok = not lp.n_in or float(h_all.min()) >= -CONFLICT_TOL
+                    ok = not lp.n_in or min(h_all.tolist()) >= -CONFLICT_TOL
                     if ok and lp.n_box:
                         ok = lo_max <= CONFLICT_TOL and hi_min >= -CONFLICT_TOL
                 else:
                     ok = not lp.n_in or bool(np.all(G_all @ x <= h_all + CONFLICT_TOL))
                     if ok and lp.n_box:
-                        ok = bool(np.all((x >= lower - CONFLICT_TOL) & (x <= upper + CONFLICT_TOL)))
+                        ok = _within(x, lower - CONFLICT_TOL, upper + CONFLICT_TOL)
                 if ok:
                     if lp.n_box:
                         if box_fresh:
@@ -476,13 +496,14 @@ class HQPController(Controller):
                 box_lo.fill(-np.inf)
                 box_hi.fill(np.inf)
                 box_fresh = False
-            if lp.closed_form:
-                G_f, up_f = frozen_rows if mi else (None, None)
-                x_cf = self._closed_form(lp, G_f, up_f, frozen_E[:me], frozen_f[:me])
+            if lp.closed_form and (not mi or pairs_idle):
+                x_cf, objective = self._closed_form(lp, frozen_E[:me], frozen_f[:me])
                 if x_cf is not None:
                     x = x_cf
                     self._freeze_equalities(lp, x)
                     continue
+            if lp.eq and not objective:
+                self._level_objective(lp)
             sol = self._solve_planned(lp, G_all, h_all, lower, upper, frozen_rows)
             iterations += sol.iterations
             if not sol.ok:
@@ -512,7 +533,9 @@ class HQPController(Controller):
         for n in self._inside_lean(state, outside):
             if n not in conflicts:
                 conflicts.append(n)
-        residuals = tuple(self._residual(lp, x, G_all, h_all, box) for lp, box in zip(plans, boxes, strict=True))
+        residuals = tuple(
+            self._residual(lp, x, G_all, h_all, box, pairs_idle) for lp, box in zip(plans, boxes, strict=True)
+        )
         info = dict(zip(self._residual_names, residuals, strict=True))
         if conflicts:
             message = "level-1 rows relaxed or violated: " + ", ".join(conflicts)
@@ -554,12 +577,8 @@ class HQPController(Controller):
                 names, lower, upper = bnd.names, bnd.lower, bnd.upper
         return names
 
-    def _fill_equalities(self, lp: _LevelPlan, J, e, posture, potential) -> None:
-        """The level's equality rows E Δq = b (``lp.Ec``, ``lp.bc``) and its objective
-        ½‖W^{1/2}(EΔq − b)‖² + ½ε‖Δq‖² in H, g.
-
-        A level of identities only (posture, potential; W = 1) has the constant H = (k + ε) I, set once.
-        """
+    def _level_tasks(self, lp: _LevelPlan, J, e, posture, potential) -> None:
+        """The level's equality rows E Δq = b of this sample (``lp.Ec``, ``lp.bc``)."""
         nv = self.nv
         if len(lp.eq) == 1:
             item = lp.eq[0]
@@ -576,6 +595,13 @@ class HQPController(Controller):
                     b[r : r + nv] = posture if item == "posture" else potential
                     r += nv
             lp.Ec, lp.bc = lp.E, b
+
+    def _level_objective(self, lp: _LevelPlan) -> None:
+        """The level's objective ½‖W^{1/2}(EΔq − b)‖² + ½ε‖Δq‖² in ``lp.H``, ``lp.g`` (from :meth:`_level_tasks`).
+
+        A level of identities only (posture, potential; W = 1) has the constant H = (k + ε) I, set once.
+        """
+        nv = self.nv
         if lp.identity_only:
             if lp.n_eq == nv:
                 np.negative(lp.bc, out=lp.g[:nv])
@@ -591,21 +617,40 @@ class HQPController(Controller):
         np.matmul(EtW, lp.bc, out=g)
         np.negative(g, out=g)
 
-    def _closed_form(self, lp: _LevelPlan, G, up, E, f):
-        """The level's solution from its KKT system when it meets the frozen inequalities and the box, else None.
+    def _closed_form(self, lp: _LevelPlan, E, f) -> tuple[np.ndarray | None, bool]:
+        """The level's solution when the relaxation without inequalities meets the box, else None; and
+        whether ``lp.H``, ``lp.g`` were filled on the way (the QP needs them).
 
-        Without frozen equalities H Δq = −g (Cholesky, LAPACK dposv); with them the KKT system
-        [H Eᵀ; E 0] (LU, dgesv), accepted when E Δq = f holds to 1e-9 (a singular or ill-conditioned
-        system is left to the QP).
+        Without frozen equalities: H Δq = −g, i.e. (EᵀWE + εI) Δq = EᵀW b (Cholesky). With them (E Δq = f):
+        for a level of identities (H = c I) the projection of −g/c onto {E Δq = f}; otherwise the KKT
+        system [H Eᵀ; E 0] (LU). Either is accepted when E Δq = f holds to 1e-9 (a singular or
+        ill-conditioned system is left to the QP). The frozen pair rows are inactive here (the caller's
+        condition). The unit-weight task level and the identity level run in C when the cascade kernel
+        is built (qpik/_cascade_kernel.c), the rest on numpy.
         """
         nv = self.nv
+        box_lo, box_hi = self._box_lo, self._box_hi
+        if _cascade is not None and lp.unit_weights and (lp.identity_only or not len(f)):
+            x = np.empty(nv)
+            if not len(f):  # (EᵀE + εI) x = Eᵀb
+                if lp.identity_only:
+                    self._level_objective(lp)
+                    np.divide(lp.g[:nv], -lp.H[0, 0], out=x)
+                    return (x if _within(x, box_lo, box_hi) else None), True
+                ok = _cascade.damped_ls(_contiguous(lp.Ec), lp.bc, self.params.damping, box_lo, box_hi, x)
+                return (x if ok == 1 else None), False
+            self._level_objective(lp)  # H = c I, g = −Σ b: the unconstrained point −g/c
+            x0 = lp.g[:nv] / -lp.H[0, 0]
+            ok = _cascade.projection(x0, E, f, box_lo, box_hi, x)
+            return (x if ok == 1 else None), True
+        self._level_objective(lp)
         if not len(f):
             if lp.identity_only:
                 x = lp.g[:nv] / -lp.H[0, 0]
             else:
                 x, info = _spd_solve(lp.H[:nv, :nv], -lp.g[:nv])
                 if info:
-                    return None
+                    return None, True
         else:
             K, rhs = lp.K, lp.rhs
             if not lp.identity_only:
@@ -616,17 +661,15 @@ class HQPController(Controller):
             rhs[nv:] = f
             sol, info = _solve(K, rhs)
             if info:
-                return None
+                return None, True
             x = sol[:nv]
             r = E @ x
             r -= f
             if not float(r @ r) <= 1e-18:  # also false for NaN
-                return None
-        if up is not None and not bool((G @ x <= up).all()):
-            return None
-        if not bool(((x >= self._box_lo) & (x <= self._box_hi)).all()):  # also false for NaN
-            return None
-        return x
+                return None, True
+        if not _within(x, box_lo, box_hi):
+            return None, True
+        return x, True
 
     def _solve_planned(self, lp: _LevelPlan, G_all, h_all, lower, upper, frozen_rows):
         """The level's QP in the buffers laid out by :meth:`_plan`; ``frozen_rows``: (G, h + w*) of the
@@ -657,21 +700,27 @@ class HQPController(Controller):
         lp.ub[:nv] = self._box_hi
         return self._level_solver(lp).solve(lp.H, lp.g, A, lo, up, lp.lb, lp.ub)
 
-    def _residual(self, lp: _LevelPlan, x, G_all, h_all, box) -> float:
-        """:meth:`level_residual` of a level at x, from the arrays of this sample."""
+    def _residual(self, lp: _LevelPlan, x, G_all, h_all, box, pairs_idle: bool = False) -> float:
+        """:meth:`level_residual` of a level at x, from the arrays of this sample (``pairs_idle``: every
+        pair row has h = +inf, so none is violated); in C when the cascade kernel is built."""
+        if _cascade is not None:
+            rows = (G_all, h_all) if lp.n_in and not pairs_idle else (None, None)
+            lower, upper = box if lp.n_box else (None, None)
+            E = b = w = None
+            if lp.eq:
+                E, b = (self._eye, lp.bc) if lp.single_identity else (_contiguous(lp.Ec), lp.bc)
+                w = None if lp.unit_weights else lp.w
+            return math.sqrt(_cascade.residual_sq(x, *rows, lower, upper, E, b, w))
         total = 0.0
-        if lp.n_in:
+        if lp.n_in and not pairs_idle:
             v = G_all @ x
             v -= h_all
-            if v.max() > 0.0:
-                np.maximum(v, 0.0, out=v)
-                total += float(v @ v)
+            total += sum(e * e for e in v.tolist() if e > 0.0)
         if lp.n_box:
             lower, upper = box
-            v = np.maximum(lower - x, x - upper)
-            if v.max() > 0.0:
-                np.maximum(v, 0.0, out=v)
-                total += float(v @ v)
+            for v, a, b in zip(x.tolist(), lower.tolist(), upper.tolist(), strict=False):
+                e = a - v if v < a else (v - b if v > b else 0.0)
+                total += e * e
         if lp.eq:
             if lp.single_identity:
                 r = x - lp.bc

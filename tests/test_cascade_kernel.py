@@ -1,0 +1,139 @@
+"""The compiled steps of the HQP cascade (qpik/_cascade_kernel.c) equal the numpy ones, and the cascade gives
+the same Δq, statuses and residuals with and without them."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from qpik.controllers import hqp as hqp_module
+from qpik.controllers.hqp import HQPController
+from qpik.scenarios import load_scenario
+from qpik.state import KinematicState
+
+kernel = hqp_module._cascade
+
+
+def test_the_cascade_kernel_is_built():
+    assert kernel is not None, "qpik._cascade_kernel is not built (no C compiler at install?): numpy runs instead"
+
+
+def _rng_problem(rng, r, n):
+    E = rng.normal(size=(r, n))
+    b = rng.normal(scale=0.05, size=r)
+    lower, upper = -rng.uniform(0.01, 0.2, n), rng.uniform(0.01, 0.2, n)
+    return E, b, lower, upper
+
+
+@pytest.mark.parametrize("r,n", [(2, 4), (6, 7), (3, 3), (1, 9)])
+def test_damped_least_squares(r, n):
+    rng = np.random.default_rng(r * 10 + n)
+    inside = outside = 0
+    for _ in range(40):
+        E, b, lower, upper = _rng_problem(rng, r, n)
+        eps = float(rng.choice([0.0, 1e-3, 0.5])) if r >= n else float(rng.choice([1e-3, 0.5]))
+        x = np.empty(n)
+        status = kernel.damped_ls(E, b, eps, lower, upper, x)
+        expected = np.linalg.solve(E.T @ E + eps * np.eye(n), E.T @ b)
+        np.testing.assert_allclose(x, expected, rtol=1e-10, atol=1e-12)
+        within = bool(np.all((expected >= lower) & (expected <= upper)))
+        assert status == int(within)
+        inside += within
+        outside += not within
+    assert inside and outside
+
+
+def test_damped_least_squares_not_positive_definite():
+    E = np.array([[1.0, 0.0, 0.0]])  # EᵀE is singular without damping
+    x = np.empty(3)
+    assert kernel.damped_ls(E, np.ones(1), 0.0, -np.ones(3), np.ones(3), x) == -1
+
+
+@pytest.mark.parametrize("p,n", [(2, 4), (6, 7), (0, 4)])
+def test_projection_onto_equalities(p, n):
+    rng = np.random.default_rng(p + n)
+    for _ in range(40):
+        F = rng.normal(size=(p, n))
+        x0 = rng.normal(scale=0.05, size=n)
+        f = rng.normal(scale=0.05, size=p)
+        lower, upper = np.full(n, -np.inf), np.full(n, np.inf)
+        x = np.empty(n)
+        assert kernel.projection(x0, F, f, lower, upper, x) == 1
+        # the KKT system of min ½‖x − x0‖² s.t. F x = f
+        K = np.block([[np.eye(n), F.T], [F, np.zeros((p, p))]])
+        expected = np.linalg.solve(K, np.concatenate([x0, f]))[:n]
+        np.testing.assert_allclose(x, expected, rtol=0, atol=1e-12)
+        tight = np.minimum(np.abs(expected).max() * 0.5, 1.0)
+        assert kernel.projection(x0, F, f, -np.full(n, tight), np.full(n, tight), x) == 0
+
+
+def test_projection_with_dependent_rows_is_refused():
+    F = np.array([[1.0, 2.0, 0.0], [2.0, 4.0, 0.0]])  # F Fᵀ singular
+    x = np.empty(3)
+    assert kernel.projection(np.zeros(3), F, np.array([1.0, 2.0]), -np.ones(3), np.ones(3), x) == -1
+
+
+def test_residual_sq_equals_numpy():
+    rng = np.random.default_rng(4)
+    for _ in range(40):
+        n, m, r = 7, 15, 6
+        x = rng.normal(scale=0.05, size=n)
+        G, h = rng.normal(size=(m, n)), rng.normal(scale=0.05, size=m)
+        h[rng.random(m) < 0.3] = np.inf
+        lower, upper = -rng.uniform(0, 0.06, n), rng.uniform(0, 0.06, n)
+        E, b, w = rng.normal(size=(r, n)), rng.normal(size=r), rng.uniform(0.5, 2, r)
+        ineq = np.maximum(G @ x - h, 0.0)
+        box = np.maximum(np.maximum(lower - x, x - upper), 0.0)
+        eq = E @ x - b
+        assert kernel.residual_sq(x, G, h, lower, upper, E, b, w) == pytest.approx(
+            ineq @ ineq + box @ box + eq @ (w * eq), rel=1e-12
+        )
+        assert kernel.residual_sq(x, None, None, None, None, E, b, None) == pytest.approx(eq @ eq, rel=1e-12)
+        assert kernel.residual_sq(x, G, h, None, None, None, None, None) == pytest.approx(ineq @ ineq, abs=1e-15)
+
+
+def test_the_kernel_refuses_bad_buffers():
+    x = np.empty(3)
+    with pytest.raises(TypeError, match="float64"):
+        kernel.damped_ls(np.eye(3, dtype=np.float32), np.ones(3), 0.1, -np.ones(3), np.ones(3), x)
+    with pytest.raises(ValueError, match="E holds 6 values, 9 expected"):
+        kernel.damped_ls(np.ones((2, 3)), np.ones(3), 0.1, -np.ones(3), np.ones(3), x)
+    with pytest.raises(ValueError, match="lower holds 2 values"):
+        kernel.projection(np.zeros(3), np.ones((1, 3)), np.ones(1), -np.ones(2), np.ones(3), x)
+    with pytest.raises(ValueError, match="G holds"):
+        kernel.residual_sq(x, np.ones((2, 2)), np.ones(2), None, None, None, None, None)
+    with pytest.raises(TypeError, match="6 arguments"):
+        kernel.damped_ls(np.eye(3), np.ones(3))
+
+
+def _run(scene, params, steps, monkeypatch=None):
+    if monkeypatch is not None:
+        monkeypatch.setattr(hqp_module, "_cascade", None)
+    ctrl = HQPController(scene, params)
+    state = KinematicState(scene.robot, scene.q0)
+    out = []
+    for k in range(1, steps + 1):
+        res = ctrl.step(state, scene.path.reference(k))
+        out.append(res)
+        state.update(pin.integrate(scene.robot.model, state.q, res.dq))
+    return out
+
+
+@pytest.mark.parametrize(
+    "scene,params,steps",
+    [
+        ("paper", {}, 360),
+        ("paper", {"levels": ("dampers+limits", "tracking+posture")}, 60),
+        ("peer-panda", {}, 80),
+        ("peer-panda-sphere", {"d_s": 0.02}, 40),
+    ],
+)
+def test_the_cascade_is_the_same_with_and_without_the_kernel(monkeypatch, scene, params, steps):
+    scene = load_scenario(scene)
+    native = _run(scene, params, steps)
+    python = _run(scene, params, steps, monkeypatch)
+    for a, b in zip(native, python, strict=True):
+        assert a.status == b.status
+        np.testing.assert_allclose(a.dq, b.dq, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(a.residuals, b.residuals, rtol=0, atol=1e-10)
