@@ -347,6 +347,7 @@ class CoalDistanceModel:
             velocity[k * n_b : (k + 1) * n_b] = obstacle_velocity3(o)
         velocity.setflags(write=False)
         self._velocity = velocity
+        self._moving = bool(np.any(velocity))
         self._pair_a.setflags(write=False)
         self._prepare_broadphase()
 
@@ -547,6 +548,34 @@ class CoalDistanceModel:
         row, as the broadphase gives them. Only two values are read per pair: the distance and the
         witness point on the robot.
         """
+        terms = self._sphere_terms(state)
+        if terms is None:
+            return None
+        d, p_robot, normal, rows = terms
+        single = self._sp_single
+        if single is not None:
+            c, radius, _ = single
+            p_obstacle = normal * radius
+            p_obstacle += c
+        else:
+            p_obstacle = normal * self._sp_r_col
+            p_obstacle += self._sp_c
+        return DistanceSet(self.names, d, p_robot, p_obstacle, normal, rows, self._velocity, self._pair_a)
+
+    def damper_terms(self, state: KinematicState) -> tuple | None:
+        """(d [m], rows nᵀJ [m/rad], normals, obstacle velocities or None at rest) for the velocity damper,
+        without the DistanceSet (the direct sphere path only; None where :meth:`evaluate` must be used)."""
+        if not self._sphere_path or not len(self.names):
+            return None
+        terms = self._sphere_terms(state)
+        if terms is None:
+            return None
+        d, _, normal, rows = terms
+        return d, rows, normal, (self._velocity if self._moving else None)
+
+    def _sphere_terms(self, state: KinematicState) -> tuple | None:
+        """(d, witness points on the robot, normals, rows) of every pair on the direct sphere path (module
+        doc of :meth:`_evaluate_spheres`), or None when a sphere's centre is inside a body."""
         model, data = self._model, state.data
         pin.updateGeometryPlacements(model, data, self._gmodel, self._gdata)
         pin.computeDistances(self._gmodel, self._gdata)
@@ -562,21 +591,17 @@ class CoalDistanceModel:
             c, radius, B = single
             normal = p_robot - c
             normal /= (d + radius)[:, None]  # ‖p − c‖ = r + d
-            p_obstacle = normal * radius
-            p_obstacle += c
             rows = normal @ (B @ J)
         else:
             normal = p_robot - self._sp_c
             normal /= (d + self._sp_r)[:, None]
-            p_obstacle = normal * self._sp_r_col
-            p_obstacle += self._sp_c
             rows = np.empty((len(d), model.nv))
             for s, B_c in self._sp_blocks:
                 rows[s] = normal[s] @ (B_c @ J)
         rows *= self._support_a
         if max(dist) > self.activation_distance:
             rows[d > self.activation_distance] = 0.0
-        return DistanceSet(self.names, d, p_robot, p_obstacle, normal, rows, self._velocity, self._pair_a)
+        return d, p_robot, normal, rows
 
     def active_pairs(self, state: KinematicState) -> np.ndarray:
         """Indices of the pairs the broadphase keeps at ``state`` (the kinematics must be up to date)."""

@@ -324,6 +324,8 @@ class VelocityDamper(Constraint):
             if robot_model is not None and _RoundPairs.applicable(distances)
             else None
         )
+        #: the distance model gives the damper's terms without a DistanceSet (coal's sphere path)
+        self._lean = hasattr(distances, "damper_terms")
         self._refresh_names()
         #: distances [m] of the last evaluate (for diagnosis)
         self.last_d = np.zeros(len(self.names))
@@ -352,6 +354,10 @@ class VelocityDamper(Constraint):
         if fast is not None:
             d, n, rows = fast.evaluate(state)
             return d, rows, n, (fast.velocity if fast.moving else None)
+        if self._lean:
+            terms = self.distances.damper_terms(state)
+            if terms is not None:
+                return terms
         ds = self.distances.evaluate(state)
         v = ds.obstacle_velocity
         return ds.d, ds.rows, ds.normal, (v if len(v) and np.any(v) else None)
