@@ -267,11 +267,150 @@ done:
     return result;
 }
 
+/*
+ * kkt_qp(H, c, E, f, G, up, active, lower, upper, x) -> 1 (accepted), 0 (rejected), -1 (singular)
+ *
+ * The level's QP  min ½ xᵀH x − cᵀx  s.t.  E x = f,  G x <= up,  lower <= x <= upper  solved on a guessed
+ * active set: the rows of G flagged in ``active`` (nonzero) are taken as equalities with E, the others and
+ * the box are left out, and the point is accepted when it is the QP's solution, i.e. when the KKT
+ * conditions hold (convex QP: they are sufficient): the multipliers ν of the active G rows are >= 0
+ * (stationarity H x − c + Eᵀλ + G_Aᵀν = 0), every row of G holds to 1e-10, x lies in the box (strictly:
+ * an active bound is left to the QP backend), and E x = f, G_A x = up_A to 1e-9.
+ *
+ * With F = [E; G_A] and H = L Lᵀ: Y = L⁻¹Fᵀ, (YᵀY) μ = Yᵀ(L⁻¹c) − [f; up_A], x = L⁻ᵀ(L⁻¹c − Y μ).
+ * On acceptance ``active`` is rewritten with the rows at their bound at x (G x >= up − 1e-9), the guess
+ * of the next level or sample. H (n, n); E (p, n) and f (p,) or None; G (m, n), up (m,), active (m,).
+ */
+static PyObject *kkt_qp(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 10) {
+        PyErr_SetString(PyExc_TypeError, "kkt_qp(H, c, E, f, G, up, active, lower, upper, x) takes 10 arguments");
+        return NULL;
+    }
+    Buf bH = {0}, bc = {0}, bE = {0}, bf = {0}, bG = {0}, bu = {0}, ba = {0}, bl = {0}, bh = {0}, bx = {0};
+    PyObject *result = NULL;
+    if (get_buf(args[0], &bH, 0, 0, "H") < 0 || get_buf(args[1], &bc, 0, 0, "c") < 0 ||
+        get_buf(args[2], &bE, 0, 1, "E") < 0 || get_buf(args[3], &bf, 0, 1, "f") < 0 ||
+        get_buf(args[4], &bG, 0, 0, "G") < 0 || get_buf(args[5], &bu, 0, 0, "up") < 0 ||
+        get_buf(args[6], &ba, 1, 0, "active") < 0 || get_buf(args[7], &bl, 0, 0, "lower") < 0 ||
+        get_buf(args[8], &bh, 0, 0, "upper") < 0 || get_buf(args[9], &bx, 1, 0, "x") < 0)
+        goto done;
+    const int n = (int)bx.len, m = (int)bu.len, pe = bf.held ? (int)bf.len : 0;
+    if (n < 1 || n > MAX_N) {
+        PyErr_Format(PyExc_ValueError, "x must hold 1 to %d values, got %zd", MAX_N, bx.len);
+        goto done;
+    }
+    if ((bH.len != (Py_ssize_t)n * n && size_error("H", bH.len, (Py_ssize_t)n * n) < 0) ||
+        (bc.len != n && size_error("c", bc.len, n) < 0) ||
+        (bE.held != bf.held && size_error("E and f (both or neither)", 0, 1) < 0) ||
+        (bE.held && bE.len != (Py_ssize_t)pe * n && size_error("E", bE.len, (Py_ssize_t)pe * n) < 0) ||
+        (bG.len != (Py_ssize_t)m * n && size_error("G", bG.len, (Py_ssize_t)m * n) < 0) ||
+        (ba.len != m && size_error("active", ba.len, m) < 0) || (bl.len != n && size_error("lower", bl.len, n) < 0) ||
+        (bh.len != n && size_error("upper", bh.len, n) < 0))
+        goto done;
+    const double *F_rows[MAX_N];
+    double rhs[MAX_N];
+    int p = 0;
+    long status = 0;
+    if (pe > n) goto finish; /* more equalities than joints: left to the QP backend */
+    for (int i = 0; i < pe; i++) {
+        F_rows[p] = bE.p + (size_t)i * n;
+        rhs[p++] = bf.p[i];
+    }
+    for (int i = 0; i < m; i++) {
+        if (ba.p[i] == 0.0) continue;
+        if (p >= n) goto finish; /* more active rows than joints: left to the QP backend */
+        F_rows[p] = bG.p + (size_t)i * n;
+        rhs[p++] = bu.p[i];
+    }
+    double L[MAX_N * MAX_N], Y[MAX_N * MAX_N], S[MAX_N * MAX_N], z[MAX_N], mu[MAX_N];
+    double *x = bx.p;
+    status = -1;
+    memcpy(L, bH.p, sizeof(double) * n * n);
+    if (cholesky(L, n) < 0) goto finish;
+    /* z = L⁻¹ c; column j of Y = L⁻¹ F_jᵀ (stored row-major as Y[j * n + k]) */
+    for (int k = 0; k < n; k++) {
+        double t = bc.p[k];
+        for (int q = 0; q < k; q++) t -= L[k * n + q] * z[q];
+        z[k] = t / L[k * n + k];
+    }
+    for (int j = 0; j < p; j++) {
+        double *y = Y + (size_t)j * n;
+        for (int k = 0; k < n; k++) {
+            double t = F_rows[j][k];
+            for (int q = 0; q < k; q++) t -= L[k * n + q] * y[q];
+            y[k] = t / L[k * n + k];
+        }
+    }
+    for (int i = 0; i < p; i++) {
+        double t = -rhs[i];
+        for (int k = 0; k < n; k++) t += Y[i * n + k] * z[k];
+        mu[i] = t;
+        for (int j = 0; j <= i; j++) {
+            double v = 0.0;
+            for (int k = 0; k < n; k++) v += Y[i * n + k] * Y[j * n + k];
+            S[i * p + j] = v;
+        }
+    }
+    if (p && cholesky(S, p) < 0) goto finish;
+    if (p) cholesky_solve(S, p, mu);
+    /* x = L⁻ᵀ (z − Y μ) */
+    for (int k = 0; k < n; k++) {
+        double t = z[k];
+        for (int j = 0; j < p; j++) t -= Y[j * n + k] * mu[j];
+        x[k] = t;
+    }
+    for (int k = n - 1; k >= 0; k--) {
+        double t = x[k];
+        for (int q = k + 1; q < n; q++) t -= L[q * n + k] * x[q];
+        x[k] = t / L[k * n + k];
+    }
+    status = 0;
+    for (int j = pe; j < p; j++)
+        if (!(mu[j] >= 0.0)) goto finish;
+    double rr = 0.0;
+    for (int j = 0; j < p; j++) {
+        double t = -rhs[j];
+        for (int k = 0; k < n; k++) t += F_rows[j][k] * x[k];
+        rr += t * t;
+    }
+    if (!(rr <= 1e-18)) goto finish;
+    for (int k = 0; k < n; k++)
+        if (!(bl.p[k] < x[k] && x[k] < bh.p[k])) goto finish;
+    double at_bound[MAX_N * 4];
+    if (m > MAX_N * 4) goto finish;
+    for (int i = 0; i < m; i++) {
+        double t = -bu.p[i];
+        for (int k = 0; k < n; k++) t += bG.p[(size_t)i * n + k] * x[k];
+        if (!(t <= 1e-10)) goto finish; /* also for NaN */
+        at_bound[i] = t >= -1e-9 ? 1.0 : 0.0;
+    }
+    memcpy(ba.p, at_bound, sizeof(double) * m);
+    status = 1;
+finish:
+    result = PyLong_FromLong(status);
+done:
+    release(&bH);
+    release(&bc);
+    release(&bE);
+    release(&bf);
+    release(&bG);
+    release(&bu);
+    release(&ba);
+    release(&bl);
+    release(&bh);
+    release(&bx);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"damped_ls", (PyCFunction)(void (*)(void))damped_ls, METH_FASTCALL,
      "damped_ls(E, b, eps, lower, upper, x) -> 1 inside the box, 0 outside, -1 not PD: x = (EᵀE + εI)⁻¹Eᵀb."},
     {"projection", (PyCFunction)(void (*)(void))projection, METH_FASTCALL,
      "projection(x0, F, f, lower, upper, x) -> 1 feasible, 0 not, -1 singular: x = x0 + Fᵀ(FFᵀ)⁻¹(f − F x0)."},
+    {"kkt_qp", (PyCFunction)(void (*)(void))kkt_qp, METH_FASTCALL,
+     "kkt_qp(H, c, E, f, G, up, active, lower, upper, x) -> 1 accepted, 0 rejected, -1 singular: the QP on a "
+     "guessed active set, accepted when the KKT conditions hold."},
     {"residual_sq", (PyCFunction)(void (*)(void))residual_sq, METH_FASTCALL,
      "residual_sq(x, G, h, lower, upper, E, b, w) -> squared violations of G x <= h, the box and E x = b."},
     {NULL, NULL, 0, NULL},

@@ -67,9 +67,9 @@ def inject(monkeypatch):
 
         monkeypatch.setattr(qp_module, "make_solver", make)
         monkeypatch.setattr(hqp_module, "make_solver", make)
-        # hqp solves its levels in closed form while every damper is inactive (d ≥ d_infl); a d_infl that
-        # keeps the paper's dampers active makes it call its QP backend at every sample
-        return make_controller(name, scenario, {"d_infl": 5.0} if name == "hqp" else None)
+        # hqp solves a level in closed form whenever that point lies strictly inside the box; a velocity box
+        # that binds at every sample makes it call its QP backend at every sample
+        return make_controller(name, scenario, {"velocity_scale": 0.01} if name == "hqp" else None)
 
     return build
 

@@ -170,17 +170,37 @@ def test_closed_form_is_used_only_when_it_meets_the_box():
     ref = HQPController(scene, {"velocity_scale": 0.01}).step_reference(state, scene.path.reference(1))
     np.testing.assert_allclose(res.dq, ref.dq, atol=1e-9)
     assert calls and np.abs(res.dq).max() <= 0.01 * scene.robot.v_max.max() * scene.dt + 1e-9
-    # with active pair rows (the paper's dampers, d < d_infl) every equality level is a QP; with every pair
-    # row inactive (d ≥ d_infl: h = +inf) the closed form applies again, and gives the plain cascade's Δq
+    # every pair row inactive (d ≥ d_infl: h = +inf): the closed form applies; active rows that do not bind
+    # at the solution: the empty warm active set is accepted (no QP either); either gives the plain
+    # cascade's Δq
     start = KinematicState(PAPER.robot, PAPER.q0)
-    for d_infl, expected in ((5.0, [1, 2]), (0.3, [])):
+    for d_infl in (5.0, 0.3):
         paper = HQPController(PAPER, {"d_infl": d_infl})
         calls = _count_qps(paper)
         res = paper.step(start, PAPER.path.reference(1))
-        assert (paper.terms.damper.last_d.min() < d_infl) == bool(expected)
-        assert calls == expected
+        assert calls == []
         ref = HQPController(PAPER, {"d_infl": d_infl}).step_reference(start, PAPER.path.reference(1))
         np.testing.assert_allclose(res.dq, ref.dq, atol=1e-9)
+
+
+def test_warm_active_set_solves_the_levels_where_a_damper_binds():
+    """On the paper run the dampers bind (a row at its bound at the solution) on a run of samples near the
+    obstacle: the levels start from the rows found at their bound and are solved in closed
+    form there (the KKT conditions checked), the QP only where the active set changes; every Δq is the
+    plain cascade's."""
+    lean, ref = HQPController(PAPER), HQPController(PAPER)
+    calls = _count_qps(lean)
+    state = KinematicState(PAPER.robot, PAPER.q0)
+    binding_closed = binding_qp = 0
+    for k in range(1, 241):
+        before = len(calls)
+        a, b = lean.step(state, PAPER.path.reference(k)), ref.step_reference(state, PAPER.path.reference(k))
+        np.testing.assert_allclose(a.dq, b.dq, atol=1e-9)
+        if lean._active.any():
+            binding_closed += len(calls) == before
+            binding_qp += len(calls) > before
+        state.update(pin.integrate(PAPER.robot.model, state.q, a.dq))
+    assert binding_closed > 30 and 0 < binding_qp < binding_closed / 5, (binding_closed, binding_qp)
 
 
 def test_lean_cascade_on_the_panda_pose_task():

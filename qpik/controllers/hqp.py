@@ -240,6 +240,7 @@ class HQPController(Controller):
         self._plan()
 
     def reset(self, state: KinematicState) -> None:
+        self._active.fill(0.0)
         for s in self._solvers.values():
             s.reset()
         for lp in self._plans:
@@ -400,6 +401,10 @@ class HQPController(Controller):
             mi += n_in
             me += n_eq
         self._plans = plans
+        #: the warm active set of the frozen pair rows (1.0: at its bound), kept from level to level and
+        #: from sample to sample (qpik/_cascade_kernel.c's kkt_qp)
+        self._active = np.zeros(m_d)
+        self._active_flags = np.zeros(m_d, dtype=bool)
         self._frozen_G = np.zeros((mi, nv))
         self._frozen_up = np.full(mi, inf)
         self._frozen_E = np.zeros((me, nv))
@@ -452,6 +457,8 @@ class HQPController(Controller):
         frozen_rows = (G_all, h_all)
         # every pair row inactive (h = +inf: every d ≥ d_infl): they bound nothing, as if absent
         pairs_idle = h_all is None or not len(h_all) or min(h_all.tolist()) == math.inf
+        if pairs_idle and len(self._active):
+            self._active.fill(0.0)  # no row can be at its bound: the warm active set starts empty
         x = None  # Δq of the levels solved so far (None: 0, nothing solved yet)
         iterations = 0
         conflicts: list[str] = []
@@ -502,6 +509,15 @@ class HQPController(Controller):
                     x = x_cf
                     self._freeze_equalities(lp, x)
                     continue
+            elif lp.closed_form and _cascade is not None:  # active frozen pair rows: the warm active set
+                self._level_objective(lp)
+                objective = True
+                x_cf = np.empty(nv)
+                E_f, f_f = (frozen_E[:me], frozen_f[:me]) if me else (None, None)
+                if _cascade.kkt_qp(lp.H, -lp.g, E_f, f_f, *frozen_rows, self._active, box_lo, box_hi, x_cf) == 1:
+                    x = x_cf
+                    self._freeze_equalities(lp, x)
+                    continue
             if lp.eq and not objective:
                 self._level_objective(lp)
             sol = self._solve_planned(lp, G_all, h_all, lower, upper, frozen_rows)
@@ -511,6 +527,10 @@ class HQPController(Controller):
                 return self._fallback(lp.k, sol, self.level_rows(state, reference), iterations, x0)
             x = sol.x[:nv]
             slack = sol.x[nv:]
+            if mi and _cascade is not None:  # the rows at their bound: the next level's (or sample's) guess
+                G_f, up_f = frozen_rows
+                np.greater_equal(G_f @ x, up_f - 1e-9, out=self._active_flags)
+                self._active[:] = self._active_flags
             if lp.n_in:
                 w_in = slack[: lp.n_in]
                 frozen_G[mi : mi + lp.n_in] = G_all
