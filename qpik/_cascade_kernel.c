@@ -1,10 +1,9 @@
 /*
  * qpik._cascade_kernel: the small dense steps of the HQP cascade (qpik/controllers/hqp.py) in C.
  *
- * A level of the cascade is first tried in closed form (the relaxation without inequalities; its optimum is
- * the level's QP solution whenever it meets the box): damped least squares for a task level with no
- * frozen equalities, the Euclidean projection onto the frozen equalities for a level of identity tasks. The
- * per-level residuals are sums of squared violations. hqp.py holds the same steps on numpy (the path taken
+ * A level of the cascade is first tried in closed form: its equality-constrained QP on a guessed active set of
+ * the frozen pair rows (empty: the relaxation without inequalities), accepted when the KKT conditions
+ * hold, which makes it the level's QP solution. The per-level residuals are sums of squared violations. hqp.py holds the same steps on numpy (the path taken
  * when this extension is not built, and the reference of the tests).
  *
  * Matrices are C-contiguous float64 buffers (read through the buffer protocol; nothing is allocated per
@@ -90,125 +89,6 @@ static int within(const double *x, const double *lo, const double *hi, int n) {
 }
 
 /*
- * damped_ls(E, b, eps, lower, upper, x) -> 1 (x inside the box), 0 (outside), -1 (EᵀE + εI not positive
- * definite): x = (EᵀE + ε I)⁻¹ Eᵀ b, the minimiser of ½‖E x − b‖² + ½ε‖x‖². E is (r, n), x (n,).
- */
-static PyObject *damped_ls(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
-    (void)self;
-    if (nargs != 6) {
-        PyErr_SetString(PyExc_TypeError, "damped_ls(E, b, eps, lower, upper, x) takes 6 arguments");
-        return NULL;
-    }
-    Buf bE = {0}, bb = {0}, bl = {0}, bu = {0}, bx = {0};
-    PyObject *result = NULL;
-    double eps = PyFloat_AsDouble(args[2]);
-    if (eps == -1.0 && PyErr_Occurred()) return NULL;
-    if (get_buf(args[0], &bE, 0, 0, "E") < 0 || get_buf(args[1], &bb, 0, 0, "b") < 0 ||
-        get_buf(args[3], &bl, 0, 0, "lower") < 0 || get_buf(args[4], &bu, 0, 0, "upper") < 0 ||
-        get_buf(args[5], &bx, 1, 0, "x") < 0)
-        goto done;
-    const int n = (int)bx.len, r = (int)bb.len;
-    if (n < 1 || n > MAX_N) {
-        PyErr_Format(PyExc_ValueError, "x must hold 1 to %d values, got %zd", MAX_N, bx.len);
-        goto done;
-    }
-    if ((bE.len != (Py_ssize_t)r * n && size_error("E", bE.len, (Py_ssize_t)r * n) < 0) ||
-        (bl.len != n && size_error("lower", bl.len, n) < 0) || (bu.len != n && size_error("upper", bu.len, n) < 0))
-        goto done;
-    double A[MAX_N * MAX_N], *x = bx.p;
-    const double *E = bE.p, *b = bb.p;
-    for (int i = 0; i < n; i++) {
-        for (int j = 0; j <= i; j++) {
-            double s = 0.0;
-            for (int k = 0; k < r; k++) s += E[k * n + i] * E[k * n + j];
-            A[i * n + j] = s;
-        }
-        A[i * n + i] += eps;
-        double t = 0.0;
-        for (int k = 0; k < r; k++) t += E[k * n + i] * b[k];
-        x[i] = t;
-    }
-    long status = -1;
-    if (cholesky(A, n) == 0) {
-        cholesky_solve(A, n, x);
-        status = within(x, bl.p, bu.p, n);
-    }
-    result = PyLong_FromLong(status);
-done:
-    release(&bE);
-    release(&bb);
-    release(&bl);
-    release(&bu);
-    release(&bx);
-    return result;
-}
-
-/*
- * projection(x0, F, f, lower, upper, x) -> 1 (F x = f to 1e-9 and x inside the box), 0 (not), -1 (F Fᵀ not
- * positive definite): x = x0 + Fᵀ (F Fᵀ)⁻¹ (f − F x0), the point of {F x = f} closest to x0. F is (p, n).
- */
-static PyObject *projection(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
-    (void)self;
-    if (nargs != 6) {
-        PyErr_SetString(PyExc_TypeError, "projection(x0, F, f, lower, upper, x) takes 6 arguments");
-        return NULL;
-    }
-    Buf b0 = {0}, bF = {0}, bf = {0}, bl = {0}, bu = {0}, bx = {0};
-    PyObject *result = NULL;
-    if (get_buf(args[0], &b0, 0, 0, "x0") < 0 || get_buf(args[1], &bF, 0, 0, "F") < 0 ||
-        get_buf(args[2], &bf, 0, 0, "f") < 0 || get_buf(args[3], &bl, 0, 0, "lower") < 0 ||
-        get_buf(args[4], &bu, 0, 0, "upper") < 0 || get_buf(args[5], &bx, 1, 0, "x") < 0)
-        goto done;
-    const int n = (int)bx.len, p = (int)bf.len;
-    if (n < 1 || n > MAX_N || p > MAX_N) {
-        PyErr_Format(PyExc_ValueError, "x must hold 1 to %d values and f at most %d, got %zd and %zd", MAX_N, MAX_N,
-                     bx.len, bf.len);
-        goto done;
-    }
-    if ((b0.len != n && size_error("x0", b0.len, n) < 0) ||
-        (bF.len != (Py_ssize_t)p * n && size_error("F", bF.len, (Py_ssize_t)p * n) < 0) ||
-        (bl.len != n && size_error("lower", bl.len, n) < 0) || (bu.len != n && size_error("upper", bu.len, n) < 0))
-        goto done;
-    const double *F = bF.p, *f = bf.p, *x0 = b0.p;
-    double *x = bx.p, A[MAX_N * MAX_N], y[MAX_N];
-    for (int i = 0; i < p; i++) {
-        double t = f[i];
-        for (int k = 0; k < n; k++) t -= F[i * n + k] * x0[k];
-        y[i] = t;
-        for (int j = 0; j <= i; j++) {
-            double s = 0.0;
-            for (int k = 0; k < n; k++) s += F[i * n + k] * F[j * n + k];
-            A[i * p + j] = s;
-        }
-    }
-    long status = -1;
-    if (p == 0 || cholesky(A, p) == 0) {
-        if (p) cholesky_solve(A, p, y);
-        for (int k = 0; k < n; k++) {
-            double t = x0[k];
-            for (int i = 0; i < p; i++) t += F[i * n + k] * y[i];
-            x[k] = t;
-        }
-        double rr = 0.0;
-        for (int i = 0; i < p; i++) {
-            double t = -f[i];
-            for (int k = 0; k < n; k++) t += F[i * n + k] * x[k];
-            rr += t * t;
-        }
-        status = (rr <= 1e-18 && within(x, bl.p, bu.p, n)) ? 1 : 0; /* rr NaN: 0 */
-    }
-    result = PyLong_FromLong(status);
-done:
-    release(&b0);
-    release(&bF);
-    release(&bf);
-    release(&bl);
-    release(&bu);
-    release(&bx);
-    return result;
-}
-
-/*
  * residual_sq(x, G, h, lower, upper, E, b, w) -> Σ max(G x − h, 0)² + Σ (box violation)² + Σ w (E x − b)²
  * Each pair (G, h), (lower, upper), (E, b) may be None (skipped); w None means unit weights.
  */
@@ -268,51 +148,57 @@ done:
 }
 
 /*
- * kkt_qp(H, c, E, f, G, up, active, lower, upper, x) -> 1 (accepted), 0 (rejected), -1 (singular)
+ * level_qp(Et, bt, eps, E, f, G, up, active, lower, upper, x) -> 1 (accepted), 0 (rejected), -1 (singular)
  *
- * The level's QP  min ½ xᵀH x − cᵀx  s.t.  E x = f,  G x <= up,  lower <= x <= upper  solved on a guessed
- * active set: the rows of G flagged in ``active`` (nonzero) are taken as equalities with E, the others and
- * the box are left out, and the point is accepted when it is the QP's solution, i.e. when the KKT
- * conditions hold (convex QP: they are sufficient): the multipliers ν of the active G rows are >= 0
- * (stationarity H x − c + Eᵀλ + G_Aᵀν = 0), every row of G holds to 1e-10, x lies in the box (strictly:
- * an active bound is left to the QP backend), and E x = f, G_A x = up_A to 1e-9.
+ * A level of the cascade,  min ½‖Et x − bt‖² + ½ε‖x‖²  s.t.  E x = f (frozen equalities),  G x <= up (frozen
+ * pair rows),  lower <= x <= upper,  solved on a guessed active set: the rows of G flagged in ``active``
+ * (nonzero) are taken as equalities with E, the other rows and the box are left out. The point is accepted
+ * when it is the QP's solution, i.e. when the KKT conditions hold (they are sufficient for this convex
+ * QP): the multipliers ν of the active G rows are >= 0 (stationarity H x − c + Eᵀλ + G_Aᵀν = 0 with
+ * H = EtᵀEt + εI, c = Etᵀbt), E x = f and G_A x = up_A hold to 1e-9, every row of G to 1e-10, and x lies in
+ * the box. With no active row this is the relaxation without inequalities (damped least squares, or the
+ * projection onto the frozen equalities), whose optimum is the QP's whenever it is feasible.
  *
  * With F = [E; G_A] and H = L Lᵀ: Y = L⁻¹Fᵀ, (YᵀY) μ = Yᵀ(L⁻¹c) − [f; up_A], x = L⁻ᵀ(L⁻¹c − Y μ).
- * On acceptance ``active`` is rewritten with the rows at their bound at x (G x >= up − 1e-9), the guess
- * of the next level or sample. H (n, n); E (p, n) and f (p,) or None; G (m, n), up (m,), active (m,).
+ * On acceptance ``active`` is rewritten with the rows at their bound at x (G x >= up − 1e-9): the guess of
+ * the next level or sample. Et (r, n), bt (r,); E (p, n) and f (p,), G (m, n), up (m,), active (m,): each
+ * pair may be None.
  */
-static PyObject *kkt_qp(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+static PyObject *level_qp(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    if (nargs != 10) {
-        PyErr_SetString(PyExc_TypeError, "kkt_qp(H, c, E, f, G, up, active, lower, upper, x) takes 10 arguments");
+    if (nargs != 11) {
+        PyErr_SetString(PyExc_TypeError,
+                        "level_qp(Et, bt, eps, E, f, G, up, active, lower, upper, x) takes 11 arguments");
         return NULL;
     }
-    Buf bH = {0}, bc = {0}, bE = {0}, bf = {0}, bG = {0}, bu = {0}, ba = {0}, bl = {0}, bh = {0}, bx = {0};
+    Buf bT = {0}, bt = {0}, bE = {0}, bf = {0}, bG = {0}, bu = {0}, ba = {0}, bl = {0}, bh = {0}, bx = {0};
     PyObject *result = NULL;
-    if (get_buf(args[0], &bH, 0, 0, "H") < 0 || get_buf(args[1], &bc, 0, 0, "c") < 0 ||
-        get_buf(args[2], &bE, 0, 1, "E") < 0 || get_buf(args[3], &bf, 0, 1, "f") < 0 ||
-        get_buf(args[4], &bG, 0, 0, "G") < 0 || get_buf(args[5], &bu, 0, 0, "up") < 0 ||
-        get_buf(args[6], &ba, 1, 0, "active") < 0 || get_buf(args[7], &bl, 0, 0, "lower") < 0 ||
-        get_buf(args[8], &bh, 0, 0, "upper") < 0 || get_buf(args[9], &bx, 1, 0, "x") < 0)
+    double eps = PyFloat_AsDouble(args[2]);
+    if (eps == -1.0 && PyErr_Occurred()) return NULL;
+    if (get_buf(args[0], &bT, 0, 0, "Et") < 0 || get_buf(args[1], &bt, 0, 0, "bt") < 0 ||
+        get_buf(args[3], &bE, 0, 1, "E") < 0 || get_buf(args[4], &bf, 0, 1, "f") < 0 ||
+        get_buf(args[5], &bG, 0, 1, "G") < 0 || get_buf(args[6], &bu, 0, 1, "up") < 0 ||
+        get_buf(args[7], &ba, 1, 1, "active") < 0 || get_buf(args[8], &bl, 0, 0, "lower") < 0 ||
+        get_buf(args[9], &bh, 0, 0, "upper") < 0 || get_buf(args[10], &bx, 1, 0, "x") < 0)
         goto done;
-    const int n = (int)bx.len, m = (int)bu.len, pe = bf.held ? (int)bf.len : 0;
+    const int n = (int)bx.len, r = (int)bt.len, pe = bf.held ? (int)bf.len : 0, m = bu.held ? (int)bu.len : 0;
     if (n < 1 || n > MAX_N) {
         PyErr_Format(PyExc_ValueError, "x must hold 1 to %d values, got %zd", MAX_N, bx.len);
         goto done;
     }
-    if ((bH.len != (Py_ssize_t)n * n && size_error("H", bH.len, (Py_ssize_t)n * n) < 0) ||
-        (bc.len != n && size_error("c", bc.len, n) < 0) ||
+    if ((bT.len != (Py_ssize_t)r * n && size_error("Et", bT.len, (Py_ssize_t)r * n) < 0) ||
         (bE.held != bf.held && size_error("E and f (both or neither)", 0, 1) < 0) ||
         (bE.held && bE.len != (Py_ssize_t)pe * n && size_error("E", bE.len, (Py_ssize_t)pe * n) < 0) ||
-        (bG.len != (Py_ssize_t)m * n && size_error("G", bG.len, (Py_ssize_t)m * n) < 0) ||
-        (ba.len != m && size_error("active", ba.len, m) < 0) || (bl.len != n && size_error("lower", bl.len, n) < 0) ||
-        (bh.len != n && size_error("upper", bh.len, n) < 0))
+        ((bG.held != bu.held || bG.held != ba.held) && size_error("G, up and active (all or none)", 0, 1) < 0) ||
+        (bG.held && bG.len != (Py_ssize_t)m * n && size_error("G", bG.len, (Py_ssize_t)m * n) < 0) ||
+        (ba.held && ba.len != m && size_error("active", ba.len, m) < 0) ||
+        (bl.len != n && size_error("lower", bl.len, n) < 0) || (bh.len != n && size_error("upper", bh.len, n) < 0))
         goto done;
     const double *F_rows[MAX_N];
     double rhs[MAX_N];
     int p = 0;
     long status = 0;
-    if (pe > n) goto finish; /* more equalities than joints: left to the QP backend */
+    if (pe > n || m > 4 * MAX_N) goto finish; /* more equalities than joints: left to the QP backend */
     for (int i = 0; i < pe; i++) {
         F_rows[p] = bE.p + (size_t)i * n;
         rhs[p++] = bf.p[i];
@@ -325,12 +211,24 @@ static PyObject *kkt_qp(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
     }
     double L[MAX_N * MAX_N], Y[MAX_N * MAX_N], S[MAX_N * MAX_N], z[MAX_N], mu[MAX_N];
     double *x = bx.p;
+    const double *T = bT.p;
     status = -1;
-    memcpy(L, bH.p, sizeof(double) * n * n);
+    /* H = EtᵀEt + εI (lower triangle), c = Etᵀbt (in z) */
+    for (int i = 0; i < n; i++) {
+        for (int j = 0; j <= i; j++) {
+            double v = 0.0;
+            for (int k = 0; k < r; k++) v += T[k * n + i] * T[k * n + j];
+            L[i * n + j] = v;
+        }
+        L[i * n + i] += eps;
+        double c = 0.0;
+        for (int k = 0; k < r; k++) c += T[k * n + i] * bt.p[k];
+        z[i] = c;
+    }
     if (cholesky(L, n) < 0) goto finish;
-    /* z = L⁻¹ c; column j of Y = L⁻¹ F_jᵀ (stored row-major as Y[j * n + k]) */
+    /* z = L⁻¹ c; row j of Y = (L⁻¹ F_jᵀ)ᵀ */
     for (int k = 0; k < n; k++) {
-        double t = bc.p[k];
+        double t = z[k];
         for (int q = 0; q < k; q++) t -= L[k * n + q] * z[q];
         z[k] = t / L[k * n + k];
     }
@@ -374,24 +272,21 @@ static PyObject *kkt_qp(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
         for (int k = 0; k < n; k++) t += F_rows[j][k] * x[k];
         rr += t * t;
     }
-    if (!(rr <= 1e-18)) goto finish;
-    for (int k = 0; k < n; k++)
-        if (!(bl.p[k] < x[k] && x[k] < bh.p[k])) goto finish;
+    if (!(rr <= 1e-18) || !within(x, bl.p, bh.p, n)) goto finish; /* also for NaN */
     double at_bound[MAX_N * 4];
-    if (m > MAX_N * 4) goto finish;
     for (int i = 0; i < m; i++) {
         double t = -bu.p[i];
         for (int k = 0; k < n; k++) t += bG.p[(size_t)i * n + k] * x[k];
-        if (!(t <= 1e-10)) goto finish; /* also for NaN */
+        if (!(t <= 1e-10)) goto finish;
         at_bound[i] = t >= -1e-9 ? 1.0 : 0.0;
     }
-    memcpy(ba.p, at_bound, sizeof(double) * m);
+    if (m) memcpy(ba.p, at_bound, sizeof(double) * m);
     status = 1;
 finish:
     result = PyLong_FromLong(status);
 done:
-    release(&bH);
-    release(&bc);
+    release(&bT);
+    release(&bt);
     release(&bE);
     release(&bf);
     release(&bG);
@@ -404,13 +299,9 @@ done:
 }
 
 static PyMethodDef methods[] = {
-    {"damped_ls", (PyCFunction)(void (*)(void))damped_ls, METH_FASTCALL,
-     "damped_ls(E, b, eps, lower, upper, x) -> 1 inside the box, 0 outside, -1 not PD: x = (EᵀE + εI)⁻¹Eᵀb."},
-    {"projection", (PyCFunction)(void (*)(void))projection, METH_FASTCALL,
-     "projection(x0, F, f, lower, upper, x) -> 1 feasible, 0 not, -1 singular: x = x0 + Fᵀ(FFᵀ)⁻¹(f − F x0)."},
-    {"kkt_qp", (PyCFunction)(void (*)(void))kkt_qp, METH_FASTCALL,
-     "kkt_qp(H, c, E, f, G, up, active, lower, upper, x) -> 1 accepted, 0 rejected, -1 singular: the QP on a "
-     "guessed active set, accepted when the KKT conditions hold."},
+    {"level_qp", (PyCFunction)(void (*)(void))level_qp, METH_FASTCALL,
+     "level_qp(Et, bt, eps, E, f, G, up, active, lower, upper, x) -> 1 accepted, 0 rejected, -1 singular: a "
+     "cascade level on a guessed active set, accepted when the KKT conditions hold."},
     {"residual_sq", (PyCFunction)(void (*)(void))residual_sq, METH_FASTCALL,
      "residual_sq(x, G, h, lower, upper, E, b, w) -> squared violations of G x <= h, the box and E x = b."},
     {NULL, NULL, 0, NULL},

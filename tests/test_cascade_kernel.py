@@ -27,14 +27,14 @@ def _rng_problem(rng, r, n):
 
 
 @pytest.mark.parametrize("r,n", [(2, 4), (6, 7), (3, 3), (1, 9)])
-def test_damped_least_squares(r, n):
+def test_level_without_constraints_is_damped_least_squares(r, n):
     rng = np.random.default_rng(r * 10 + n)
     inside = outside = 0
     for _ in range(40):
         E, b, lower, upper = _rng_problem(rng, r, n)
         eps = float(rng.choice([0.0, 1e-3, 0.5])) if r >= n else float(rng.choice([1e-3, 0.5]))
         x = np.empty(n)
-        status = kernel.damped_ls(E, b, eps, lower, upper, x)
+        status = kernel.level_qp(E, b, eps, None, None, None, None, None, lower, upper, x)
         expected = np.linalg.solve(E.T @ E + eps * np.eye(n), E.T @ b)
         np.testing.assert_allclose(x, expected, rtol=1e-10, atol=1e-12)
         within = bool(np.all((expected >= lower) & (expected <= upper)))
@@ -44,14 +44,14 @@ def test_damped_least_squares(r, n):
     assert inside and outside
 
 
-def test_damped_least_squares_not_positive_definite():
+def test_level_not_positive_definite():
     E = np.array([[1.0, 0.0, 0.0]])  # EᵀE is singular without damping
     x = np.empty(3)
-    assert kernel.damped_ls(E, np.ones(1), 0.0, -np.ones(3), np.ones(3), x) == -1
+    assert kernel.level_qp(E, np.ones(1), 0.0, None, None, None, None, None, -np.ones(3), np.ones(3), x) == -1
 
 
 @pytest.mark.parametrize("p,n", [(2, 4), (6, 7), (0, 4)])
-def test_projection_onto_equalities(p, n):
+def test_identity_level_with_frozen_equalities_is_a_projection(p, n):
     rng = np.random.default_rng(p + n)
     for _ in range(40):
         F = rng.normal(size=(p, n))
@@ -59,19 +59,54 @@ def test_projection_onto_equalities(p, n):
         f = rng.normal(scale=0.05, size=p)
         lower, upper = np.full(n, -np.inf), np.full(n, np.inf)
         x = np.empty(n)
-        assert kernel.projection(x0, F, f, lower, upper, x) == 1
+        eye = np.eye(n)  # the objective ½‖x − x0‖²
+        assert kernel.level_qp(eye, x0, 0.0, F, f, None, None, None, lower, upper, x) == 1
         # the KKT system of min ½‖x − x0‖² s.t. F x = f
         K = np.block([[np.eye(n), F.T], [F, np.zeros((p, p))]])
         expected = np.linalg.solve(K, np.concatenate([x0, f]))[:n]
         np.testing.assert_allclose(x, expected, rtol=0, atol=1e-12)
         tight = np.minimum(np.abs(expected).max() * 0.5, 1.0)
-        assert kernel.projection(x0, F, f, -np.full(n, tight), np.full(n, tight), x) == 0
+        assert kernel.level_qp(eye, x0, 0.0, F, f, None, None, None, -np.full(n, tight), np.full(n, tight), x) == 0
 
 
-def test_projection_with_dependent_rows_is_refused():
+def test_level_with_dependent_equalities_is_refused():
     F = np.array([[1.0, 2.0, 0.0], [2.0, 4.0, 0.0]])  # F Fᵀ singular
     x = np.empty(3)
-    assert kernel.projection(np.zeros(3), F, np.array([1.0, 2.0]), -np.ones(3), np.ones(3), x) == -1
+    args = (np.eye(3), np.zeros(3), 0.0, F, np.array([1.0, 2.0]), None, None, None, -np.ones(3), np.ones(3), x)
+    assert kernel.level_qp(*args) == -1
+
+
+def test_level_on_the_right_active_set_is_the_qp_solution_and_a_wrong_guess_is_rejected():
+    from qpik.solvers import make_solver
+
+    rng = np.random.default_rng(11)
+    accepted = rejected_wrong = rejected_missing = 0
+    for _ in range(60):
+        n, r, m = 4, 2, 6
+        Et, bt, eps = rng.normal(size=(r, n)), rng.normal(scale=0.1, size=r), 1e-3
+        G, up = rng.normal(size=(m, n)), rng.uniform(0.0, 0.02, m)
+        lower, upper = np.full(n, -np.inf), np.full(n, np.inf)
+        H, g = Et.T @ Et + eps * np.eye(n), -Et.T @ bt
+        sol = make_solver("daqp", n, m).solve(H, g, G, np.full(m, -np.inf), up, lower, upper)
+        assert sol.ok
+        binding = (G @ sol.x >= up - 1e-9).astype(float)
+        guess = binding.copy()
+        x = np.empty(n)
+        assert kernel.level_qp(Et, bt, eps, None, None, G, up, guess, lower, upper, x) == 1
+        np.testing.assert_allclose(x, sol.x, rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(guess, binding)  # rewritten with the rows at their bound
+        accepted += 1
+        if binding.sum() < m:  # a row that does not bind, forced active: its multiplier or another row fails
+            wrong = binding.copy()
+            wrong[int(np.flatnonzero(binding == 0)[0])] = 1.0
+            if kernel.level_qp(Et, bt, eps, None, None, G, up, wrong, lower, upper, x) == 0:
+                rejected_wrong += 1
+                np.testing.assert_array_equal(wrong[binding == 0].sum(), 1.0)  # left as it was
+        if binding.any():  # a binding row left out: it is violated
+            missing = np.zeros(m)
+            assert kernel.level_qp(Et, bt, eps, None, None, G, up, missing, lower, upper, x) == 0
+            rejected_missing += 1
+    assert accepted == 60 and rejected_wrong > 10 and rejected_missing > 10
 
 
 def test_residual_sq_equals_numpy():
@@ -95,16 +130,20 @@ def test_residual_sq_equals_numpy():
 
 def test_the_kernel_refuses_bad_buffers():
     x = np.empty(3)
+    box = (-np.ones(3), np.ones(3))
+    none5 = (None,) * 5
     with pytest.raises(TypeError, match="float64"):
-        kernel.damped_ls(np.eye(3, dtype=np.float32), np.ones(3), 0.1, -np.ones(3), np.ones(3), x)
-    with pytest.raises(ValueError, match="E holds 6 values, 9 expected"):
-        kernel.damped_ls(np.ones((2, 3)), np.ones(3), 0.1, -np.ones(3), np.ones(3), x)
+        kernel.level_qp(np.eye(3, dtype=np.float32), np.ones(3), 0.1, *none5, *box, x)
+    with pytest.raises(ValueError, match="Et holds 6 values, 9 expected"):
+        kernel.level_qp(np.ones((2, 3)), np.ones(3), 0.1, *none5, *box, x)
     with pytest.raises(ValueError, match="lower holds 2 values"):
-        kernel.projection(np.zeros(3), np.ones((1, 3)), np.ones(1), -np.ones(2), np.ones(3), x)
+        kernel.level_qp(np.eye(3), np.ones(3), 0.1, *none5, -np.ones(2), np.ones(3), x)
+    with pytest.raises(ValueError, match="all or none"):
+        kernel.level_qp(np.eye(3), np.ones(3), 0.1, None, None, np.ones((1, 3)), np.ones(1), None, *box, x)
     with pytest.raises(ValueError, match="G holds"):
         kernel.residual_sq(x, np.ones((2, 2)), np.ones(2), None, None, None, None, None)
-    with pytest.raises(TypeError, match="6 arguments"):
-        kernel.damped_ls(np.eye(3), np.ones(3))
+    with pytest.raises(TypeError, match="11 arguments"):
+        kernel.level_qp(np.eye(3), np.ones(3))
 
 
 def _run(scene, params, steps, monkeypatch=None):

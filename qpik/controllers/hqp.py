@@ -25,17 +25,19 @@ and ``info['residual_level1']``, ….
 
 Per sample the cascade (:meth:`HQPController.step`) evaluates every item once and fills buffers laid
 out at construction (each level's H, g, A, bounds, solver workspace; the frozen rows of the levels
-above). An equality level without inequalities of its own is first solved in closed form, from the
-KKT system of its objective and the frozen equalities,
+above). An equality level without inequalities of its own is first solved in closed form, as the
+equality-constrained QP
 
-    [H  Eᵀ] [Δq]   [−g]
-    [E  0 ] [ λ] = [ f ],
+    min ½‖E Δq − b‖² + ½ε‖Δq‖²   s.t.  F Δq = f (frozen equalities),  G_A Δq = u_A,
 
-and that point is the level's QP solution whenever it satisfies the box (the relaxation's optimum
-is feasible, hence optimal; the QP is strictly convex, so its solution is unique): the QP is solved
-only when a bound would be violated or the system is singular. This is done for levels whose QP has
-no pair rows (no dampers at or above the level; with them the closed form is rejected too often to
-pay for its check).
+where G_A are the frozen pair rows of a guessed active set (a warm start: the rows found at their bound
+by the level above, or at the previous sample; empty while every pair row is inactive, h = +inf). That
+point is accepted when the KKT conditions of the level's QP hold — the multipliers of the G_A rows are
+≥ 0, every other pair row and the box are met, F Δq = f to 1e-9 — which, the QP being strictly convex,
+makes it the level's solution; otherwise the QP backend solves the level and its active set becomes the
+next guess. The closed form and the residuals run in C (qpik/_cascade_kernel.c) when the extension is
+built; without it the same cascade runs on numpy, with the closed form (KKT system of the objective and
+the frozen equalities, box checked) only where no pair row is active.
 :meth:`HQPController.step_reference` is the plain cascade (every level's rows stacked anew and
 solved), the same Δq to solver tolerance.
 """
@@ -198,6 +200,10 @@ class _LevelPlan:
     bc: np.ndarray | None = None
     closed_form: bool = False
     solver: object = None
+    own_rows: np.ndarray | None = None
+    own_values: np.ndarray | None = None
+    above_rows: np.ndarray | None = None
+    above_values: np.ndarray | None = None
 
 
 class HQPController(Controller):
@@ -227,7 +233,8 @@ class HQPController(Controller):
         )
         self._solvers: dict[tuple, object] = {}
         self._eye = np.eye(self.nv)
-        self._reg = self.params.damping * self._eye
+        self._eps = float(self.params.damping)
+        self._reg = self._eps * self._eye
         self._empty_rows = np.zeros((0, self.nv))
         self._uses_tracking = "tracking" in used
         self._limits_together = any(
@@ -412,6 +419,10 @@ class HQPController(Controller):
         for lp in plans:
             if lp.single_identity:
                 self._frozen_E[lp.me : lp.me + nv] = self._eye
+            # views: the rows this level freezes, and the frozen rows of the levels above it
+            lp.own_rows = self._frozen_E[lp.me : lp.me + lp.n_eq]
+            lp.own_values = self._frozen_f[lp.me : lp.me + lp.n_eq]
+            lp.above_rows, lp.above_values = self._frozen_E[: lp.me], self._frozen_f[: lp.me]
 
     def _level_solver(self, lp: _LevelPlan):
         if lp.solver is None or lp.solver.n != lp.n or lp.solver.m != lp.m:
@@ -503,18 +514,18 @@ class HQPController(Controller):
                 box_lo.fill(-np.inf)
                 box_hi.fill(np.inf)
                 box_fresh = False
-            if lp.closed_form and (not mi or pairs_idle):
-                x_cf, objective = self._closed_form(lp, frozen_E[:me], frozen_f[:me])
-                if x_cf is not None:
+            if lp.closed_form and lp.unit_weights and _cascade is not None:
+                # compiled: the level on the warm active set of the frozen pair rows (none while all idle)
+                x_cf = np.empty(nv)
+                frozen = (lp.above_rows, lp.above_values) if me else (None, None)
+                rows = (*frozen_rows, self._active) if mi and not pairs_idle else (None, None, None)
+                if _cascade.level_qp(lp.Ec, lp.bc, self._eps, *frozen, *rows, box_lo, box_hi, x_cf) == 1:
                     x = x_cf
                     self._freeze_equalities(lp, x)
                     continue
-            elif lp.closed_form and _cascade is not None:  # active frozen pair rows: the warm active set
-                self._level_objective(lp)
-                objective = True
-                x_cf = np.empty(nv)
-                E_f, f_f = (frozen_E[:me], frozen_f[:me]) if me else (None, None)
-                if _cascade.kkt_qp(lp.H, -lp.g, E_f, f_f, *frozen_rows, self._active, box_lo, box_hi, x_cf) == 1:
+            elif lp.closed_form and (not mi or pairs_idle):
+                x_cf, objective = self._closed_form(lp, frozen_E[:me], frozen_f[:me])
+                if x_cf is not None:
                     x = x_cf
                     self._freeze_equalities(lp, x)
                     continue
@@ -563,13 +574,13 @@ class HQPController(Controller):
         return StepResult(x, "ok", max(iterations, 1), residuals, (), info, "")
 
     def _freeze_equalities(self, lp: _LevelPlan, x: np.ndarray) -> None:
-        """Freeze the level's equalities for the levels below: E Δq = E Δq*."""
-        rows = slice(lp.me, lp.me + lp.n_eq)
+        """Freeze the level's equalities for the levels below: E Δq = E Δq* (into the level's views of the
+        frozen rows, ``lp.own_rows``, ``lp.own_values``)."""
         if lp.single_identity:
-            self._frozen_f[rows] = x  # E = I (set once in the frozen rows)
+            lp.own_values[:] = x  # E = I (set once in the frozen rows)
             return
-        self._frozen_E[rows] = lp.Ec
-        np.matmul(lp.Ec, x, out=self._frozen_f[rows])
+        lp.own_rows[:] = lp.Ec
+        np.matmul(lp.Ec, x, out=lp.own_values)
 
     def _level_box(self, box, jl_lo, jl_hi, vl):
         """(lower, upper) of a level's box items [rad] (new arrays or read-only cached ones)."""
@@ -602,7 +613,10 @@ class HQPController(Controller):
         nv = self.nv
         if len(lp.eq) == 1:
             item = lp.eq[0]
-            lp.Ec, lp.bc = (J, e) if item == "tracking" else (lp.E, posture if item == "posture" else potential)
+            if item == "tracking":  # contiguous: the compiled kernel reads it in place
+                lp.Ec, lp.bc = _contiguous(J), _contiguous(e)
+            else:
+                lp.Ec, lp.bc = lp.E, (posture if item == "posture" else potential)
         else:
             b = lp.b
             r = 0
@@ -645,24 +659,11 @@ class HQPController(Controller):
         for a level of identities (H = c I) the projection of −g/c onto {E Δq = f}; otherwise the KKT
         system [H Eᵀ; E 0] (LU). Either is accepted when E Δq = f holds to 1e-9 (a singular or
         ill-conditioned system is left to the QP). The frozen pair rows are inactive here (the caller's
-        condition). The unit-weight task level and the identity level run in C when the cascade kernel
-        is built (qpik/_cascade_kernel.c), the rest on numpy.
+        condition). The numpy path: with the cascade kernel built, unit-weight levels go through its
+        ``level_qp`` instead (which also takes the warm active set of the frozen pair rows).
         """
         nv = self.nv
         box_lo, box_hi = self._box_lo, self._box_hi
-        if _cascade is not None and lp.unit_weights and (lp.identity_only or not len(f)):
-            x = np.empty(nv)
-            if not len(f):  # (EᵀE + εI) x = Eᵀb
-                if lp.identity_only:
-                    self._level_objective(lp)
-                    np.divide(lp.g[:nv], -lp.H[0, 0], out=x)
-                    return (x if _within(x, box_lo, box_hi) else None), True
-                ok = _cascade.damped_ls(_contiguous(lp.Ec), lp.bc, self.params.damping, box_lo, box_hi, x)
-                return (x if ok == 1 else None), False
-            self._level_objective(lp)  # H = c I, g = −Σ b: the unconstrained point −g/c
-            x0 = lp.g[:nv] / -lp.H[0, 0]
-            ok = _cascade.projection(x0, E, f, box_lo, box_hi, x)
-            return (x if ok == 1 else None), True
         self._level_objective(lp)
         if not len(f):
             if lp.identity_only:
@@ -728,7 +729,7 @@ class HQPController(Controller):
             lower, upper = box if lp.n_box else (None, None)
             E = b = w = None
             if lp.eq:
-                E, b = (self._eye, lp.bc) if lp.single_identity else (_contiguous(lp.Ec), lp.bc)
+                E, b = (self._eye, lp.bc) if lp.single_identity else (lp.Ec, lp.bc)
                 w = None if lp.unit_weights else lp.w
             return math.sqrt(_cascade.residual_sq(x, *rows, lower, upper, E, b, w))
         total = 0.0
@@ -758,7 +759,7 @@ class HQPController(Controller):
         if outside is None and t.joint_limits is not None:
             lo, hi = t.joint_limits.arrays(state)
             outside = bool(lo.max() > CONFLICT_TOL or hi.min() < -CONFLICT_TOL)
-        if t.damper.last_d.min() >= t.damper.d_s and not outside:
+        if min(t.damper.last_d.tolist()) >= t.damper.d_s and not outside:
             return []
         jl = t.joint_limits.evaluate(state, t.dt) if t.joint_limits is not None else None
         return inside_conflicts(t, jl)
