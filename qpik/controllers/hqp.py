@@ -564,9 +564,25 @@ class HQPController(Controller):
         for n in self._inside_lean(state, outside):
             if n not in conflicts:
                 conflicts.append(n)
-        residuals = tuple(
-            self._residual(lp, x, G_all, h_all, box, pairs_idle) for lp, box in zip(plans, boxes, strict=True)
-        )
+        if _cascade is not None:  # :meth:`_residual`, inlined: one compiled call per level
+            sq, eye, rows = _cascade.residual_sq, self._eye, (G_all, h_all) if not pairs_idle else (None, None)
+            residuals = tuple(
+                math.sqrt(
+                    sq(
+                        x,
+                        *(rows if lp.n_in else (None, None)),
+                        *box,
+                        (eye if lp.single_identity else lp.Ec) if lp.eq else None,
+                        lp.bc if lp.eq else None,
+                        None if lp.unit_weights else lp.w,
+                    )
+                )
+                for lp, box in zip(plans, boxes, strict=True)
+            )
+        else:
+            residuals = tuple(
+                self._residual(lp, x, G_all, h_all, box, pairs_idle) for lp, box in zip(plans, boxes, strict=True)
+            )
         info = dict(zip(self._residual_names, residuals, strict=True))
         if conflicts:
             message = "level-1 rows relaxed or violated: " + ", ".join(conflicts)
@@ -723,15 +739,8 @@ class HQPController(Controller):
 
     def _residual(self, lp: _LevelPlan, x, G_all, h_all, box, pairs_idle: bool = False) -> float:
         """:meth:`level_residual` of a level at x, from the arrays of this sample (``pairs_idle``: every
-        pair row has h = +inf, so none is violated); in C when the cascade kernel is built."""
-        if _cascade is not None:
-            rows = (G_all, h_all) if lp.n_in and not pairs_idle else (None, None)
-            lower, upper = box if lp.n_box else (None, None)
-            E = b = w = None
-            if lp.eq:
-                E, b = (self._eye, lp.bc) if lp.single_identity else (lp.Ec, lp.bc)
-                w = None if lp.unit_weights else lp.w
-            return math.sqrt(_cascade.residual_sq(x, *rows, lower, upper, E, b, w))
+        pair row has h = +inf, so none is violated), on numpy; :meth:`step` calls the compiled
+        ``residual_sq`` instead when the cascade kernel is built."""
         total = 0.0
         if lp.n_in and not pairs_idle:
             v = G_all @ x
