@@ -11,16 +11,12 @@ from setuptools import Extension, setup
 setup(
     ext_modules=[
         Extension(
-            "qpik._planar_kernel",
-            sources=["qpik/_planar_kernel.c"],
+            f"qpik.{name}",
+            sources=[f"qpik/{name}.c"],
+            depends=["qpik/_kernel_buffers.h"],
             extra_compile_args=["-O2"],
             optional=True,
-        ),
-        Extension(
-            "qpik._cascade_kernel",
-            sources=["qpik/_cascade_kernel.c"],
-            extra_compile_args=["-O2"],
-            optional=True,
-        ),
+        )
+        for name in ("_planar_kernel", "_cascade_kernel")
     ]
 )

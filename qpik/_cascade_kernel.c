@@ -9,47 +9,10 @@
  * Matrices are C-contiguous float64 buffers (read through the buffer protocol; nothing is allocated per
  * call except the returned number); sizes are those of the Δq of an arm (n <= MAX_N).
  */
-#define PY_SSIZE_T_CLEAN
-#include <Python.h>
+#include "_kernel_buffers.h"
 #include <math.h>
-#include <string.h>
 
 #define MAX_N 64
-
-typedef struct {
-    Py_buffer view;
-    int held;
-    Py_ssize_t len; /* number of doubles */
-    double *p;
-} Buf;
-
-/* Read ``obj`` as float64 (writable when asked); ``obj`` may be None when ``optional``. */
-static int get_buf(PyObject *obj, Buf *b, int writable, int optional, const char *what) {
-    b->held = 0;
-    b->len = 0;
-    b->p = NULL;
-    if (optional && obj == Py_None) return 0;
-    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
-    if (PyObject_GetBuffer(obj, &b->view, flags) < 0) return -1;
-    b->held = 1;
-    if (b->view.itemsize != 8 || b->view.format == NULL || strcmp(b->view.format, "d") != 0) {
-        PyErr_Format(PyExc_TypeError, "%s must be a contiguous float64 array", what);
-        return -1;
-    }
-    b->len = b->view.len / 8;
-    b->p = (double *)b->view.buf;
-    return 0;
-}
-
-static void release(Buf *b) {
-    if (b->held) PyBuffer_Release(&b->view);
-    b->held = 0;
-}
-
-static int size_error(const char *what, Py_ssize_t got, Py_ssize_t want) {
-    PyErr_Format(PyExc_ValueError, "%s holds %zd values, %zd expected", what, got, want);
-    return -1;
-}
 
 /* In-place Cholesky A = L Lᵀ of the k×k matrix A (row-major, lower triangle used); 0, or -1 if not PD. */
 static int cholesky(double *A, int k) {
@@ -94,56 +57,48 @@ static int within(const double *x, const double *lo, const double *hi, int n) {
  */
 static PyObject *residual_sq(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    if (nargs != 8) {
-        PyErr_SetString(PyExc_TypeError, "residual_sq(x, G, h, lower, upper, E, b, w) takes 8 arguments");
-        return NULL;
-    }
-    Buf bx = {0}, bG = {0}, bh = {0}, bl = {0}, bu = {0}, bE = {0}, bb = {0}, bw = {0};
+    if (check_nargs(nargs, 8, "residual_sq(x, G, h, lower, upper, E, b, w)") < 0) return NULL;
+    Buf bufs[8], *const bx = bufs, *const bG = bufs + 1, *const bh = bufs + 2, *const bl = bufs + 3,
+                 *const bu = bufs + 4, *const bE = bufs + 5, *const bb = bufs + 6, *const bw = bufs + 7;
+    memset(bufs, 0, sizeof bufs);
     PyObject *result = NULL;
-    if (get_buf(args[0], &bx, 0, 0, "x") < 0 || get_buf(args[1], &bG, 0, 1, "G") < 0 ||
-        get_buf(args[2], &bh, 0, 1, "h") < 0 || get_buf(args[3], &bl, 0, 1, "lower") < 0 ||
-        get_buf(args[4], &bu, 0, 1, "upper") < 0 || get_buf(args[5], &bE, 0, 1, "E") < 0 ||
-        get_buf(args[6], &bb, 0, 1, "b") < 0 || get_buf(args[7], &bw, 0, 1, "w") < 0)
+    if (get_buf(args[0], bx, 0, 0, 0, "x") < 0 || get_buf(args[1], bG, 0, 1, 0, "G") < 0 ||
+        get_buf(args[2], bh, 0, 1, 0, "h") < 0 || get_buf(args[3], bl, 0, 1, 0, "lower") < 0 ||
+        get_buf(args[4], bu, 0, 1, 0, "upper") < 0 || get_buf(args[5], bE, 0, 1, 0, "E") < 0 ||
+        get_buf(args[6], bb, 0, 1, 0, "b") < 0 || get_buf(args[7], bw, 0, 1, 0, "w") < 0)
         goto done;
-    const Py_ssize_t n = bx.len;
-    const double *x = bx.p;
+    const Py_ssize_t n = bx->len;
+    const double *x = bx->p;
     double total = 0.0;
-    if (bG.held && bh.held) {
-        if (bG.len != bh.len * n && size_error("G", bG.len, bh.len * n) < 0) goto done;
-        for (Py_ssize_t i = 0; i < bh.len; i++) {
-            double t = -bh.p[i];
-            for (Py_ssize_t k = 0; k < n; k++) t += bG.p[i * n + k] * x[k];
+    if (bG->held && bh->held) {
+        if (bG->len != bh->len * n && size_error("G", bG->len, bh->len * n) < 0) goto done;
+        for (Py_ssize_t i = 0; i < bh->len; i++) {
+            double t = -bh->p[i];
+            for (Py_ssize_t k = 0; k < n; k++) t += bG->p[i * n + k] * x[k];
             if (t > 0.0) total += t * t;
         }
     }
-    if (bl.held && bu.held) {
-        if ((bl.len != n && size_error("lower", bl.len, n) < 0) || (bu.len != n && size_error("upper", bu.len, n) < 0))
+    if (bl->held && bu->held) {
+        if ((bl->len != n && size_error("lower", bl->len, n) < 0) || (bu->len != n && size_error("upper", bu->len, n) < 0))
             goto done;
         for (Py_ssize_t k = 0; k < n; k++) {
-            double t = x[k] < bl.p[k] ? bl.p[k] - x[k] : (x[k] > bu.p[k] ? x[k] - bu.p[k] : 0.0);
+            double t = x[k] < bl->p[k] ? bl->p[k] - x[k] : (x[k] > bu->p[k] ? x[k] - bu->p[k] : 0.0);
             total += t * t;
         }
     }
-    if (bE.held && bb.held) {
-        if ((bE.len != bb.len * n && size_error("E", bE.len, bb.len * n) < 0) ||
-            (bw.held && bw.len != bb.len && size_error("w", bw.len, bb.len) < 0))
+    if (bE->held && bb->held) {
+        if ((bE->len != bb->len * n && size_error("E", bE->len, bb->len * n) < 0) ||
+            (bw->held && bw->len != bb->len && size_error("w", bw->len, bb->len) < 0))
             goto done;
-        for (Py_ssize_t i = 0; i < bb.len; i++) {
-            double t = -bb.p[i];
-            for (Py_ssize_t k = 0; k < n; k++) t += bE.p[i * n + k] * x[k];
-            total += (bw.held ? bw.p[i] : 1.0) * t * t;
+        for (Py_ssize_t i = 0; i < bb->len; i++) {
+            double t = -bb->p[i];
+            for (Py_ssize_t k = 0; k < n; k++) t += bE->p[i * n + k] * x[k];
+            total += (bw->held ? bw->p[i] : 1.0) * t * t;
         }
     }
     result = PyFloat_FromDouble(total);
 done:
-    release(&bx);
-    release(&bG);
-    release(&bh);
-    release(&bl);
-    release(&bu);
-    release(&bE);
-    release(&bb);
-    release(&bw);
+    release_all(bufs, 8);
     return result;
 }
 
@@ -166,33 +121,32 @@ done:
  */
 static PyObject *level_qp(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    if (nargs != 11) {
-        PyErr_SetString(PyExc_TypeError,
-                        "level_qp(Et, bt, eps, E, f, G, up, active, lower, upper, x) takes 11 arguments");
-        return NULL;
-    }
-    Buf bT = {0}, bt = {0}, bE = {0}, bf = {0}, bG = {0}, bu = {0}, ba = {0}, bl = {0}, bh = {0}, bx = {0};
+    if (check_nargs(nargs, 11, "level_qp(Et, bt, eps, E, f, G, up, active, lower, upper, x)") < 0) return NULL;
+    Buf bufs[10], *const bT = bufs, *const bt = bufs + 1, *const bE = bufs + 2, *const bf = bufs + 3,
+                  *const bG = bufs + 4, *const bu = bufs + 5, *const ba = bufs + 6, *const bl = bufs + 7,
+                  *const bh = bufs + 8, *const bx = bufs + 9;
+    memset(bufs, 0, sizeof bufs);
     PyObject *result = NULL;
     double eps = PyFloat_AsDouble(args[2]);
     if (eps == -1.0 && PyErr_Occurred()) return NULL;
-    if (get_buf(args[0], &bT, 0, 0, "Et") < 0 || get_buf(args[1], &bt, 0, 0, "bt") < 0 ||
-        get_buf(args[3], &bE, 0, 1, "E") < 0 || get_buf(args[4], &bf, 0, 1, "f") < 0 ||
-        get_buf(args[5], &bG, 0, 1, "G") < 0 || get_buf(args[6], &bu, 0, 1, "up") < 0 ||
-        get_buf(args[7], &ba, 1, 1, "active") < 0 || get_buf(args[8], &bl, 0, 0, "lower") < 0 ||
-        get_buf(args[9], &bh, 0, 0, "upper") < 0 || get_buf(args[10], &bx, 1, 0, "x") < 0)
+    if (get_buf(args[0], bT, 0, 0, 0, "Et") < 0 || get_buf(args[1], bt, 0, 0, 0, "bt") < 0 ||
+        get_buf(args[3], bE, 0, 1, 0, "E") < 0 || get_buf(args[4], bf, 0, 1, 0, "f") < 0 ||
+        get_buf(args[5], bG, 0, 1, 0, "G") < 0 || get_buf(args[6], bu, 0, 1, 0, "up") < 0 ||
+        get_buf(args[7], ba, 1, 1, 0, "active") < 0 || get_buf(args[8], bl, 0, 0, 0, "lower") < 0 ||
+        get_buf(args[9], bh, 0, 0, 0, "upper") < 0 || get_buf(args[10], bx, 1, 0, 0, "x") < 0)
         goto done;
-    const int n = (int)bx.len, r = (int)bt.len, pe = bf.held ? (int)bf.len : 0, m = bu.held ? (int)bu.len : 0;
+    const int n = (int)bx->len, r = (int)bt->len, pe = bf->held ? (int)bf->len : 0, m = bu->held ? (int)bu->len : 0;
     if (n < 1 || n > MAX_N) {
-        PyErr_Format(PyExc_ValueError, "x must hold 1 to %d values, got %zd", MAX_N, bx.len);
+        PyErr_Format(PyExc_ValueError, "x must hold 1 to %d values, got %zd", MAX_N, bx->len);
         goto done;
     }
-    if ((bT.len != (Py_ssize_t)r * n && size_error("Et", bT.len, (Py_ssize_t)r * n) < 0) ||
-        (bE.held != bf.held && size_error("E and f (both or neither)", 0, 1) < 0) ||
-        (bE.held && bE.len != (Py_ssize_t)pe * n && size_error("E", bE.len, (Py_ssize_t)pe * n) < 0) ||
-        ((bG.held != bu.held || bG.held != ba.held) && size_error("G, up and active (all or none)", 0, 1) < 0) ||
-        (bG.held && bG.len != (Py_ssize_t)m * n && size_error("G", bG.len, (Py_ssize_t)m * n) < 0) ||
-        (ba.held && ba.len != m && size_error("active", ba.len, m) < 0) ||
-        (bl.len != n && size_error("lower", bl.len, n) < 0) || (bh.len != n && size_error("upper", bh.len, n) < 0))
+    if ((bT->len != (Py_ssize_t)r * n && size_error("Et", bT->len, (Py_ssize_t)r * n) < 0) ||
+        (bE->held != bf->held && size_error("E and f (both or neither)", 0, 1) < 0) ||
+        (bE->held && bE->len != (Py_ssize_t)pe * n && size_error("E", bE->len, (Py_ssize_t)pe * n) < 0) ||
+        ((bG->held != bu->held || bG->held != ba->held) && size_error("G, up and active (all or none)", 0, 1) < 0) ||
+        (bG->held && bG->len != (Py_ssize_t)m * n && size_error("G", bG->len, (Py_ssize_t)m * n) < 0) ||
+        (ba->held && ba->len != m && size_error("active", ba->len, m) < 0) ||
+        (bl->len != n && size_error("lower", bl->len, n) < 0) || (bh->len != n && size_error("upper", bh->len, n) < 0))
         goto done;
     const double *F_rows[MAX_N];
     double rhs[MAX_N];
@@ -200,18 +154,18 @@ static PyObject *level_qp(PyObject *self, PyObject *const *args, Py_ssize_t narg
     long status = 0;
     if (pe > n || m > 4 * MAX_N) goto finish; /* more equalities than joints: left to the QP backend */
     for (int i = 0; i < pe; i++) {
-        F_rows[p] = bE.p + (size_t)i * n;
-        rhs[p++] = bf.p[i];
+        F_rows[p] = bE->p + (size_t)i * n;
+        rhs[p++] = bf->p[i];
     }
     for (int i = 0; i < m; i++) {
-        if (ba.p[i] == 0.0) continue;
+        if (ba->p[i] == 0.0) continue;
         if (p >= n) goto finish; /* more active rows than joints: left to the QP backend */
-        F_rows[p] = bG.p + (size_t)i * n;
-        rhs[p++] = bu.p[i];
+        F_rows[p] = bG->p + (size_t)i * n;
+        rhs[p++] = bu->p[i];
     }
     double L[MAX_N * MAX_N], Y[MAX_N * MAX_N], S[MAX_N * MAX_N], z[MAX_N], mu[MAX_N];
-    double *x = bx.p;
-    const double *T = bT.p;
+    double *x = bx->p;
+    const double *T = bT->p;
     status = -1;
     /* H = EtᵀEt + εI (lower triangle), c = Etᵀbt (in z) */
     for (int i = 0; i < n; i++) {
@@ -222,7 +176,7 @@ static PyObject *level_qp(PyObject *self, PyObject *const *args, Py_ssize_t narg
         }
         L[i * n + i] += eps;
         double c = 0.0;
-        for (int k = 0; k < r; k++) c += T[k * n + i] * bt.p[k];
+        for (int k = 0; k < r; k++) c += T[k * n + i] * bt->p[k];
         z[i] = c;
     }
     if (cholesky(L, n) < 0) goto finish;
@@ -272,29 +226,20 @@ static PyObject *level_qp(PyObject *self, PyObject *const *args, Py_ssize_t narg
         for (int k = 0; k < n; k++) t += F_rows[j][k] * x[k];
         rr += t * t;
     }
-    if (!(rr <= 1e-18) || !within(x, bl.p, bh.p, n)) goto finish; /* also for NaN */
+    if (!(rr <= 1e-18) || !within(x, bl->p, bh->p, n)) goto finish; /* also for NaN */
     double at_bound[MAX_N * 4];
     for (int i = 0; i < m; i++) {
-        double t = -bu.p[i];
-        for (int k = 0; k < n; k++) t += bG.p[(size_t)i * n + k] * x[k];
+        double t = -bu->p[i];
+        for (int k = 0; k < n; k++) t += bG->p[(size_t)i * n + k] * x[k];
         if (!(t <= 1e-10)) goto finish;
         at_bound[i] = t >= -1e-9 ? 1.0 : 0.0;
     }
-    if (m) memcpy(ba.p, at_bound, sizeof(double) * m);
+    if (m) memcpy(ba->p, at_bound, sizeof(double) * m);
     status = 1;
 finish:
     result = PyLong_FromLong(status);
 done:
-    release(&bT);
-    release(&bt);
-    release(&bE);
-    release(&bf);
-    release(&bG);
-    release(&bu);
-    release(&ba);
-    release(&bl);
-    release(&bh);
-    release(&bx);
+    release_all(bufs, 10);
     return result;
 }
 

@@ -10,10 +10,8 @@
  * Both functions read and write caller-owned float64 buffers through the buffer protocol (no numpy C
  * API, nothing allocated per call except the returned float or tuple).
  */
-#define PY_SSIZE_T_CLEAN
-#include <Python.h>
+#include "_kernel_buffers.h"
 #include <math.h>
-#include <string.h>
 
 #define EPS 1e-12
 #define MAX_JOINTS 64
@@ -27,40 +25,16 @@ enum {
 /* Header fields of a packed GPM description (PlanarGPM._pack). */
 enum { GPM_N, GPM_NPTS, GPM_NCIRC, GPM_EE_JOINT, GPM_EE_X, GPM_EE_Y, GPM_ETA, GPM_RHO0, GPM_FLOOR, GPM_HEADER };
 
-typedef struct {
-    Py_buffer view;
-    int held;
-} Buf;
-
-static int get_buf(PyObject *obj, Buf *b, int writable, Py_ssize_t need, const char *what) {
-    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
-    b->held = 0;
-    if (PyObject_GetBuffer(obj, &b->view, flags) < 0) return -1;
-    b->held = 1;
-    if (b->view.itemsize != 8 || b->view.format == NULL || strcmp(b->view.format, "d") != 0) {
-        PyErr_Format(PyExc_TypeError, "%s must be a contiguous float64 array", what);
-        return -1;
-    }
-    if (b->view.len / 8 < need) {
-        PyErr_Format(PyExc_ValueError, "%s holds %zd values, %zd are needed", what, b->view.len / 8, need);
-        return -1;
-    }
-    return 0;
-}
-
-static void release(Buf *b) {
-    if (b->held) PyBuffer_Release(&b->view);
-    b->held = 0;
-}
-
-/* Joint origins (ox, oy) and rotations (ex, ey) = (cos phi_k, sin phi_k) at q. */
-static void frames(int n, const double *beta, const double *sign, const double *tx, const double *ty, const double *q,
-                   double *ox, double *oy, double *ex, double *ey) {
+/* Joint origins (ox, oy) and rotations (ex, ey) = (cos phi_k, sin phi_k) at q; ``joint`` holds
+   [beta, sign, tx, ty, ...] every ``stride`` values. */
+static void frames(int n, const double *joint, int stride, const double *q, double *ox, double *oy, double *ex,
+                   double *ey) {
     double x = 0.0, y = 0.0, cx = 1.0, cy = 0.0, phi = 0.0;
     for (int k = 0; k < n; k++) {
-        x += cx * tx[k] - cy * ty[k];
-        y += cy * tx[k] + cx * ty[k];
-        phi += beta[k] + sign[k] * q[k];
+        const double *jk = joint + (size_t)k * stride;
+        x += cx * jk[2] - cy * jk[3];
+        y += cy * jk[2] + cx * jk[3];
+        phi += jk[0] + jk[1] * q[k];
         cx = cos(phi);
         cy = sin(phi);
         ox[k] = x;
@@ -68,6 +42,18 @@ static void frames(int n, const double *beta, const double *sign, const double *
         ex[k] = cx;
         ey[k] = cy;
     }
+}
+
+/* World position of the point with local xy (lx, ly) on chain joint j (j < 0: fixed to the world). */
+static void place(int j, double lx, double ly, const double *ox, const double *oy, const double *ex,
+                  const double *ey, double *px, double *py) {
+    if (j < 0) {
+        *px = lx;
+        *py = ly;
+        return;
+    }
+    *px = ox[j] + ex[j] * lx - ey[j] * ly;
+    *py = oy[j] + ey[j] * lx + ex[j] * ly;
 }
 
 /*
@@ -80,49 +66,37 @@ static void frames(int n, const double *beta, const double *sign, const double *
  */
 static PyObject *qp_terms(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    if (nargs != 4) {
-        PyErr_SetString(PyExc_TypeError, "qp_terms(consts, q, target, out) takes 4 arguments");
-        return NULL;
-    }
-    Buf bc = {0}, bq = {0}, bt = {0}, bo = {0};
+    if (check_nargs(nargs, 4, "qp_terms(consts, q, target, out)") < 0) return NULL;
+    Buf bufs[4], *const bc = bufs, *const bq = bufs + 1, *const bt = bufs + 2, *const bo = bufs + 3;
+    memset(bufs, 0, sizeof bufs);
     PyObject *result = NULL;
-    if (get_buf(args[0], &bc, 0, QP_HEADER, "consts") < 0) goto done;
-    const double *c = (const double *)bc.view.buf;
+    if (get_buf(args[0], bc, 0, 0, QP_HEADER, "consts") < 0) goto done;
+    const double *c = (const double *)bc->view.buf;
     const int n = (int)c[QP_N], nseg = (int)c[QP_NSEG], ncirc = (int)c[QP_NCIRC];
     const int m = nseg * ncirc;
     if (n < 1 || n > MAX_JOINTS || nseg < 0 || ncirc < 0 ||
-        bc.view.len / 8 < QP_HEADER + 8 * n + 6 * nseg + 5 * ncirc) {
+        bc->view.len / 8 < QP_HEADER + 8 * n + 6 * nseg + 5 * ncirc) {
         PyErr_SetString(PyExc_ValueError, "consts is not a packed planar QP description");
         goto done;
     }
-    if (get_buf(args[1], &bq, 0, n, "q") < 0 || get_buf(args[2], &bt, 0, 2, "target") < 0 ||
-        get_buf(args[3], &bo, 1, n * n + n + m * n + m + 2 * n + m + 2 * n + 3, "out") < 0)
+    if (get_buf(args[1], bq, 0, 0, n, "q") < 0 || get_buf(args[2], bt, 0, 0, 2, "target") < 0 ||
+        get_buf(args[3], bo, 1, 0, n * n + n + m * n + m + 2 * n + m + 2 * n + 3, "out") < 0)
         goto done;
-    const double *q = (const double *)bq.view.buf, *target = (const double *)bt.view.buf;
+    const double *q = (const double *)bq->view.buf, *target = (const double *)bt->view.buf;
     const double *joint = c + QP_HEADER;            /* 8 per joint */
     const double *seg = joint + 8 * n;              /* 6 per segment */
     const double *circ = seg + 6 * nseg;            /* 5 per circle */
-    double *H = (double *)bo.view.buf, *g = H + n * n, *G = g + n, *h = G + m * n, *lo = h + m, *hi = lo + n;
+    double *H = (double *)bo->view.buf, *g = H + n * n, *G = g + n, *h = G + m * n, *lo = h + m, *hi = lo + n;
     double *d = hi + n, *J = d + m, *e = J + 2 * n, *outside = e + 2;
 
-    double beta[MAX_JOINTS], sign[MAX_JOINTS], tx[MAX_JOINTS], ty[MAX_JOINTS];
-    double ox[MAX_JOINTS], oy[MAX_JOINTS], ex[MAX_JOINTS], ey[MAX_JOINTS];
-    for (int k = 0; k < n; k++) {
-        beta[k] = joint[8 * k];
-        sign[k] = joint[8 * k + 1];
-        tx[k] = joint[8 * k + 2];
-        ty[k] = joint[8 * k + 3];
-    }
-    frames(n, beta, sign, tx, ty, q, ox, oy, ex, ey);
+    double sign[MAX_JOINTS], ox[MAX_JOINTS], oy[MAX_JOINTS], ex[MAX_JOINTS], ey[MAX_JOINTS];
+    for (int k = 0; k < n; k++) sign[k] = joint[8 * k + 1];
+    frames(n, joint, 8, q, ox, oy, ex, ey);
 
     /* task point and its xy Jacobian: column k <= j is s_k z x (p - o_k) */
     const int je = (int)c[QP_EE_JOINT];
-    double px = c[QP_EE_X], py = c[QP_EE_Y];
-    if (je >= 0) {
-        double lx = px, ly = py;
-        px = ox[je] + ex[je] * lx - ey[je] * ly;
-        py = oy[je] + ey[je] * lx + ex[je] * ly;
-    }
+    double px, py;
+    place(je, c[QP_EE_X], c[QP_EE_Y], ox, oy, ex, ey, &px, &py);
     double *Jx = J, *Jy = J + n;
     for (int k = 0; k < n; k++) {
         if (k <= je) {
@@ -180,15 +154,11 @@ static PyObject *qp_terms(PyObject *self, PyObject *const *args, Py_ssize_t narg
         for (int si = 0; si < nseg; si++, row++) {
             const double *s = seg + 6 * si;
             const int sj = (int)s[0];
-            double ax = s[1], ay = s[2], ux = s[3], uy = s[4];
-            if (sj >= 0) {
-                double r0 = ex[sj], r1 = ey[sj];
-                double a0 = ox[sj] + r0 * ax - r1 * ay, a1 = oy[sj] + r1 * ax + r0 * ay;
-                double u0 = r0 * ux - r1 * uy, u1 = r1 * ux + r0 * uy;
-                ax = a0;
-                ay = a1;
-                ux = u0;
-                uy = u1;
+            double ax, ay, ux = s[3], uy = s[4];
+            place(sj, s[1], s[2], ox, oy, ex, ey, &ax, &ay);
+            if (sj >= 0) { /* u rotates with the link */
+                ux = ex[sj] * s[3] - ey[sj] * s[4];
+                uy = ey[sj] * s[3] + ex[sj] * s[4];
             }
             double wx = ax - cc[0], wy = ay - cc[1];
             double t = -(wx * ux + wy * uy) * s[5];
@@ -214,59 +184,44 @@ static PyObject *qp_terms(PyObject *self, PyObject *const *args, Py_ssize_t narg
     }
     result = PyFloat_FromDouble(dmin);
 done:
-    release(&bc);
-    release(&bq);
-    release(&bt);
-    release(&bo);
+    release_all(bufs, 4);
     return result;
 }
 
 /*
  * gpm_step(consts, q, target, scale, out) -> (det(J J^T), lambda_min(J J^T), sum U, |z|, whether sum dq is finite)
  *
- * consts: header (GPM_*), then per joint [beta, sign, tx, ty] (4n), per control point [joint, lx, ly, is_origin]
- * (4 each), per circle [cx, cy, r] (3 each). out: dq (n). When det(J J^T) = 0, out is left unchanged.
+ * consts: header (GPM_*), then per joint [beta, sign, tx, ty] (4n), per control point [joint, lx, ly]
+ * (3 each), per circle [cx, cy, r] (3 each). out: dq (n). When det(J J^T) = 0, out is left unchanged.
  */
 static PyObject *gpm_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    if (nargs != 5) {
-        PyErr_SetString(PyExc_TypeError, "gpm_step(consts, q, target, scale, out) takes 5 arguments");
-        return NULL;
-    }
-    Buf bc = {0}, bq = {0}, bt = {0}, bo = {0};
+    if (check_nargs(nargs, 5, "gpm_step(consts, q, target, scale, out)") < 0) return NULL;
+    Buf bufs[4], *const bc = bufs, *const bq = bufs + 1, *const bt = bufs + 2, *const bo = bufs + 3;
+    memset(bufs, 0, sizeof bufs);
     PyObject *result = NULL;
     double scale = PyFloat_AsDouble(args[3]);
     if (scale == -1.0 && PyErr_Occurred()) return NULL;
-    if (get_buf(args[0], &bc, 0, GPM_HEADER, "consts") < 0) goto done;
-    const double *c = (const double *)bc.view.buf;
+    if (get_buf(args[0], bc, 0, 0, GPM_HEADER, "consts") < 0) goto done;
+    const double *c = (const double *)bc->view.buf;
     const int n = (int)c[GPM_N], npts = (int)c[GPM_NPTS], ncirc = (int)c[GPM_NCIRC];
-    if (n < 1 || n > MAX_JOINTS || npts < 0 || ncirc < 0 || bc.view.len / 8 < GPM_HEADER + 4 * n + 4 * npts + 3 * ncirc) {
+    if (n < 1 || n > MAX_JOINTS || npts < 0 || ncirc < 0 || bc->view.len / 8 < GPM_HEADER + 4 * n + 3 * npts + 3 * ncirc) {
         PyErr_SetString(PyExc_ValueError, "consts is not a packed planar GPM description");
         goto done;
     }
-    if (get_buf(args[1], &bq, 0, n, "q") < 0 || get_buf(args[2], &bt, 0, 2, "target") < 0 ||
-        get_buf(args[4], &bo, 1, n, "out") < 0)
+    if (get_buf(args[1], bq, 0, 0, n, "q") < 0 || get_buf(args[2], bt, 0, 0, 2, "target") < 0 ||
+        get_buf(args[4], bo, 1, 0, n, "out") < 0)
         goto done;
-    const double *q = (const double *)bq.view.buf, *target = (const double *)bt.view.buf;
-    const double *joint = c + GPM_HEADER, *pts = joint + 4 * n, *circ = pts + 4 * npts;
-    double *dq = (double *)bo.view.buf;
+    const double *q = (const double *)bq->view.buf, *target = (const double *)bt->view.buf;
+    const double *joint = c + GPM_HEADER, *pts = joint + 4 * n, *circ = pts + 3 * npts;
+    double *dq = (double *)bo->view.buf;
 
-    double beta[MAX_JOINTS], sign[MAX_JOINTS], tx[MAX_JOINTS], ty[MAX_JOINTS];
-    double ox[MAX_JOINTS], oy[MAX_JOINTS], ex[MAX_JOINTS], ey[MAX_JOINTS];
-    for (int k = 0; k < n; k++) {
-        beta[k] = joint[4 * k];
-        sign[k] = joint[4 * k + 1];
-        tx[k] = joint[4 * k + 2];
-        ty[k] = joint[4 * k + 3];
-    }
-    frames(n, beta, sign, tx, ty, q, ox, oy, ex, ey);
+    double sign[MAX_JOINTS], ox[MAX_JOINTS], oy[MAX_JOINTS], ex[MAX_JOINTS], ey[MAX_JOINTS];
+    for (int k = 0; k < n; k++) sign[k] = joint[4 * k + 1];
+    frames(n, joint, 4, q, ox, oy, ex, ey);
     const int je = (int)c[GPM_EE_JOINT];
-    double px = c[GPM_EE_X], py = c[GPM_EE_Y];
-    if (je >= 0) {
-        double lx = px, ly = py;
-        px = ox[je] + ex[je] * lx - ey[je] * ly;
-        py = oy[je] + ey[je] * lx + ex[je] * ly;
-    }
+    double px, py;
+    place(je, c[GPM_EE_X], c[GPM_EE_Y], ox, oy, ex, ey, &px, &py);
 
     /* per joint: A0 = sum w_j conj(n_j), A1 = sum w_j conj(n_j) p_j over the points fixed to it (complex) */
     double A0r[MAX_JOINTS] = {0}, A0i[MAX_JOINTS] = {0}, A1r[MAX_JOINTS] = {0}, A1i[MAX_JOINTS] = {0};
@@ -275,19 +230,10 @@ static PyObject *gpm_step(PyObject *self, PyObject *const *args, Py_ssize_t narg
     for (int ci = 0; ci < ncirc; ci++) {
         const double *cc = circ + 3 * ci;
         for (int pi = 0; pi < npts; pi++) {
-            const double *pt = pts + 4 * pi;
+            const double *pt = pts + 3 * pi;
             const int pj = (int)pt[0];
-            double qx = pt[1], qy = pt[2];
-            if (pj >= 0) {
-                if (pt[3] != 0.0) {
-                    qx = ox[pj];
-                    qy = oy[pj];
-                } else {
-                    double lx = qx, ly = qy;
-                    qx = ox[pj] + ex[pj] * lx - ey[pj] * ly;
-                    qy = oy[pj] + ey[pj] * lx + ex[pj] * ly;
-                }
-            }
+            double qx, qy;
+            place(pj, pt[1], pt[2], ox, oy, ex, ey, &qx, &qy);
             double dx = qx - cc[0], dy = qy - cc[1];
             double rho = hypot(dx, dy);
             double dist = rho - cc[2];
@@ -349,10 +295,7 @@ static PyObject *gpm_step(PyObject *self, PyObject *const *args, Py_ssize_t narg
     }
     result = Py_BuildValue("(ddddO)", det, lam, U, sqrt(zz), isfinite(total) ? Py_True : Py_False);
 done:
-    release(&bc);
-    release(&bq);
-    release(&bt);
-    release(&bo);
+    release_all(bufs, 4);
     return result;
 }
 
@@ -372,7 +315,7 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_planar_kernel",
 /* LAYOUT: the version of the packing above; qpik.planar uses the kernel only when it knows this layout. */
 PyMODINIT_FUNC PyInit__planar_kernel(void) {
     PyObject *mod = PyModule_Create(&module);
-    if (mod != NULL && PyModule_AddIntConstant(mod, "LAYOUT", 1) < 0) {
+    if (mod != NULL && PyModule_AddIntConstant(mod, "LAYOUT", 2) < 0) {
         Py_DECREF(mod);
         return NULL;
     }

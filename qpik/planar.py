@@ -55,7 +55,7 @@ log = logging.getLogger(__name__)
 KINEMATICS = ("auto", "planar", "pinocchio")
 
 #: the packing of qpik/_planar_kernel.c this module writes (the kernel's LAYOUT must match)
-_KERNEL_LAYOUT = 1
+_KERNEL_LAYOUT = 2
 try:
     from qpik import _planar_kernel as _kernel
 except ImportError:  # not built (no C compiler at install): the Python below does the same
@@ -479,7 +479,7 @@ class PlanarGPM:
         for k in range(self.n):
             out += [arm.beta[k], arm.sign[k], arm.t[k].real, arm.t[k].imag]
         for pj, lp in self.points:
-            out += [pj, lp.real, lp.imag, float(lp == 0)]
+            out += [pj, lp.real, lp.imag]
         for c, r, _ in self.circles:
             out += [c.real, c.imag, r]
         return np.array(out, dtype=float)
