@@ -262,4 +262,12 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT,
                                     NULL,
                                     NULL};
 
-PyMODINIT_FUNC PyInit__cascade_kernel(void) { return PyModule_Create(&module); }
+/* LAYOUT: the version of the functions above; qpik/controllers/hqp.py uses the kernel only when it knows it. */
+PyMODINIT_FUNC PyInit__cascade_kernel(void) {
+    PyObject *mod = PyModule_Create(&module);
+    if (mod != NULL && PyModule_AddIntConstant(mod, "LAYOUT", 1) < 0) {
+        Py_DECREF(mod);
+        return NULL;
+    }
+    return mod;
+}

@@ -61,9 +61,18 @@ from qpik.state import KinematicState
 
 log = logging.getLogger(__name__)
 
+#: the version of qpik/_cascade_kernel.c this module calls (the kernel's LAYOUT must match)
+_CASCADE_LAYOUT = 1
 try:  # the closed forms and residuals compiled (qpik/_cascade_kernel.c); the numpy below does the same
     from qpik import _cascade_kernel as _cascade
 except ImportError:  # not built (no C compiler at install)
+    _cascade = None
+if _cascade is not None and getattr(_cascade, "LAYOUT", None) != _CASCADE_LAYOUT:
+    log.warning(
+        "qpik._cascade_kernel is stale (layout %s, expected %s): reinstall qpik; using numpy",
+        getattr(_cascade, "LAYOUT", None),
+        _CASCADE_LAYOUT,
+    )
     _cascade = None
 
 LEVEL_ITEMS = ("dampers", "limits", "joint_limits", "velocity_limits", "tracking", "posture", "potential")
