@@ -1,5 +1,5 @@
 /*
- * Shared by qpik's compiled kernels (_planar_kernel.c, _cascade_kernel.c): float64 arrays read and written in
+ * Shared by qpik's compiled kernels (_planar_kernel.c, _qp_kernel.c): float64 arrays read and written in
  * place through the CPython buffer protocol (no numpy headers), and the argument checks of a METH_FASTCALL
  * function. Every error sets a Python exception that says what was wrong and what was expected.
  */

@@ -45,6 +45,7 @@ import numpy as np
 
 from qpik.exceptions import InputError, UnknownNameError
 from qpik.geometry import Circle
+from qpik.kernels import planar as _kernel
 from qpik.potentials import PlanarChain
 from qpik.robot import BodyPoint, Robot
 from qpik.tasks import FrameTask
@@ -54,21 +55,7 @@ log = logging.getLogger(__name__)
 #: the ``kinematics`` parameter of gpm and qp
 KINEMATICS = ("auto", "planar", "pinocchio")
 
-#: the packing of qpik/_planar_kernel.c this module writes (the kernel's LAYOUT must match)
-_KERNEL_LAYOUT = 2
-try:
-    from qpik import _planar_kernel as _kernel
-except ImportError:  # not built (no C compiler at install): the Python below does the same
-    _kernel = None
-if _kernel is not None and getattr(_kernel, "LAYOUT", None) != _KERNEL_LAYOUT:
-    log.warning(
-        "qpik._planar_kernel is stale (layout %s, expected %s): reinstall qpik; using the Python path",
-        getattr(_kernel, "LAYOUT", None),
-        _KERNEL_LAYOUT,
-    )
-    _kernel = None
-
-#: True when the compiled planar kernel is built and current
+#: True when the compiled planar kernel is built and current (qpik.kernels)
 NATIVE_KERNEL = _kernel is not None
 _EPS = 1e-12
 _INF = math.inf

@@ -35,7 +35,7 @@ by the level above, or at the previous sample; empty while every pair row is ina
 point is accepted when the KKT conditions of the level's QP hold — the multipliers of the G_A rows are
 ≥ 0, every other pair row and the box are met, F Δq = f to 1e-9 — which, the QP being strictly convex,
 makes it the level's solution; otherwise the QP backend solves the level and its active set becomes the
-next guess. The closed form and the residuals run in C (qpik/_cascade_kernel.c) when the extension is
+next guess. The closed form and the residuals run in C (qpik/_qp_kernel.c) when the extension is
 built; without it the same cascade runs on numpy, with the closed form (KKT system of the objective and
 the frozen equalities, box checked) only where no pair row is active.
 :meth:`HQPController.step_reference` is the plain cascade (every level's rows stacked anew and
@@ -54,6 +54,8 @@ import numpy as np
 from qpik.controllers.base import Controller, StepResult
 from qpik.controllers.qp import CONFLICT_TOL, QPParams, QPTerms, inside_conflicts, potential_gradient_function
 from qpik.exceptions import InputError, UnknownNameError
+from qpik.kernels import contiguous as _contiguous
+from qpik.kernels import qp as _qpk
 from qpik.paths import Reference
 from qpik.planar import PlanarQP, select_planar
 from qpik.solvers import check_solver, make_solver
@@ -61,19 +63,6 @@ from qpik.state import KinematicState
 
 log = logging.getLogger(__name__)
 
-#: the version of qpik/_cascade_kernel.c this module calls (the kernel's LAYOUT must match)
-_CASCADE_LAYOUT = 1
-try:  # the closed forms and residuals compiled (qpik/_cascade_kernel.c); the numpy below does the same
-    from qpik import _cascade_kernel as _cascade
-except ImportError:  # not built (no C compiler at install)
-    _cascade = None
-if _cascade is not None and getattr(_cascade, "LAYOUT", None) != _CASCADE_LAYOUT:
-    log.warning(
-        "qpik._cascade_kernel is stale (layout %s, expected %s): reinstall qpik; using numpy",
-        getattr(_cascade, "LAYOUT", None),
-        _CASCADE_LAYOUT,
-    )
-    _cascade = None
 
 LEVEL_ITEMS = ("dampers", "limits", "joint_limits", "velocity_limits", "tracking", "posture", "potential")
 _EQUALITY_ITEMS = ("tracking", "posture", "potential")
@@ -159,11 +148,6 @@ except ImportError:  # pragma: no cover - scipy is installed with qpsolvers
             return b, 1
 
     _solve = _spd_solve
-
-
-def _contiguous(a: np.ndarray) -> np.ndarray:
-    """``a`` itself when C-contiguous (the compiled kernel reads it in place), else a contiguous copy."""
-    return a if a.flags.c_contiguous else np.ascontiguousarray(a)
 
 
 def _within(x: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> bool:
@@ -418,7 +402,7 @@ class HQPController(Controller):
             me += n_eq
         self._plans = plans
         #: the warm active set of the frozen pair rows (1.0: at its bound), kept from level to level and
-        #: from sample to sample (qpik/_cascade_kernel.c's kkt_qp)
+        #: from sample to sample (qpik/_qp_kernel.c's kkt_qp)
         self._active = np.zeros(m_d)
         self._active_flags = np.zeros(m_d, dtype=bool)
         self._frozen_G = np.zeros((mi, nv))
@@ -523,12 +507,12 @@ class HQPController(Controller):
                 box_lo.fill(-np.inf)
                 box_hi.fill(np.inf)
                 box_fresh = False
-            if lp.closed_form and lp.unit_weights and _cascade is not None:
+            if lp.closed_form and lp.unit_weights and _qpk is not None:
                 # compiled: the level on the warm active set of the frozen pair rows (none while all idle)
                 x_cf = np.empty(nv)
                 frozen = (lp.above_rows, lp.above_values) if me else (None, None)
                 rows = (*frozen_rows, self._active) if mi and not pairs_idle else (None, None, None)
-                if _cascade.level_qp(lp.Ec, lp.bc, self._eps, *frozen, *rows, box_lo, box_hi, x_cf) == 1:
+                if _qpk.level_qp(lp.Ec, lp.bc, self._eps, *frozen, *rows, box_lo, box_hi, x_cf) == 1:
                     x = x_cf
                     self._freeze_equalities(lp, x)
                     continue
@@ -547,7 +531,7 @@ class HQPController(Controller):
                 return self._fallback(lp.k, sol, self.level_rows(state, reference), iterations, x0)
             x = sol.x[:nv]
             slack = sol.x[nv:]
-            if mi and _cascade is not None:  # the rows at their bound: the next level's (or sample's) guess
+            if mi and _qpk is not None:  # the rows at their bound: the next level's (or sample's) guess
                 G_f, up_f = frozen_rows
                 np.greater_equal(G_f @ x, up_f - 1e-9, out=self._active_flags)
                 self._active[:] = self._active_flags
@@ -573,8 +557,8 @@ class HQPController(Controller):
         for n in self._inside_lean(state, outside):
             if n not in conflicts:
                 conflicts.append(n)
-        if _cascade is not None:  # :meth:`_residual`, inlined: one compiled call per level
-            sq, eye, rows = _cascade.residual_sq, self._eye, (G_all, h_all) if not pairs_idle else (None, None)
+        if _qpk is not None:  # :meth:`_residual`, inlined: one compiled call per level
+            sq, eye, rows = _qpk.residual_sq, self._eye, (G_all, h_all) if not pairs_idle else (None, None)
             residuals = tuple(
                 math.sqrt(
                     sq(

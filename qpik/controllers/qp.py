@@ -30,6 +30,8 @@ import pinocchio as pin
 from qpik.constraints import Inequality, JointPositionLimits, VelocityDamper, VelocityLimits
 from qpik.controllers.base import Controller, StepResult
 from qpik.exceptions import InputError
+from qpik.kernels import contiguous as _contiguous
+from qpik.kernels import qp as _qpk
 from qpik.paths import Reference
 from qpik.planar import PlanarQP, check_kinematics, select_planar
 from qpik.solvers import check_solver, make_solver
@@ -197,6 +199,7 @@ class QPTerms:
         self.q_ref = np.array(scenario.q0)
         self.box_names_lo = ()
         self._inf = np.full(self.nv, np.inf)
+        self._box_lo, self._box_hi = np.empty(self.nv), np.empty(self.nv)
         # vector-space joints only (revolute, prismatic): q_ref ⊖ q = q_ref − q, without pin.difference
         model = robot.model
         self._vector_q = model.nq == model.nv and all(
@@ -215,12 +218,19 @@ class QPTerms:
         return b.lower, b.upper, jl, vl
 
     def box_arrays(self, state: KinematicState) -> tuple[np.ndarray, np.ndarray, bool]:
-        """(lower, upper) of the intersected box [rad] (new arrays), and whether q is outside its limits.
+        """(lower, upper) of the intersected box [rad], and whether q is outside its limits.
 
         The hot path of :meth:`box`: no Bounds objects. The velocity box always contains 0, so q lies
         outside a joint limit exactly when the intersected box excludes 0 by more than CONFLICT_TOL.
+        With the compiled QP kernel (vector joints: q_lim − q) the arrays are these terms' buffers, valid
+        until the next call; otherwise they are new.
         """
         jl, vl = self.joint_limits, self.velocity_limits
+        if _qpk is not None and (jl is None or jl._vector):
+            lo, hi = self._box_lo, self._box_hi
+            limits = (jl._lo, jl._hi) if jl is not None else (None, None)
+            vdt = vl.arrays(self.dt)[1] if vl is not None else None
+            return lo, hi, _qpk.box(*limits, vdt, state.q, lo, hi, CONFLICT_TOL)
         if jl is not None:
             lo, hi = jl.arrays(state)
             if vl is not None:
@@ -314,12 +324,12 @@ class QPController(Controller):
         self.solver.declare_equalities(np.zeros(self.m, dtype=bool))  # damper rows: inequalities only
         self._soft: dict[bool, SoftSolver] = {}
         self._l = np.full(self.m, -np.inf)
-        self._reg = (p.damping + p.posture) * np.eye(nv)
+        self._reg_value = p.damping + p.posture + (p.potential if p.potential > 0 else 0.0)
+        self._reg = self._reg_value * np.eye(nv)
         self._posture_coef = p.posture * p.posture_gain
+        self._H, self._g = np.empty((nv, nv)), np.empty(nv)
         self._A0 = np.zeros((0, nv))
         self._potential = potential_gradient_function(self.scenario) if p.potential > 0 else None
-        if self._potential is not None:
-            self._reg = self._reg + p.potential * np.eye(nv)
         self.last_feasible = np.zeros(nv)
 
     def reset(self, state: KinematicState) -> None:
@@ -342,10 +352,19 @@ class QPController(Controller):
             self._setup()
 
     def objective(self, state: KinematicState, reference: Reference) -> tuple[np.ndarray, np.ndarray]:
-        """(H, g) of the QP's cost ½ΔqᵀHΔq + gᵀΔq at ``state``."""
+        """(H, g) of the QP's cost ½ΔqᵀHΔq + gᵀΔq at ``state`` (with the compiled QP kernel: the
+        controller's buffers, valid until the next call)."""
         p = self.params
         task = self.terms.task
         J, e = task.evaluate(state, reference)
+        if _qpk is not None:
+            H, g = self._H, self._g
+            posture = self.terms.posture_error(state) if p.posture > 0 else None
+            w = None if task.unit_weights else task.w
+            _qpk.ls_objective(_contiguous(J), _contiguous(e), w, self._reg_value, self._posture_coef, posture, H, g)
+            if self._potential is not None:
+                g += (p.potential * p.potential_gain) * self._potential(state)
+            return H, g
         if task.unit_weights:
             JtW = J.T
             H = JtW @ J

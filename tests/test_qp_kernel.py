@@ -1,5 +1,6 @@
-"""The compiled steps of the HQP cascade (qpik/_cascade_kernel.c) equal the numpy ones, and the cascade gives
-the same Δq, statuses and residuals with and without them."""
+"""The compiled steps of the QP controllers (qpik/_qp_kernel.c) equal the numpy ones: the objective and the box
+of qp, the HQP level solve and residuals; the controllers give the same Δq, statuses and residuals with and
+without them."""
 
 from __future__ import annotations
 
@@ -8,15 +9,17 @@ import pinocchio as pin
 import pytest
 
 from qpik.controllers import hqp as hqp_module
+from qpik.controllers import qp as qp_module
 from qpik.controllers.hqp import HQPController
+from qpik.controllers.qp import QPController
 from qpik.scenarios import load_scenario
 from qpik.state import KinematicState
 
-kernel = hqp_module._cascade
+kernel = hqp_module._qpk
 
 
-def test_the_cascade_kernel_is_built():
-    assert kernel is not None, "qpik._cascade_kernel is not built (no C compiler at install?): numpy runs instead"
+def test_the_qp_kernel_is_built():
+    assert kernel is not None, "qpik._qp_kernel is not built (no C compiler at install?): numpy runs instead"
 
 
 def _rng_problem(rng, r, n):
@@ -148,7 +151,7 @@ def test_the_kernel_refuses_bad_buffers():
 
 def _run(scene, params, steps, monkeypatch=None):
     if monkeypatch is not None:
-        monkeypatch.setattr(hqp_module, "_cascade", None)
+        monkeypatch.setattr(hqp_module, "_qpk", None)
     ctrl = HQPController(scene, params)
     state = KinematicState(scene.robot, scene.q0)
     out = []
@@ -176,3 +179,74 @@ def test_the_cascade_is_the_same_with_and_without_the_kernel(monkeypatch, scene,
         assert a.status == b.status
         np.testing.assert_allclose(a.dq, b.dq, rtol=0, atol=1e-10)
         np.testing.assert_allclose(a.residuals, b.residuals, rtol=0, atol=1e-10)
+
+
+@pytest.mark.parametrize(
+    "scene,params",
+    [
+        ("peer-panda", {}),
+        ("peer-panda", {"weights": (1.0, 2.0, 0.5, 1.0, 1.0, 3.0), "posture": 1e-2}),
+        ("paper", {"kinematics": "pinocchio", "posture": 1e-2}),
+        ("paper", {"kinematics": "pinocchio", "joint_limits": False}),
+        ("paper", {"kinematics": "pinocchio", "velocity_limits": False}),
+        ("ur5-box", {"joint_limits": False, "velocity_limits": False}),
+    ],
+)
+def test_objective_and_box_equal_numpy(monkeypatch, scene, params):
+    scene = load_scenario(scene)
+    native = QPController(scene, params)
+    rng = np.random.default_rng(2)
+    hi_q = scene.robot.model.upperPositionLimit
+    for i in range(12):
+        q = np.array(scene.q0) + rng.uniform(-0.4, 0.4, scene.robot.nv)
+        if i == 0:
+            q = np.minimum(hi_q + 0.05, 1e3)  # outside the upper limits (where they are finite)
+        state = KinematicState(scene.robot, q)
+        ref = scene.path.reference(int(rng.integers(1, scene.samples)))
+        H, g = (a.copy() for a in native.objective(state, ref))
+        lo, hi, outside = (a.copy() if isinstance(a, np.ndarray) else a for a in native.terms.box_arrays(state))
+        with monkeypatch.context() as m:
+            m.setattr(qp_module, "_qpk", None)
+            H0, g0 = QPController(scene, params).objective(state, ref)
+            lo0, hi0, outside0 = native.terms.box_arrays(state)
+        np.testing.assert_allclose(H, H0, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(g, g0, rtol=1e-12, atol=1e-14)
+        np.testing.assert_array_equal(lo, lo0)
+        np.testing.assert_array_equal(hi, hi0)
+        assert outside == outside0
+
+
+def test_qp_runs_the_same_with_and_without_the_kernel(monkeypatch):
+    scene = load_scenario("peer-panda-sphere")
+    params = {"d_s": 0.02}
+
+    def run():
+        ctrl = QPController(scene, params)
+        state = KinematicState(scene.robot, scene.q0)
+        out = []
+        for k in range(1, 41):
+            res = ctrl.step(state, scene.path.reference(k))
+            out.append(res)
+            state.update(pin.integrate(scene.robot.model, state.q, res.dq))
+        return out
+
+    native = run()
+    monkeypatch.setattr(qp_module, "_qpk", None)
+    python = run()
+    for a, b in zip(native, python, strict=True):
+        assert a.status == b.status and a.conflicts == b.conflicts
+        np.testing.assert_allclose(a.dq, b.dq, rtol=0, atol=1e-10)
+
+
+def test_objective_and_box_refuse_bad_buffers():
+    H, g, x = np.empty((3, 3)), np.empty(3), np.zeros(3)
+    with pytest.raises(ValueError, match="J holds 4 values, 6 expected"):
+        kernel.ls_objective(np.ones((2, 2)), np.ones(2), None, 0.1, 0.0, None, H, g)
+    with pytest.raises(ValueError, match="p holds 2 values"):
+        kernel.ls_objective(np.ones((2, 3)), np.ones(2), None, 0.1, 1.0, np.ones(2), H, g)
+    with pytest.raises(ValueError, match="both or neither"):
+        kernel.box(np.ones(3), None, None, x, np.empty(3), np.empty(3), 1e-7)
+    with pytest.raises(ValueError, match="vdt holds 2 values"):
+        kernel.box(None, None, np.ones(2), x, np.empty(3), np.empty(3), 1e-7)
+    with pytest.raises(TypeError, match="7 arguments"):
+        kernel.box(None, None, None, x)

@@ -1,5 +1,8 @@
 /*
- * qpik._cascade_kernel: the small dense steps of the HQP cascade (qpik/controllers/hqp.py) in C.
+ * qpik._qp_kernel: the small dense steps of the QP controllers (qpik/controllers/qp.py, hqp.py) in C.
+ *
+ * The weighted QP's objective (H = JᵀWJ + λI, g = −JᵀWe − w_p k_p (q_ref ⊖ q)) and its box (the joint and
+ * velocity limits intersected) in one call each.
  *
  * A level of the cascade is first tried in closed form: its equality-constrained QP on a guessed active set of
  * the frozen pair rows (empty: the relaxation without inequalities), accepted when the KKT conditions
@@ -243,17 +246,114 @@ done:
     return result;
 }
 
+/*
+ * ls_objective(J, e, w, reg, pc, p, H, g) -> None
+ *
+ * H = JᵀWJ + reg I and g = −JᵀWe − pc p, the objective ½ΔqᵀHΔq + gᵀΔq of ½‖W^{1/2}(J Δq − e)‖² + ½ reg‖Δq‖²
+ * − pc pᵀΔq. J (r, n), e (r,), w (r,) or None (W = I), p (n,) or None; H (n, n) and g (n,) are written.
+ */
+static PyObject *ls_objective(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (check_nargs(nargs, 8, "ls_objective(J, e, w, reg, pc, p, H, g)") < 0) return NULL;
+    Buf bufs[6], *const bJ = bufs, *const be = bufs + 1, *const bw = bufs + 2, *const bp = bufs + 3,
+                 *const bH = bufs + 4, *const bg = bufs + 5;
+    memset(bufs, 0, sizeof bufs);
+    PyObject *result = NULL;
+    double reg = PyFloat_AsDouble(args[3]), pc = PyFloat_AsDouble(args[4]);
+    if (PyErr_Occurred()) return NULL;
+    if (get_buf(args[0], bJ, 0, 0, 0, "J") < 0 || get_buf(args[1], be, 0, 0, 0, "e") < 0 ||
+        get_buf(args[2], bw, 0, 1, 0, "w") < 0 || get_buf(args[5], bp, 0, 1, 0, "p") < 0 ||
+        get_buf(args[6], bH, 1, 0, 0, "H") < 0 || get_buf(args[7], bg, 1, 0, 0, "g") < 0)
+        goto done;
+    const Py_ssize_t r = be->len, n = bg->len;
+    if ((bJ->len != r * n && size_error("J", bJ->len, r * n) < 0) ||
+        (bH->len != n * n && size_error("H", bH->len, n * n) < 0) ||
+        (bw->held && bw->len != r && size_error("w", bw->len, r) < 0) ||
+        (bp->held && bp->len != n && size_error("p", bp->len, n) < 0))
+        goto done;
+    const double *J = bJ->p, *e = be->p;
+    double *H = bH->p, *g = bg->p;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        for (Py_ssize_t j = i; j < n; j++) {
+            double v = 0.0;
+            for (Py_ssize_t k = 0; k < r; k++) v += (bw->held ? bw->p[k] : 1.0) * J[k * n + i] * J[k * n + j];
+            if (i == j) v += reg;
+            H[i * n + j] = v;
+            H[j * n + i] = v;
+        }
+        double t = 0.0;
+        for (Py_ssize_t k = 0; k < r; k++) t += (bw->held ? bw->p[k] : 1.0) * J[k * n + i] * e[k];
+        g[i] = -t - (bp->held ? pc * bp->p[i] : 0.0);
+    }
+    result = Py_NewRef(Py_None);
+done:
+    release_all(bufs, 6);
+    return result;
+}
+
+/*
+ * box(qmin, qmax, vdt, q, lower, upper, tol) -> whether q lies outside its joint limits by more than tol
+ *
+ * lower = max(qmin − q, −vdt), upper = min(qmax − q, vdt) [rad]: the joint position limits as q_lim − q (vector
+ * joints) intersected with the velocity box q̇_max dt. qmin and qmax (both or neither) and vdt may be None.
+ */
+static PyObject *box(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (check_nargs(nargs, 7, "box(qmin, qmax, vdt, q, lower, upper, tol)") < 0) return NULL;
+    Buf bufs[6], *const bmin = bufs, *const bmax = bufs + 1, *const bv = bufs + 2, *const bq = bufs + 3,
+                 *const blo = bufs + 4, *const bhi = bufs + 5;
+    memset(bufs, 0, sizeof bufs);
+    PyObject *result = NULL;
+    double tol = PyFloat_AsDouble(args[6]);
+    if (tol == -1.0 && PyErr_Occurred()) return NULL;
+    if (get_buf(args[0], bmin, 0, 1, 0, "qmin") < 0 || get_buf(args[1], bmax, 0, 1, 0, "qmax") < 0 ||
+        get_buf(args[2], bv, 0, 1, 0, "vdt") < 0 || get_buf(args[3], bq, 0, 0, 0, "q") < 0 ||
+        get_buf(args[4], blo, 1, 0, 0, "lower") < 0 || get_buf(args[5], bhi, 1, 0, 0, "upper") < 0)
+        goto done;
+    const Py_ssize_t n = bq->len;
+    const int limits = bmin->held;
+    if ((bmin->held != bmax->held && size_error("qmin and qmax (both or neither)", 0, 1) < 0) ||
+        (limits && bmin->len != n && size_error("qmin", bmin->len, n) < 0) ||
+        (limits && bmax->len != n && size_error("qmax", bmax->len, n) < 0) ||
+        (bv->held && bv->len != n && size_error("vdt", bv->len, n) < 0) ||
+        (blo->len != n && size_error("lower", blo->len, n) < 0) || (bhi->len != n && size_error("upper", bhi->len, n) < 0))
+        goto done;
+    int outside = 0;
+    for (Py_ssize_t k = 0; k < n; k++) {
+        double lo = -INFINITY, hi = INFINITY;
+        if (limits) {
+            lo = bmin->p[k] - bq->p[k];
+            hi = bmax->p[k] - bq->p[k];
+            if (lo > tol || hi < -tol) outside = 1;
+        }
+        if (bv->held) {
+            if (lo < -bv->p[k]) lo = -bv->p[k];
+            if (hi > bv->p[k]) hi = bv->p[k];
+        }
+        blo->p[k] = lo;
+        bhi->p[k] = hi;
+    }
+    result = PyBool_FromLong(outside);
+done:
+    release_all(bufs, 6);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"level_qp", (PyCFunction)(void (*)(void))level_qp, METH_FASTCALL,
      "level_qp(Et, bt, eps, E, f, G, up, active, lower, upper, x) -> 1 accepted, 0 rejected, -1 singular: a "
      "cascade level on a guessed active set, accepted when the KKT conditions hold."},
+    {"ls_objective", (PyCFunction)(void (*)(void))ls_objective, METH_FASTCALL,
+     "ls_objective(J, e, w, reg, pc, p, H, g) -> None: H = JᵀWJ + reg I, g = −JᵀWe − pc p into H, g."},
+    {"box", (PyCFunction)(void (*)(void))box, METH_FASTCALL,
+     "box(qmin, qmax, vdt, q, lower, upper, tol) -> outside: the intersected limit box into lower, upper."},
     {"residual_sq", (PyCFunction)(void (*)(void))residual_sq, METH_FASTCALL,
      "residual_sq(x, G, h, lower, upper, E, b, w) -> squared violations of G x <= h, the box and E x = b."},
     {NULL, NULL, 0, NULL},
 };
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT,
-                                    "_cascade_kernel",
+                                    "_qp_kernel",
                                     "Compiled dense steps of the HQP cascade (see qpik/controllers/hqp.py).",
                                     -1,
                                     methods,
@@ -263,9 +363,9 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT,
                                     NULL};
 
 /* LAYOUT: the version of the functions above; qpik/controllers/hqp.py uses the kernel only when it knows it. */
-PyMODINIT_FUNC PyInit__cascade_kernel(void) {
+PyMODINIT_FUNC PyInit__qp_kernel(void) {
     PyObject *mod = PyModule_Create(&module);
-    if (mod != NULL && PyModule_AddIntConstant(mod, "LAYOUT", 1) < 0) {
+    if (mod != NULL && PyModule_AddIntConstant(mod, "LAYOUT", 2) < 0) {
         Py_DECREF(mod);
         return NULL;
     }
