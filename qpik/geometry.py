@@ -188,7 +188,8 @@ def _coal_request():
     if _REQUEST is None:
         _REQUEST = coal.DistanceRequest()
         _REQUEST.enable_signed_distance = True
-        _REQUEST.enable_nearest_points = True
+        if int(coal.__version__.split(".")[0]) < 3:  # coal 3 always computes them (and deprecates the flag)
+            _REQUEST.enable_nearest_points = True
     return _REQUEST
 
 
