@@ -115,6 +115,22 @@ def test_singular_jacobian_is_a_status(name):
         assert result.message
 
 
+def test_pinv_with_a_non_finite_step_reports_it_without_numpy_warnings():
+    """A step whose J⁺ e is not finite (here a reference at infinity) is a "singular" status with Δq = 0,
+    never a non-finite Δq with status "ok", and numpy's RuntimeWarnings stay inside the controller."""
+    import warnings
+
+    from qpik.paths import Reference
+
+    state = KinematicState(PAPER.robot, PAPER.q0)
+    far = Reference(k=1, t=0.01, position=np.array([np.inf, 0.0, 0.0]), angle=0.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        result = make_controller("pinv", PAPER).step(state, far)
+    assert result.status == "singular" and np.all(result.dq == 0.0)
+    assert "not finite" in result.message
+
+
 @pytest.mark.parametrize("name", ["qp", "hqp"])
 def test_start_inside_an_obstacle_is_diagnosed_and_left(name):
     # a second circle swallowing part of link 2 at θ0

@@ -55,7 +55,11 @@ class PinvController(Controller):
         J = self.task.jacobian(state)
         e = self.task.error(state, reference)
         try:
-            dq = damped_pinv(J, self.params.damping) @ e
+            with np.errstate(all="ignore"):  # inf/NaN (J Jᵀ singular to rounding, an overflow) are reported below
+                dq = damped_pinv(J, self.params.damping) @ e
         except np.linalg.LinAlgError:
             return StepResult(np.zeros(state.model.nv), "singular", message="J Jᵀ is singular (use damping > 0)")
+        if not np.all(np.isfinite(dq)):
+            message = "Δq is not finite: J Jᵀ is singular to rounding (use damping > 0) or the error overflows"
+            return StepResult(np.zeros(state.model.nv), "singular", message=message)
         return StepResult(dq, "ok")
