@@ -296,7 +296,18 @@ def main() -> None:
     print(f"\nload average after the run {os.getloadavg()[0]:.2f}")
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump(results, fh, indent=2)
+            json.dump(_json_safe(results), fh, indent=2)
+
+
+def _json_safe(value):
+    """``value`` with non-finite floats (no obstacle: infinite clearance) as null, which strict JSON allows."""
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
 
 
 if __name__ == "__main__":

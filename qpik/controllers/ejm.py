@@ -80,7 +80,8 @@ def adjugate(A: np.ndarray) -> np.ndarray:
     if m == 3:
         a1, a2, a3 = A
         return np.column_stack([np.cross(a2, a3), np.cross(a3, a1), np.cross(a1, a2)])
-    return np.linalg.det(A) * np.linalg.inv(A)
+    with np.errstate(divide="ignore", invalid="ignore"):  # a singular A: det 0 (the adjugate needs inv)
+        return np.linalg.det(A) * np.linalg.inv(A)
 
 
 def adjugate_derivative(A: np.ndarray, dA: np.ndarray) -> np.ndarray:
@@ -114,7 +115,9 @@ def adjugate_nullspace(JE: np.ndarray) -> tuple[np.ndarray, float]:
     if n <= m:
         raise InputError(f"EJM needs a redundant arm (n > m), got n = {n} joints for m = {m} task rows")
     Ja, Jb = JE[:, :m], JE[:, m:]
-    det = float(np.linalg.det(Ja)) if m > 2 else (Ja[0, 0] * Ja[1, 1] - Ja[0, 1] * Ja[1, 0] if m == 2 else Ja[0, 0])
+    with np.errstate(divide="ignore", invalid="ignore"):  # det of a singular J_a is 0, an indicator
+        det_m = float(np.linalg.det(Ja)) if m > 2 else 0.0
+    det = det_m if m > 2 else (Ja[0, 0] * Ja[1, 1] - Ja[0, 1] * Ja[1, 0] if m == 2 else Ja[0, 0])
     N = np.empty((n, n - m))
     N[:m] = adjugate(Ja) @ Jb
     N[m:] = -det * np.eye(n - m)
@@ -696,7 +699,8 @@ class _EJMBase(Controller):
     def _info(self, q0, q, ev, eps_norm) -> dict[str, float]:
         _, JE, _, det_a, g, _, fc, Jc = ev
         J_ext = np.vstack([JE, Jc])
-        det_ext = float(np.linalg.det(J_ext))
+        with np.errstate(divide="ignore", invalid="ignore"):  # a singular J_ext has det 0 (reported)
+            det_ext = float(np.linalg.det(J_ext))
         sv = np.linalg.svd(JE, compute_uv=False)
         sigma = float(sv[-1])
         if (
