@@ -145,7 +145,7 @@ class JointPositionLimits(Constraint):
         self._all = bool(limited_v.all()) and model.nq == model.nv
         self._lo, self._hi = lo, hi
         # vector-space joints only (revolute, prismatic, …): q_lim ⊖ q = q_lim − q
-        self._vector = self._all and all(model.joints[j].nq == model.joints[j].nv for j in range(1, model.njoints))
+        self._vector = self._all and robot.vector_joints
         if self._vector:
             q = 0.5 * (lo + hi)
             self._vector = bool(np.array_equal(pin.difference(model, q, hi), hi - q))

@@ -213,6 +213,12 @@ class Robot:
                 k = model.parents[k]
         return mask
 
+    @cached_property
+    def vector_joints(self) -> bool:
+        """Every joint is a vector-space joint (nq = nv: revolute, prismatic), so that q₁ ⊖ q₀ = q₁ − q₀."""
+        model = self.model
+        return model.nq == model.nv and all(model.joints[j].nq == model.joints[j].nv for j in range(1, model.njoints))
+
     # ----------------------------------------------------------------- limits
     @property
     def q_min(self) -> np.ndarray:

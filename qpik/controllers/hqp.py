@@ -63,7 +63,6 @@ from qpik.state import KinematicState
 
 log = logging.getLogger(__name__)
 
-
 LEVEL_ITEMS = ("dampers", "limits", "joint_limits", "velocity_limits", "tracking", "posture", "potential")
 _EQUALITY_ITEMS = ("tracking", "posture", "potential")
 
@@ -402,9 +401,8 @@ class HQPController(Controller):
             me += n_eq
         self._plans = plans
         #: the warm active set of the frozen pair rows (1.0: at its bound), kept from level to level and
-        #: from sample to sample (qpik/_qp_kernel.c's kkt_qp)
+        #: from sample to sample (qpik/_qp_kernel.c's level_qp)
         self._active = np.zeros(m_d)
-        self._active_flags = np.zeros(m_d, dtype=bool)
         self._frozen_G = np.zeros((mi, nv))
         self._frozen_up = np.full(mi, inf)
         self._frozen_E = np.zeros((me, nv))
@@ -517,7 +515,8 @@ class HQPController(Controller):
                     self._freeze_equalities(lp, x)
                     continue
             elif lp.closed_form and (not mi or pairs_idle):
-                x_cf, objective = self._closed_form(lp, frozen_E[:me], frozen_f[:me])
+                x_cf = self._closed_form(lp, frozen_E[:me], frozen_f[:me])
+                objective = True
                 if x_cf is not None:
                     x = x_cf
                     self._freeze_equalities(lp, x)
@@ -533,8 +532,7 @@ class HQPController(Controller):
             slack = sol.x[nv:]
             if mi and _qpk is not None:  # the rows at their bound: the next level's (or sample's) guess
                 G_f, up_f = frozen_rows
-                np.greater_equal(G_f @ x, up_f - 1e-9, out=self._active_flags)
-                self._active[:] = self._active_flags
+                self._active[:] = G_f @ x >= up_f - 1e-9
             if lp.n_in:
                 w_in = slack[: lp.n_in]
                 frozen_G[mi : mi + lp.n_in] = G_all
@@ -660,16 +658,15 @@ class HQPController(Controller):
         np.matmul(EtW, lp.bc, out=g)
         np.negative(g, out=g)
 
-    def _closed_form(self, lp: _LevelPlan, E, f) -> tuple[np.ndarray | None, bool]:
-        """The level's solution when the relaxation without inequalities meets the box, else None; and
-        whether ``lp.H``, ``lp.g`` were filled on the way (the QP needs them).
+    def _closed_form(self, lp: _LevelPlan, E, f) -> np.ndarray | None:
+        """The numpy closed form: the level's solution when the relaxation without inequalities meets the box,
+        else None (``lp.H``, ``lp.g`` are filled either way; the frozen pair rows are inactive here, the
+        caller's condition).
 
-        Without frozen equalities: H Δq = −g, i.e. (EᵀWE + εI) Δq = EᵀW b (Cholesky). With them (E Δq = f):
-        for a level of identities (H = c I) the projection of −g/c onto {E Δq = f}; otherwise the KKT
-        system [H Eᵀ; E 0] (LU). Either is accepted when E Δq = f holds to 1e-9 (a singular or
-        ill-conditioned system is left to the QP). The frozen pair rows are inactive here (the caller's
-        condition). The numpy path: with the cascade kernel built, unit-weight levels go through its
-        ``level_qp`` instead (which also takes the warm active set of the frozen pair rows).
+        Without frozen equalities: H Δq = −g, i.e. (EᵀWE + εI) Δq = EᵀW b (Cholesky, LAPACK dposv); with
+        them (E Δq = f) the KKT system [H Eᵀ; E 0] (LU, dgesv), accepted when E Δq = f holds to 1e-9 (a
+        singular or ill-conditioned system is left to the QP). With the QP kernel built, unit-weight levels
+        go through its ``level_qp`` instead, which also takes the warm active set of the frozen pair rows.
         """
         nv = self.nv
         box_lo, box_hi = self._box_lo, self._box_hi
@@ -680,7 +677,7 @@ class HQPController(Controller):
             else:
                 x, info = _spd_solve(lp.H[:nv, :nv], -lp.g[:nv])
                 if info:
-                    return None, True
+                    return None
         else:
             K, rhs = lp.K, lp.rhs
             if not lp.identity_only:
@@ -691,15 +688,15 @@ class HQPController(Controller):
             rhs[nv:] = f
             sol, info = _solve(K, rhs)
             if info:
-                return None, True
+                return None
             x = sol[:nv]
             r = E @ x
             r -= f
             if not float(r @ r) <= 1e-18:  # also false for NaN
-                return None, True
+                return None
         if not _within(x, box_lo, box_hi):
-            return None, True
-        return x, True
+            return None
+        return x
 
     def _solve_planned(self, lp: _LevelPlan, G_all, h_all, lower, upper, frozen_rows):
         """The level's QP in the buffers laid out by :meth:`_plan`; ``frozen_rows``: (G, h + w*) of the
@@ -733,7 +730,7 @@ class HQPController(Controller):
     def _residual(self, lp: _LevelPlan, x, G_all, h_all, box, pairs_idle: bool = False) -> float:
         """:meth:`level_residual` of a level at x, from the arrays of this sample (``pairs_idle``: every
         pair row has h = +inf, so none is violated), on numpy; :meth:`step` calls the compiled
-        ``residual_sq`` instead when the cascade kernel is built."""
+        ``residual_sq`` instead when the QP kernel is built."""
         total = 0.0
         if lp.n_in and not pairs_idle:
             v = G_all @ x

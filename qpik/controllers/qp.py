@@ -196,15 +196,11 @@ class QPTerms:
         self.joint_limits = JointPositionLimits(robot) if params.joint_limits else None
         self.velocity_limits = VelocityLimits(robot, params.velocity_scale) if params.velocity_limits else None
         self.model = robot.model
+        self.vector_joints = robot.vector_joints  # q_ref ⊖ q = q_ref − q, without pin.difference
         self.q_ref = np.array(scenario.q0)
         self.box_names_lo = ()
         self._inf = np.full(self.nv, np.inf)
         self._box_lo, self._box_hi = np.empty(self.nv), np.empty(self.nv)
-        # vector-space joints only (revolute, prismatic): q_ref ⊖ q = q_ref − q, without pin.difference
-        model = robot.model
-        self._vector_q = model.nq == model.nv and all(
-            model.joints[j].nq == model.joints[j].nv for j in range(1, model.njoints)
-        )
 
     def box(self, state: KinematicState) -> tuple[np.ndarray, np.ndarray, object, object]:
         """(lower, upper) of the intersected box [rad], and the two Bounds (or None)."""
@@ -246,7 +242,7 @@ class QPTerms:
 
     def posture_error(self, state: KinematicState) -> np.ndarray:
         """q_ref ⊖ q [rad] (a new array; q_ref − q when every joint is a vector-space joint)."""
-        if self._vector_q:
+        if self.vector_joints:
             return self.q_ref - state.q
         return pin.difference(self.model, state.q, self.q_ref)
 
