@@ -1,17 +1,18 @@
-"""qpik against Pink on the peers' Panda benchmark, side by side in one process, pinned to one core.
+"""qpik against Pink and mink on the peers' Panda benchmark, side by side in one process, pinned to one core.
 
-The scenario is the built-in scene ``peer-panda`` (or ``peer-panda-sphere``): example-robot-data's Panda
-with its fingers locked (7 DoF), q0 = [0, −0.785, 0, −2.356, 0, 1.571, 0.785], dt = 0.01 s, a pose task on
+The scenario is the built-in scene ``peer-panda`` (or ``peer-panda-sphere``): example-robot-data's Panda with
+its fingers locked (7 DoF), q0 = [0, −0.785, 0, −2.356, 0, 1.571, 0.785], dt = 0.01 s, a pose task on
 ``panda_hand`` tracking a horizontal circle (centre (0.45, 0, 0.40) m, radius 0.10 m, period 4 s,
 orientation held), a posture task towards q0, joint position and velocity limits; the sphere variant adds
 a 0.05 m sphere at (0.45, 0.10, 0.40) m, the 15 link pairs and the safety distance 0.02 m.
 
-Both libraries solve the same QP in Δq with the same backend (daqp by default):
+The three libraries solve the same QP in Δq with the same backend (daqp by default):
 
     min ½‖J Δq − e‖² + ½ w_p‖Δq − k_p (q0 ⊖ q)‖² + ½ λ‖Δq‖²,  limits as boxes,  distances as rows
 
 - qpik: ``QPController`` (persistent native daqp workspace), stepped by :func:`qpik.simulation.simulate`,
-  whose step time is the whole control step (controller, integration, kinematics update).
+  whose step time is the whole control step (controller, integration, kinematics update). All of qpik's
+  side is :func:`qpik_pass` (and :func:`qpik_parameters`, the scene's controller parameters the peers copy).
 - Pink: ``FrameTask(position_cost=1, orientation_cost=1)``, ``PostureTask(cost=√w_p, gain=k_p)``,
   ``ConfigurationLimit(gain 1)`` and ``VelocityLimit``, ``solve_ik(..., damping=λ, solver=daqp)`` through
   qpsolvers, then ``Configuration.integrate_inplace`` (which updates the kinematics and, with a collision
@@ -19,15 +20,26 @@ Both libraries solve the same QP in Δq with the same backend (daqp by default):
   ``pink.barriers.SelfCollisionBarrier`` on a geometry model holding the same 15 convex collision bodies and
   the sphere, with one pair per body (d_min = d_s; its gain set so that it allows the same approach per
   sample as qpik's damper, ξ/(d_infl − d_s); no safe-displacement term, so that the two QPs match).
+- mink: a MuJoCo model compiled from the same URDF (:func:`mujoco_panda`: visuals dropped, ``package://``
+  mesh paths made absolute, the finger joints made fixed at 0 as qpik locks them, static bodies kept so
+  that ``panda_hand`` is a body; MuJoCo collides meshes through their convex hulls, as qpik's coal model),
+  ``FrameTask("panda_hand", "body", position_cost=1, orientation_cost=1)``, ``PostureTask(cost=√w_p,
+  gain=k_p)``, ``ConfigurationLimit(gain 1)``, ``VelocityLimit`` (the URDF's velocities),
+  ``solve_ik(..., damping=λ, solver=daqp)`` through qpsolvers, then ``Configuration.integrate_inplace``
+  (``mj_integratePos``, ``mj_kinematics``, ``mj_comPos``). The sphere case adds a sphere geom to the world
+  body and a ``CollisionAvoidanceLimit`` between the 15 arm geoms of qpik's pairs and the sphere:
+  ``minimum_distance_from_collisions`` = d_s, ``collision_detection_distance`` = d_infl (pairs farther away
+  have no row, as the damper's), and the row −n·(J₂ − J₁) Δq ≤ gain (d − d_s)/dt: mink divides by dt although
+  its QP variable is Δq, so gain = ξ dt/(d_infl − d_s) gives the damper's approach per sample.
 
-Both runs are interleaved pass by pass (one pass = the whole 400-sample circle from q0) after one warm-up
-pass each, for ``--repeat`` rounds of ``--passes`` passes; the figures are the median and 95th percentile of
-every timed step, the tracking error ‖x_ref − x‖ of panda_hand, and the smallest link clearance measured
-by qpik's own distance model at every sample of both runs. Both loops record only the configuration
-between steps and measure tracking and clearances after the pass.
+The runs are interleaved pass by pass (one pass = the whole 400-sample circle from q0) after one warm-up
+pass each, for ``--repeat`` rounds of ``--passes`` passes (the order rotated every round); the figures are
+the median and 95th percentile of every timed step, the tracking error ‖x_ref − x‖ of panda_hand, and the
+smallest link clearance measured by qpik's own distance model at every sample of every run. All loops
+record only the configuration between steps and measure tracking and clearances after the pass.
 
     python benchmarks/bench_peers.py [--scene peer-panda|peer-panda-sphere|both] [--passes 5] [--repeat 3]
-        [--core 1] [--solver daqp] [--json FILE]
+        [--core 1] [--solver daqp] [--peers pink,mink] [--json FILE]
 """
 
 from __future__ import annotations
@@ -57,10 +69,26 @@ def pin_to_core(core: int) -> int:
 
 
 # --------------------------------------------------------------------------- qpik
-class QpikRunner:
-    """qpik's QP controller on the scene, one pass = ``simulate`` over the whole path."""
+def qpik_pass(scenario, solver: str) -> dict:
+    """One pass of qpik's QP controller over the whole path (``simulate``); the whole of qpik's side."""
+    _, ctrl = prepare_run(scenario.name, "qp", solver, {})
+    traj = simulate(ctrl, scenario)
+    return {
+        "times": traj.step_time,
+        "tracking": traj.tracking_error[1:],
+        "clearance": traj.clearance_links[1:],
+        "statuses": {str(s) for s in traj.status},
+        "failures": 0,
+    }
 
-    label = "qpik qp"
+
+def qpik_parameters(scenario, solver: str):
+    """The scene's controller parameters as `qpik run` takes them (damping, posture, d_s, d_infl, ξ)."""
+    return prepare_run(scenario.name, "qp", solver, {})[1].params
+
+
+class QpikRunner:
+    """qpik's QP controller on the scene, one pass = :func:`qpik_pass`."""
 
     def __init__(self, scenario, solver: str):
         self.scenario = scenario
@@ -68,15 +96,7 @@ class QpikRunner:
         self.label = f"qpik qp [{solver}]"
 
     def run_pass(self) -> dict:
-        _, ctrl = prepare_run(self.scenario.name, "qp", self.solver, {})
-        traj = simulate(ctrl, self.scenario)
-        return {
-            "times": traj.step_time,
-            "tracking": traj.tracking_error[1:],
-            "clearance": traj.clearance_links[1:],
-            "statuses": {str(s) for s in traj.status},
-            "failures": 0,
-        }
+        return qpik_pass(self.scenario, self.solver)
 
 
 # --------------------------------------------------------------------------- Pink
@@ -94,7 +114,7 @@ class PinkRunner:
         self.label = f"Pink {pink.__version__} [{solver} via qpsolvers]"
         robot = scenario.robot
         self.model = robot.model
-        params = prepare_run(scenario.name, "qp", solver, {})[1].params  # as `qpik run`: the scene's defaults
+        params = qpik_parameters(scenario, solver)  # as `qpik run`: the scene's defaults
         self.damping = params.damping
         w_p, k_p = params.posture, params.posture_gain
         self.frame = scenario.end_effector
@@ -177,29 +197,171 @@ class PinkRunner:
             t1 = time.perf_counter()
             times.append(t1 - t0)
             configurations.append(np.array(config.q))
-        # measured after the pass, as qpik's simulation records its metrics: no bookkeeping between steps
-        tracking, clearance = [], []
-        state = _state(scenario, q0)
-        for k, q in enumerate(configurations, start=1):
-            state.update(q)
-            tracking.append(
-                float(np.linalg.norm(scenario.path.reference(k).position - state.frame_position(self.frame_id)))
-            )
-            if scenario.obstacles:
-                clearance.append(self.link_model.evaluate(state, with_rows=False).min())
-        return {
-            "times": np.array(times),
-            "tracking": np.array(tracking),
-            "clearance": np.array(clearance) if clearance else np.full(len(times), np.inf),
-            "statuses": set(),
-            "failures": failures,
-        }
+        return _pass_metrics(scenario, self.link_model, self.frame_id, configurations, times, failures)
+
+
+def _pass_metrics(scenario, link_model, frame_id: int, configurations, times, failures: int) -> dict:
+    """A peer's pass measured after the loop, as qpik's simulation records its metrics: tracking of the
+    end effector and the smallest link clearance by qpik's own distance model, from the recorded q."""
+    tracking, clearance = [], []
+    state = _state(scenario, scenario.q0)
+    for k, q in enumerate(configurations, start=1):
+        state.update(q)
+        tracking.append(float(np.linalg.norm(scenario.path.reference(k).position - state.frame_position(frame_id))))
+        if scenario.obstacles:
+            clearance.append(link_model.evaluate(state, with_rows=False).min())
+    return {
+        "times": np.array(times),
+        "tracking": np.array(tracking),
+        "clearance": np.array(clearance) if clearance else np.full(len(times), np.inf),
+        "statuses": set(),
+        "failures": failures,
+    }
 
 
 def _state(scenario, q):
     from qpik.state import KinematicState
 
     return KinematicState(scenario.robot, q)
+
+
+# --------------------------------------------------------------------------- mink
+PANDA_URDF = "panda_description/urdf/panda.urdf"
+PANDA_FINGER_JOINTS = ("panda_finger_joint1", "panda_finger_joint2")
+
+
+def mujoco_panda(obstacles=()):
+    """The MuJoCo model of example-robot-data's Panda URDF with its fingers fixed (7 DoF), plus the obstacles.
+
+    The URDF text is rewritten before MuJoCo's URDF parser reads it: the visual elements dropped (MuJoCo reads
+    no .dae), the ``package://example-robot-data/robots/`` mesh paths made absolute, the two prismatic finger
+    joints made fixed (at 0, where qpik's ``panda()`` locks them), and a ``<mujoco><compiler>`` element that
+    keeps the static bodies (``fusestatic="false"``: ``panda_link8``, ``panda_hand`` and the fingers stay bodies
+    with the URDF links' frames) and the mesh paths. The collision meshes are STL files, which MuJoCo collides
+    through their convex hulls. Each obstacle (spheres only) becomes a geom of the world body, named
+    ``obstacle:<name>``.
+    """
+    import re
+
+    import mujoco
+
+    from qpik.geometry import Sphere
+    from qpik.scenarios.arms import example_robot_data_dir
+
+    robots = example_robot_data_dir()
+    text = (robots / PANDA_URDF).read_text()
+    text = re.sub(r"<visual>.*?</visual>", "", text, flags=re.S)
+    text = text.replace("package://example-robot-data/robots/", f"{robots}/")
+    for joint in PANDA_FINGER_JOINTS:
+        text, n = re.subn(rf'(<joint\s+name="{joint}"\s+type=)"prismatic"', r'\1"fixed"', text)
+        if n != 1:
+            raise RuntimeError(f"{PANDA_URDF}: no prismatic joint {joint}")
+    compiler = '<mujoco><compiler fusestatic="false" strippath="false" discardvisual="true"/></mujoco>'
+    text = re.sub(r"(<robot[^>]*>)", rf"\1{compiler}", text, count=1)
+    spec = mujoco.MjSpec.from_string(text)
+    for o in obstacles:
+        if not isinstance(o, Sphere):
+            raise NotImplementedError(f"mink runner: obstacle {o.name} is not a sphere")
+        spec.worldbody.add_geom(
+            name=f"obstacle:{o.name}",
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            size=[float(o.radius), 0.0, 0.0],
+            pos=[float(c) for c in o.center],
+        )
+    return spec.compile()
+
+
+class MinkRunner:
+    """The same scene and QP in mink on a MuJoCo model of the same URDF (module doc)."""
+
+    def __init__(self, scenario, solver: str):
+        from importlib.metadata import version
+
+        import mink
+
+        self.mink = mink
+        self.scenario = scenario
+        self.solver = solver
+        self.label = f"mink {version('mink')} [{solver} via qpsolvers]"
+        robot = scenario.robot
+        self.model = mujoco_panda(scenario.obstacles)
+        joints = [self.model.joint(j).name for j in range(self.model.njnt)]
+        if joints != list(robot.model.names[1:]):
+            raise RuntimeError(f"mink model joints {joints} differ from qpik's {list(robot.model.names[1:])}")
+        params = qpik_parameters(scenario, solver)  # as `qpik run`: the scene's defaults
+        self.damping = params.damping
+        w_p, k_p = params.posture, params.posture_gain
+        self.frame = scenario.end_effector  # a body of the MuJoCo model (static bodies kept)
+        self.ee_task = mink.FrameTask(self.frame, "body", position_cost=1.0, orientation_cost=1.0)
+        self.tasks = [self.ee_task]
+        if w_p > 0:
+            posture = mink.PostureTask(self.model, cost=math.sqrt(w_p), gain=k_p)
+            posture.set_target(np.array(scenario.q0))
+            self.tasks.append(posture)
+        velocities = {name: robot.model.velocityLimit[i] for i, name in enumerate(joints)}
+        self.limits = [mink.ConfigurationLimit(self.model, gain=1.0), mink.VelocityLimit(self.model, velocities)]
+        if scenario.obstacles:
+            d_s, d_infl, xi = params.d_s, params.d_infl, params.xi
+            arm, spheres = self._collision_geoms(scenario)
+            self.collision_gain = xi * scenario.dt / (d_infl - d_s)
+            limit = mink.CollisionAvoidanceLimit(
+                self.model,
+                [(arm, spheres)],
+                gain=self.collision_gain,
+                minimum_distance_from_collisions=d_s,
+                collision_detection_distance=d_infl,
+            )
+            self.limits.append(limit)
+            self.label += (
+                f" + CollisionAvoidanceLimit ({len(limit.geom_id_pairs)} pairs, gain {self.collision_gain:.4f})"
+            )
+        self.link_model = scenario.link_distances()
+        self.frame_id = robot.frame_id(self.frame)
+        self.rotation0 = np.array(_state(scenario, scenario.q0).frame_placement(self.frame_id).rotation)
+
+    def _collision_geoms(self, scenario):
+        """The MuJoCo geoms of the bodies of qpik's link pairs (15: link2–7, the hand, 4 boxes per finger)."""
+        robot_gm = scenario.robot.collision_model
+        link_of = {o.name: scenario.robot.model.frames[o.parentFrame].name for o in robot_gm.geometryObjects}
+        bodies = {link_of.get(b, b) for b in scenario.link_distances().body_names}
+        model = self.model
+        arm = [g for g in range(model.ngeom) if model.body(model.geom_bodyid[g]).name in bodies]
+        expected = len(scenario.link_distances().body_names)
+        if len(arm) != expected:
+            raise RuntimeError(f"mink model: {len(arm)} collision geoms on {sorted(bodies)}, qpik has {expected}")
+        return arm, [f"obstacle:{o.name}" for o in scenario.obstacles]
+
+    def run_pass(self) -> dict:
+        mink, scenario = self.mink, self.scenario
+        dt = scenario.dt
+        config = mink.Configuration(self.model, np.array(scenario.q0))
+        times, configurations = [], []
+        failures = 0
+        for k in range(1, scenario.samples + 1):
+            ref = scenario.path.reference(k)
+            target = np.eye(4)
+            target[:3, :3] = ref.rotation @ self.rotation0
+            target[:3, 3] = ref.position
+            self.ee_task.set_target(mink.SE3.from_matrix(target))
+            t0 = time.perf_counter()
+            try:
+                v = mink.solve_ik(
+                    config,
+                    self.tasks,
+                    dt,
+                    solver=self.solver,
+                    damping=self.damping,
+                    limits=self.limits,
+                    safety_break=False,
+                )
+            except mink.NoSolutionFound:
+                v = np.zeros(self.model.nv)
+                failures += 1
+            config.integrate_inplace(v, dt)
+            t1 = time.perf_counter()
+            times.append(t1 - t0)
+            configurations.append(config.q)
+        return _pass_metrics(scenario, self.link_model, self.frame_id, configurations, times, failures)
 
 
 # --------------------------------------------------------------------------- run
@@ -219,15 +381,19 @@ def summarise(passes: list[dict], transient: int) -> dict:
     }
 
 
-def bench_scene(name: str, passes: int, repeat: int, solver: str) -> dict:
+PEERS = {"pink": PinkRunner, "mink": MinkRunner}
+
+
+def bench_scene(name: str, passes: int, repeat: int, solver: str, peers=("pink", "mink")) -> dict:
     scenario = load_scenario(name)
-    runners = [QpikRunner(scenario, solver), PinkRunner(scenario, solver)]
+    runners = [QpikRunner(scenario, solver)] + [PEERS[p](scenario, solver) for p in peers]
     for r in runners:  # warm-up pass each (imports, workspaces, caches)
         r.run_pass()
     rounds: list[dict[str, list[dict]]] = []
     for i in range(repeat):
         collected: dict[str, list[dict]] = {r.label: [] for r in runners}
-        order = runners if i % 2 == 0 else runners[::-1]
+        shift = i % len(runners)
+        order = runners[shift:] + runners[:shift]  # every library in every place of the pass order in turn
         for _ in range(passes):
             for r in order:
                 collected[r.label].append(r.run_pass())
@@ -238,35 +404,41 @@ def bench_scene(name: str, passes: int, repeat: int, solver: str) -> dict:
         result["rounds"].append({label: summarise(p, transient) for label, p in collected.items()})
     for r in runners:
         result["overall"][r.label] = summarise([p for c in rounds for p in c[r.label]], transient)
-    q, p = (result["overall"][r.label] for r in runners)
-    result["ratio_pink_over_qpik"] = p["median_us"] / q["median_us"]
-    qpik_label, pink_label = runners[0].label, runners[1].label
-    result["ratios_per_round"] = [c[pink_label]["median_us"] / c[qpik_label]["median_us"] for c in result["rounds"]]
+    qpik_label = runners[0].label
+    for peer, r in zip(peers, runners[1:], strict=True):
+        result[f"ratio_{peer}_over_qpik"] = (
+            result["overall"][r.label]["median_us"] / result["overall"][qpik_label]["median_us"]
+        )
+        result[f"ratios_{peer}_per_round"] = [
+            c[r.label]["median_us"] / c[qpik_label]["median_us"] for c in result["rounds"]
+        ]
     result["labels"] = [r.label for r in runners]
+    result["peers"] = list(peers)
     return result
 
 
 def print_scene(result: dict) -> None:
     print(f"\nscene {result['scene']}: {result['samples_per_pass']} samples per pass; times in microseconds")
-    header = f"{'library':62s} {'steps':>6s} {'median':>8s} {'p95':>8s} "
+    width = max(62, *(len(label) for label in result["labels"]))
+    header = f"{'library':{width}s} {'steps':>6s} {'median':>8s} {'p95':>8s} "
     header += f"{'track rms':>10s} {'track>1s':>9s} {'min clear':>10s}"
     print(header)
     for label in result["labels"]:
         s = result["overall"][label]
         clear = "-" if math.isinf(s["min_clearance_m"]) else f"{s['min_clearance_m']:.4f}"
         print(
-            f"{label:62s} {s['steps']:6d} {s['median_us']:8.1f} {s['p95_us']:8.1f} {s['tracking_rms_m']:10.4f} "
+            f"{label:{width}s} {s['steps']:6d} {s['median_us']:8.1f} {s['p95_us']:8.1f} {s['tracking_rms_m']:10.4f} "
             f"{s['tracking_max_after_1s_m']:9.4f} {clear:>10s}"
             + (f"  ({s['failures']} failed solves)" if s["failures"] else "")
         )
-    rounds = ", ".join(
-        f"{c[result['labels'][0]]['median_us']:.1f}/{c[result['labels'][1]]['median_us']:.1f}" for c in result["rounds"]
-    )
-    print(f"per round median qpik/Pink [us]: {rounds}")
-    print(
-        f"Pink / qpik (median): {result['ratio_pink_over_qpik']:.2f}  "
-        f"(per round: {', '.join(f'{r:.2f}' for r in result['ratios_per_round'])})"
-    )
+    names = ["qpik", *result["peers"]]
+    rounds = ", ".join("/".join(f"{c[label]['median_us']:.1f}" for label in result["labels"]) for c in result["rounds"])
+    print(f"per round median {'/'.join(names)} [us]: {rounds}")
+    for peer in result["peers"]:
+        print(
+            f"{peer} / qpik (median): {result[f'ratio_{peer}_over_qpik']:.2f}  "
+            f"(per round: {', '.join(f'{r:.2f}' for r in result[f'ratios_{peer}_per_round'])})"
+        )
 
 
 def main() -> None:
@@ -275,22 +447,32 @@ def main() -> None:
     parser.add_argument("--passes", type=int, default=5, help="passes of the 400-sample path per round (default 5)")
     parser.add_argument("--repeat", type=int, default=3, help="rounds (default 3)")
     parser.add_argument("--core", type=int, default=1, help="core to pin to (default 1)")
-    parser.add_argument("--solver", default="daqp", help="QP backend for both libraries (default daqp)")
+    parser.add_argument("--solver", default="daqp", help="QP backend for every library (default daqp)")
+    parser.add_argument("--peers", default="pink,mink", help="peers to run against qpik (default pink,mink)")
     parser.add_argument("--json", default=None, help="write the figures to this JSON file")
     args = parser.parse_args()
     logging.basicConfig(level=logging.ERROR)
     core = pin_to_core(args.core)
-    import numpy
-    import pink
+    from importlib.metadata import version
 
+    peers = tuple(p.strip() for p in args.peers.split(",") if p.strip())
+    unknown = [p for p in peers if p not in PEERS]
+    if unknown:
+        parser.error(f"unknown peers {unknown}: choose among {sorted(PEERS)}")
+    versions = ", ".join(
+        f"{name} {version(dist)}"
+        for name, dist in [("numpy", "numpy"), ("pinocchio", "pin"), ("daqp", "daqp"), ("qpsolvers", "qpsolvers")]
+        + [{"pink": ("pink", "pin-pink"), "mink": ("mink", "mink")}[p] for p in peers]
+        + ([("mujoco", "mujoco")] if "mink" in peers else [])
+    )
     print(
-        f"pinned to core {core}; python {'.'.join(map(str, os.sys.version_info[:3]))}, numpy {numpy.__version__}, "
-        f"pinocchio {pin.__version__}, pink {pink.__version__}; load average {os.getloadavg()[0]:.2f}"
+        f"pinned to core {core}; python {'.'.join(map(str, os.sys.version_info[:3]))}, {versions}; "
+        f"load average {os.getloadavg()[0]:.2f}"
     )
     scenes = ["peer-panda", "peer-panda-sphere"] if args.scene == "both" else [args.scene]
     results = []
     for name in scenes:
-        result = bench_scene(name, args.passes, args.repeat, args.solver)
+        result = bench_scene(name, args.passes, args.repeat, args.solver, peers)
         print_scene(result)
         results.append(result)
     print(f"\nload average after the run {os.getloadavg()[0]:.2f}")
