@@ -472,8 +472,9 @@ def reach_point(
     for s in range(1, n_sub + 1):
         ref = _target_reference(start + (target - start) * s / n_sub, alpha)
         last = s == n_sub
+        task.target_position = ref.position
         for _ in range(iterations if last else 20):
-            e = task.error(state, ref)
+            e = task.error(state)
             error = float(np.linalg.norm(e))
             if error < (1e-12 if last else 1e-6):
                 break
@@ -501,7 +502,7 @@ def self_motion(
     task = scenario.task()
     state = KinematicState(scenario.robot, q)
     frame = scenario.robot.frame_id(scenario.end_effector)
-    ref = _target_reference(state.frame_position(frame), alpha)
+    task.target_position = state.frame_position(frame)
     model = scenario.robot.model
     n_sub = max(1, math.ceil(length / step))
     h = length / n_sub
@@ -517,7 +518,7 @@ def self_motion(
             break
         state.update(pin.integrate(model, state.q, h * d / norm))
         for _ in range(2):
-            e = task.error(state, ref)
+            e = task.error(state)
             try:
                 state.update(pin.integrate(model, state.q, damped_pinv(task.jacobian(state)) @ e))
             except np.linalg.LinAlgError:
@@ -585,7 +586,7 @@ def controller_settings(controllers: Sequence[str], settings: Mapping[str, str])
     Raises:
         UnknownNameError: a controller name, or a key no listed controller has.
     """
-    from qpik.controllers import controller_class
+    from qpik.presets import controller_class
 
     fields = {}
     for name in controllers:
@@ -599,8 +600,8 @@ def controller_settings(controllers: Sequence[str], settings: Mapping[str, str])
 
 def run_scene(task: SceneTask) -> dict[str, Any]:
     """Run one controller on one scene; the DESIGN §2 object plus ``scene`` and ``feasible``."""
-    from qpik.controllers import controller_class
     from qpik.metrics import compute_metrics
+    from qpik.presets import controller_class
     from qpik.simulation import simulate
     from qpik.sweep import RunTask, failed_row
 

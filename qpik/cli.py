@@ -41,8 +41,8 @@ def prepare_run(
     scenario_name: str, controller: str | None, solver: str | None, settings: dict[str, Any]
 ) -> tuple[Any, Any]:
     """Load the scenario, apply ``--set`` settings and build the controller; returns (scenario, controller)."""
-    from qpik.controllers import controller_class
     from qpik.exceptions import UnknownNameError
+    from qpik.presets import controller_class
     from qpik.scenarios import SCENARIO_PARAMS, load_scenario
 
     scenario = load_scenario(scenario_name)

@@ -46,7 +46,7 @@ def compare(
         (scenario, runs) in the order of ``controllers``.
     """
     from qpik.cli import prepare_run
-    from qpik.controllers import controller_class
+    from qpik.presets import controller_class
     from qpik.scenarios import SCENARIO_PARAMS
 
     settings = dict(settings or {})

@@ -16,9 +16,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 
 from qpik.geometry import Obstacle
-from qpik.robot import BodyPoint, Segment
+from qpik.robot import BodyPoint, Robot, Segment
 from qpik.state import KinematicState
 from qpik.vecmath import cross_rows
 
@@ -146,3 +147,32 @@ def distance_rows(state: KinematicState, joints: np.ndarray, points: np.ndarray,
     J = state.data.J
     rows = normals @ J[:3] + cross_rows(points, normals) @ J[3:]
     return rows * state.robot.support_mask[joints]
+
+
+def link_segments(robot: Robot) -> list[Segment]:
+    """The robot's links as segments: each joint's origin to each child joint's origin, and a joint
+    without child joints to each leaf frame fixed to it (a frame no other frame hangs from).
+
+    Segments of zero length (coincident origins, as in a spherical wrist) are left out; each is named
+    after the link its joint moves (with the end frame's name where a joint has several segments).
+    """
+    model = robot.model
+    children: dict[int, list[int]] = {j: [] for j in range(model.njoints)}
+    for j in range(1, model.njoints):
+        children[model.parents[j]].append(j)
+    parents_of_frames = {int(f.parentFrame) for f in model.frames}
+    segments: list[Segment] = []
+    for j in range(1, model.njoints):
+        ends: list[tuple[str, np.ndarray]] = [
+            (model.names[c], np.array(model.jointPlacements[c].translation)) for c in children[j]
+        ]
+        if not ends:
+            for i, f in enumerate(model.frames):
+                if int(f.parentJoint) == j and i not in parents_of_frames and f.type != pin.FrameType.JOINT:
+                    ends.append((f.name, np.array(f.placement.translation)))
+        ends = [(name, b) for name, b in ends if float(np.linalg.norm(b)) > 1e-9]
+        body = robot.body_name(j)
+        for name, b in ends:
+            label = body if len(ends) == 1 else f"{body}-{name}"
+            segments.append(Segment(label, j, np.zeros(3), b))
+    return segments

@@ -43,12 +43,13 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from qpik.constraints import JointPositionLimits, VelocityDamper, VelocityLimits
 from qpik.exceptions import InputError, UnknownNameError
 from qpik.geometry import Circle
 from qpik.kernels import planar as _kernel
 from qpik.potentials import PlanarChain
 from qpik.robot import BodyPoint, Robot
-from qpik.tasks import FrameTask
+from qpik.tasks import FrameTask, PostureTask
 
 log = logging.getLogger(__name__)
 
@@ -223,45 +224,85 @@ class PlanarQP:
             the compiled kernel.
     """
 
-    def __init__(self, scenario, terms, params, native: bool | None = None):
+    def __init__(
+        self,
+        robot: Robot,
+        frame: FrameTask,
+        damper: VelocityDamper | None = None,
+        joint_limits: JointPositionLimits | None = None,
+        velocity_limits: VelocityLimits | None = None,
+        damping: float = 0.0,
+        posture: PostureTask | None = None,
+        dt: float = 0.01,
+        native: bool | None = None,
+    ):
         self.native = _use_native(native)
-        robot = scenario.robot
         self.arm = PlanarArm(robot)
         n = self.arm.n
         self.n = n
-        self.ee = _xy_task(terms.task.task, robot)
-        if not terms.task.unit_weights:
-            raise InputError("the planar path needs unit task weights")
-        if params.potential > 0:
-            raise InputError("the planar path has no potential term (potential > 0 uses the general path)")
-        distances = terms.damper.distances
-        if type(distances).__name__ != "DistanceModel":
-            raise InputError("the planar path needs the analytic link distance model")
+        self.ee = _xy_task(frame, robot)
+        if np.ndim(frame.weight) != 0 or float(frame.weight) != 1.0 or frame.gain != 1.0:
+            raise InputError("the planar path needs a unit weight and gain on the frame task")
+        if posture is not None and np.ndim(posture.weight) != 0:
+            raise InputError("the planar path needs a scalar posture weight")
         self.segments = []
-        for seg in distances.segments:
-            j = _chain_joint(robot, int(seg.joint), f"segment {seg.name!r}")
-            a = _local(seg.a)
-            u = _local(seg.b) - a
-            uu = u.real * u.real + u.imag * u.imag
-            self.segments.append((j, a, u, 1.0 / (uu if uu > _EPS else _EPS)))
-        jl, vl = terms.joint_limits, terms.velocity_limits
+        if damper is not None:
+            distances = damper.distances
+            if type(distances).__name__ != "DistanceModel":
+                raise InputError("the planar path needs the analytic link distance model")
+            if not damper._uniform:
+                raise InputError("the planar path needs one safety distance for every pair")
+            for seg in distances.segments:
+                j = _chain_joint(robot, int(seg.joint), f"segment {seg.name!r}")
+                a = _local(seg.a)
+                u = _local(seg.b) - a
+                uu = u.real * u.real + u.imag * u.imag
+                self.segments.append((j, a, u, 1.0 / (uu if uu > _EPS else _EPS)))
+        jl, vl = joint_limits, velocity_limits
         if jl is not None and not jl._vector:
             raise InputError("the planar path needs finite joint limits on plain vector joints")
         self.qmin = jl._lo.tolist() if jl is not None else None
         self.qmax = jl._hi.tolist() if jl is not None else None
         self.vmax = vl._v.tolist() if vl is not None else None
-        self.reg = (params.damping + params.posture) * np.eye(n)
-        self.posture_coef = params.posture * params.posture_gain
-        self.q_ref = np.asarray(scenario.q0, dtype=float).tolist()
-        self.damper = terms.damper
-        self.dt = terms.dt
+        self.damping = float(damping)
+        self.posture = posture
+        self.damper = damper
+        self.dt = float(dt)
         self._ones = [1.0] * n
         self._vdt_for: float | None = None
         self._vdt_list: list[float] = []
-        self.set_obstacles(distances.obstacles)
+        self._posture_key: tuple | None = ()
+        self._read_posture()
+        self.set_obstacles(damper.distances.obstacles if damper is not None else [])
+
+    def _read_posture(self) -> bool:
+        """Take the posture task's target, weight and gain; True when they changed since the last read."""
+        p = self.posture
+        key = (id(p.q_ref), p.weight, p.gain) if p is not None else None
+        if key == self._posture_key:
+            return False
+        self._posture_key = key
+        w = float(p.weight) if p is not None else 0.0
+        self.reg = (self.damping + w) * np.eye(self.n)
+        self.posture_coef = w * p.gain if p is not None else 0.0
+        self.q_ref = np.asarray(p.q_ref, dtype=float).tolist() if p is not None else [0.0] * self.n
+        return True
+
+    def refresh(self, dt: float) -> None:
+        """Follow what may change between samples: the sample time, the posture target, the obstacles."""
+        changed = self._read_posture()
+        if dt != self.dt:
+            self.dt = float(dt)
+            changed = True
+        damper = self.damper
+        if damper is not None and damper.distances.obstacles is not self._obstacles:
+            self.set_obstacles(damper.distances.obstacles)
+        elif changed and self.native:
+            self._consts = self._pack()
 
     def set_obstacles(self, obstacles) -> None:
         """Obstacles moved (InputError if one is not a circle)."""
+        self._obstacles = obstacles
         self.circles = _circles(obstacles)
         self.moving = any(c[2] != 0 for c in self.circles)
         joints = [self.ee[0], self.ee[0]] + [seg[0] for _ in self.circles for seg in self.segments]
@@ -279,8 +320,11 @@ class PlanarQP:
         n, damper = self.n, self.damper
         j, lE = self.ee
         inf = [_INF] * n
-        header = [n, len(self.segments), len(self.circles), j, lE.real, lE.imag, damper.gain, damper.d_s]
-        header += [damper.d_infl, float(damper.feed_forward and self.moving), self.dt, self.reg[0, 0]]
+        gain, d_s, d_infl, ff = (
+            (damper.gain, damper.d_s, damper.d_infl, damper.feed_forward) if damper else (0, 0, 1, 0)
+        )
+        header = [n, len(self.segments), len(self.circles), j, lE.real, lE.imag, gain, d_s]
+        header += [d_infl, float(ff and self.moving), self.dt, self.reg[0, 0]]
         header += [self.posture_coef, float(self.qmin is not None), float(self.vmax is not None)]
         vdt = self._vdt() if self.vmax is not None else inf
         qmin, qmax = self.qmin or [-_INF] * n, self.qmax or inf
@@ -348,8 +392,8 @@ class PlanarQP:
         # dampers, obstacle-major like DistanceModel.names; a row with h = +inf is inactive, its
         # coefficients are left at 0 (the solvers never read an inactive row)
         damper = self.damper
-        gain, d_s, d_infl = damper.gain, damper.d_s, damper.d_infl
-        ff = damper.feed_forward and self.moving
+        gain, d_s, d_infl = (damper.gain, damper.d_s, damper.d_infl) if damper is not None else (0.0, 0.0, 1.0)
+        ff = damper is not None and damper.feed_forward and self.moving
         dt = self.dt
         h, ds = [], []
         zero3 = (0.0, 0.0, 0.0)
@@ -621,3 +665,100 @@ def select_planar(kinematics: str, build: Callable[[], object], what: str):
             raise InputError(f"kinematics='planar' does not apply to {what}: {err}") from None
         log.debug("%s: general path (%s)", what, err)
         return None
+
+
+class PlanarFused:
+    """The planar chain's fused evaluator of a :class:`qpik.problem.Problem`'s terms (one pass per solve).
+
+    It applies when the problem holds one xy FrameTask (``position2d``, unit weight and gain), at most
+    one PostureTask with a scalar weight, at most one VelocityDamper on link segments and circles, at
+    most one JointPositionLimits and one VelocityLimits, and nothing else, on a planar chain. It then
+    gives those terms' values from :class:`PlanarQP` (compiled when the kernel is built): the task's
+    (J, e), the dampers' (G, h), the box and, for a one-level problem, H and g. The values are the
+    terms' own up to rounding (the tests compare them to 1e-10).
+    """
+
+    def __init__(self, qp: PlanarQP, frame: FrameTask, damper, box_terms: tuple) -> None:
+        self.qp, self.frame, self.damper = qp, frame, damper
+        self.terms: PlanarTerms | None = None
+        self._first = True
+        self.sources: dict = {id(frame): self._task}
+        if damper is not None:
+            self.sources[id(damper)] = self._damper
+        if box_terms:
+            self.sources[tuple(sorted(id(c) for c in box_terms))] = self._box
+
+    @classmethod
+    def build(cls, problem, state, dt: float) -> PlanarFused | None:
+        """The evaluator for ``problem``, or None where it does not apply (logged at debug level)."""
+        tasks = [t for level in problem.levels for t in level.tasks]
+        constraints = [c for level in problem.levels for c in level.constraints]
+        frames = [t for t in tasks if type(t) is FrameTask]
+        postures = [t for t in tasks if type(t) is PostureTask]
+        dampers = [c for c in constraints if type(c) is VelocityDamper]
+        jls = [c for c in constraints if type(c) is JointPositionLimits]
+        vls = [c for c in constraints if type(c) is VelocityLimits]
+        if (
+            len(frames) != 1
+            or len(postures) > 1
+            or len(tasks) != len(frames) + len(postures)
+            or len(dampers) > 1
+            or len(jls) > 1
+            or len(vls) > 1
+            or len(constraints) != len(dampers) + len(jls) + len(vls)
+        ):
+            return None
+        levels_of = {id(x): k for k, level in enumerate(problem.levels) for x in (*level.tasks, *level.constraints)}
+        # in a cascade the posture is a level of its own, evaluated by the task
+        posture = postures[0] if postures and len(problem.levels) == 1 else None
+        box_terms = tuple(jls + vls)
+        if len({levels_of[id(c)] for c in box_terms}) > 1:
+            box_terms = ()  # limits at different levels: each its own box
+        try:
+            qp = PlanarQP(problem.robot, frames[0], dampers[0] if dampers else None, jls[0] if jls else None,
+                          vls[0] if vls else None, problem.damping, posture, dt)  # fmt: skip
+        except InputError as err:
+            log.debug("problem: general path (%s)", err)
+            return None
+        out = cls(qp, frames[0], dampers[0] if dampers else None, box_terms)
+        out.postured = posture is not None
+        return out
+
+    def evaluate(self, state, dt: float) -> PlanarTerms:
+        """Every covered term at ``state`` (call once per solve, before reading the sources)."""
+        qp = self.qp
+        qp.refresh(dt)
+        target = self.frame.target_position
+        if target is None:
+            raise self.frame._missing()
+        t = qp.evaluate(state.q, target)
+        damper = self.damper
+        if damper is not None:
+            damper.last_d = t.d
+            if self._first:
+                damper._warn_inside(t.d)
+        self._first = False
+        self.terms = t
+        return t
+
+    def _task(self, state) -> tuple[np.ndarray, np.ndarray]:
+        return self.terms.J, self.terms.e
+
+    def _damper(self, state, dt: float) -> PlanarTerms:
+        return self.terms
+
+    def _box(self, state, dt: float) -> tuple[np.ndarray, np.ndarray, bool]:
+        t = self.terms
+        return t.lower, t.upper, t.outside
+
+    def weighted(self, terms, damping: float):
+        """The (H, g, G, h, lower, upper, outside) function of a one-level problem, or None when the level's
+        objective is not the fused one (a posture the evaluator does not fold)."""
+        if not self.postured and any(type(t) is PostureTask for t in terms.level.tasks):
+            return None
+
+        def rows(state, dt: float):
+            t = self.evaluate(state, dt)
+            return t.H, t.g, t.G, t.h, t.lower, t.upper, t.outside
+
+        return rows

@@ -321,14 +321,36 @@ def planar_segments(segments: Sequence[Segment]) -> tuple[np.ndarray, np.ndarray
     )
 
 
+def default_control_points(robot: Robot) -> tuple[BodyPoint, ...]:
+    """The default control points of any arm: the origins of the joints in the second half of the chain
+    (the paper's J3 and J4 on its 4-joint arm), leaving out origins that no joint moves."""
+    model = robot.model
+    joints = list(range(1, model.njoints))
+    tail = joints[len(joints) // 2 :]
+    mask = robot.support_mask
+    points = []
+    for j in tail:
+        # the origin of joint j moves when a joint above it (not j itself, which turns about its origin) moves it
+        parent = model.parents[j]
+        if parent > 0 and mask[parent].any():
+            points.append(BodyPoint(model.names[j], j, np.zeros(3)))
+    return tuple(points)
+
+
 def select_control_points(robot: Robot, default: Sequence[BodyPoint], frames: Sequence[str]) -> tuple[BodyPoint, ...]:
-    """The control points: the origins of ``frames`` when given, else ``default`` (the scenario's).
+    """The control points: the origins of ``frames`` when given, else ``default``, else
+    :func:`default_control_points`.
 
     Raises:
         FrameNotFound: a frame name the robot does not have (with the closest name suggested).
-        InputError: no control point at all.
+        InputError: no control point at all (the message names the robot's joints).
     """
     points = tuple(robot.body_point(f) for f in frames) if frames else tuple(default)
     if not points:
-        raise InputError("no control points: the scenario defines none, so name frames with control_points=J3,J4")
+        points = default_control_points(robot)
+    if not points:
+        raise InputError(
+            f"no control points on robot {robot.name!r}: name frames with control_points=..., e.g. "
+            + ",".join(robot.joint_names[-2:])
+        )
     return points

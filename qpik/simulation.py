@@ -26,9 +26,10 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from qpik.controllers.base import Controller, StepResult
 from qpik.controllers.base import params_dict as _params_dict
 from qpik.exceptions import InputError
+from qpik.presets.base import Controller
+from qpik.result import StepResult
 from qpik.scenarios.base import Scenario
 from qpik.state import KinematicState
 

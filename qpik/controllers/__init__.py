@@ -1,34 +1,24 @@
-"""Controllers, by name: pinv (baseline), gpm, ejm, ejm-newton, qp, hqp."""
+"""The paper's methods on task objects, each stepped with ``solve(state, dt)`` like a Problem.
 
-from __future__ import annotations
+- :class:`PseudoInverse`: δθ = J⁺ δx, the baseline without avoidance.
+- :class:`GradientProjection`: GPM (Liégeois 1977) with Khatib's repulsive potential at control points.
+- :class:`ExtendedJacobian`, :class:`ExtendedJacobianNewton`: EJM (Baillieul 1985), the paper's
+  transpose iteration and Newton.
 
-import importlib
+The named controllers of the command line (``qp``, ``hqp`` and these, built for a scenario) are the
+presets of :mod:`qpik.presets`.
+"""
 
-from qpik.controllers.base import STATUSES, Controller, StepResult
-from qpik.exceptions import UnknownNameError
+from qpik.controllers.ejm import ExtendedJacobian, ExtendedJacobianNewton
+from qpik.controllers.gpm import GradientProjection
+from qpik.controllers.pinv import PseudoInverse
+from qpik.result import STATUSES, StepResult
 
-#: controller name → "module:Class" (imported on first use)
-CONTROLLERS: dict[str, str] = {
-    "pinv": "qpik.controllers.pinv:PinvController",
-    "gpm": "qpik.controllers.gpm:GPMController",
-    "ejm": "qpik.controllers.ejm:EJMController",
-    "ejm-newton": "qpik.controllers.ejm:EJMNewtonController",
-    "qp": "qpik.controllers.qp:QPController",
-    "hqp": "qpik.controllers.hqp:HQPController",
-}
-
-
-def controller_class(name: str) -> type[Controller]:
-    """The class of controller ``name``; raises UnknownNameError listing the known ones."""
-    if name not in CONTROLLERS:
-        raise UnknownNameError("controller", name, CONTROLLERS)
-    module, cls = CONTROLLERS[name].split(":")
-    return getattr(importlib.import_module(module), cls)
-
-
-def make_controller(name: str, scenario, params=None, solver: str | None = None) -> Controller:
-    """Controller ``name`` for ``scenario`` with named ``params`` and an optional QP ``solver``."""
-    return controller_class(name)(scenario, params, solver)
-
-
-__all__ = ["CONTROLLERS", "STATUSES", "Controller", "StepResult", "controller_class", "make_controller"]
+__all__ = [
+    "STATUSES",
+    "ExtendedJacobian",
+    "ExtendedJacobianNewton",
+    "GradientProjection",
+    "PseudoInverse",
+    "StepResult",
+]

@@ -1,8 +1,8 @@
-"""The controller interface: parameters by name, one ``step`` per sample, a typed result.
+"""Named parameters of the methods: frozen dataclasses filled from keyword arguments or ``--set`` strings.
 
-A controller is built for a scenario (robot, task, obstacles, control points) and a set of named
-parameters. ``step(state, reference)`` reads the kinematic state at θ(k−1) and returns the joint
-displacement Δq [rad] that takes the arm to θ(k) = θ(k−1) ⊕ Δq, with a status the caller can act on.
+Every method (pinv, gpm, ejm, the QP presets) declares its parameters as a frozen dataclass with
+defaults and a ``validate`` method; :func:`build_params` fills one from a mapping (values may be strings
+from the command line) with clear errors, and :func:`params_dict` gives them back as JSON values.
 """
 
 from __future__ import annotations
@@ -11,50 +11,11 @@ import dataclasses
 import math
 import types
 import typing
-from abc import ABC, abstractmethod
 from collections.abc import Mapping
-from dataclasses import dataclass, field
-from typing import Any, ClassVar
-
-import numpy as np
+from typing import Any
 
 from qpik.exceptions import InputError, UnknownNameError
-from qpik.paths import Reference
-from qpik.state import KinematicState
-
-#: Statuses of a step. "ok": the method did what it says; "relaxed": hard constraints had to be
-#: softened (the conflicting rows are named in ``StepResult.conflicts``); "max_iter": an iterative
-#: method hit its cap (Δq is its last iterate); "singular": a matrix the method inverts was singular;
-#: "failed": no usable step, Δq is the safe fallback (zero).
-STATUSES = ("ok", "relaxed", "max_iter", "singular", "failed")
-
-
-@dataclass(frozen=True)
-class StepResult:
-    """What one control step produced.
-
-    Attributes:
-        dq: joint displacement (nv,) [rad]; always finite.
-        status: one of STATUSES.
-        iterations: iterations the method used (1 for closed-form steps).
-        residuals: per-level residual norms (HQP) or the final error norm (iterative methods).
-        conflicts: names of constraint rows that could not be met.
-        info: scalar per-sample indicators (singular values, determinants, …), recorded by the simulation.
-        message: a human-readable reason when status is not "ok".
-    """
-
-    dq: np.ndarray
-    status: str = "ok"
-    iterations: int = 1
-    residuals: tuple[float, ...] = ()
-    conflicts: tuple[str, ...] = ()
-    info: Mapping[str, float] = field(default_factory=dict)
-    message: str = ""
-
-    @property
-    def ok(self) -> bool:
-        """True when the step did what the method promises (no relaxation, no cap, no fallback)."""
-        return self.status == "ok"
+from qpik.result import STATUSES, StepResult
 
 
 def _coerce(value: Any, annotation: Any, name: str) -> Any:
@@ -135,28 +96,4 @@ def params_dict(params: Any) -> dict[str, Any]:
     return out
 
 
-class Controller(ABC):
-    """Base class of all controllers.
-
-    Subclasses set ``name`` and ``Params`` (a frozen dataclass of named parameters with defaults)
-    and implement ``step``.
-    """
-
-    name: ClassVar[str]
-    Params: ClassVar[type]
-    uses_solver: ClassVar[bool] = False
-
-    def __init__(self, scenario, params: Mapping[str, Any] | None = None, solver: str | None = None):
-        self.scenario = scenario
-        self.robot = scenario.robot
-        self.params = build_params(self.Params, dict(params or {}), f"controller {self.name!r}")
-        if solver is not None and not self.uses_solver:
-            raise InputError(f"controller {self.name!r} uses no QP solver, so --solver {solver!r} does not apply")
-        self.solver_name: str | None = solver
-
-    @abstractmethod
-    def step(self, state: KinematicState, reference: Reference) -> StepResult:
-        """One control step from ``state`` (θ(k−1)) towards ``reference`` (sample k)."""
-
-    def reset(self, state: KinematicState) -> None:  # noqa: B027 - optional hook
-        """Called once before the first step, at q0 (warm starts, ramps)."""
+__all__ = ["STATUSES", "StepResult", "build_params", "params_dict"]

@@ -36,16 +36,19 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
-from qpik.controllers.base import Controller, StepResult
-from qpik.distances import DistanceModel
+from qpik.constraints import check_obstacles
+from qpik.controllers.base import build_params
+from qpik.controllers.step_limit import StepLimit
+from qpik.distances import DistanceModel, link_segments
 from qpik.exceptions import InputError, UnknownNameError
-from qpik.geometry import Circle
-from qpik.paths import Reference
+from qpik.geometry import Circle, Obstacle
 from qpik.potentials import (
     PlanarChain,
     distance_curvature,
@@ -57,7 +60,8 @@ from qpik.potentials import (
     point_jacobian_derivative,
     select_control_points,
 )
-from qpik.robot import BodyPoint
+from qpik.result import StepResult
+from qpik.robot import BodyPoint, Robot, Segment
 from qpik.state import KinematicState
 from qpik.tasks import FrameTask
 
@@ -177,34 +181,37 @@ class ExtendedSystem:
         return np.concatenate([self.e, fcd - self.fc])
 
 
-def _reference_rows(task: FrameTask, reference: Reference) -> np.ndarray:
-    return reference.position[task.position_rows]
+def _target_rows(task: FrameTask) -> np.ndarray:
+    """The tracked position rows of the task's target [m]."""
+    if task.target_position is None:
+        raise task._missing()
+    return task.target_position[task.position_rows]
 
 
 class PinocchioExtended:
     """The extended system for any arm and frame task, from Pinocchio (kinematic Hessians, FD for segments).
 
     Args:
-        scenario: the scenario (robot, obstacles, links).
-        task: its end-effector task.
+        robot: the robot.
+        obstacles: the obstacles.
+        links: the link segments of the "segments" objective.
+        task: the end-effector task.
         points: control points of the "points" objective.
         objective: "points" or "segments".
         hessian: "analytic" (kinematic Hessians; needs obstacles with a closed-form curvature) or "fd"
             (central differences of f_c, step ``fd_step`` [rad]).
     """
 
-    def __init__(self, scenario, task: FrameTask, points, objective: str, hessian: str, fd_step: float):
-        self.robot = scenario.robot
-        self.model = scenario.robot.model
+    def __init__(self, robot, obstacles, links, task: FrameTask, points, objective: str, hessian: str, fd_step: float):
+        self.robot = robot
+        self.model = robot.model
         self.task = task
-        self.state = KinematicState(scenario.robot, scenario.q0)
-        primitives = points if objective == "points" else scenario.links
-        self.distances = DistanceModel(primitives, scenario.obstacles)
+        self.state = KinematicState(robot)
+        primitives = points if objective == "points" else links
+        self.distances = DistanceModel(primitives, obstacles)
         self.fd_step = fd_step
         self.analytic = hessian == "analytic" and objective == "points"
-        if self.analytic and any(
-            distance_curvature(o, np.array([1.0, 0.0, 0.0]), 1.0) is None for o in scenario.obstacles
-        ):
+        if self.analytic and any(distance_curvature(o, np.array([1.0, 0.0, 0.0]), 1.0) is None for o in obstacles):
             log.info("EJM: an obstacle has no closed-form curvature; second derivatives by finite differences")
             self.analytic = False
         f = self.model.frames[task.frame_id]
@@ -214,11 +221,11 @@ class PinocchioExtended:
         """Obstacles moved."""
         self.distances.set_obstacles(obstacles)
 
-    def _first_order(self, q: np.ndarray, reference: Reference | None):
+    def _first_order(self, q: np.ndarray, with_error: bool):
         st = self.state
         st.update(q)
         JE = self.task.jacobian(st)
-        e = self.task.error(st, reference) if reference is not None else None
+        e = self.task.error(st) if with_error else None
         dset = self.distances.evaluate(st, with_rows=True)
         if np.any(dset.d <= 0):
             raise _Penetration(float(dset.d.min()))
@@ -228,7 +235,7 @@ class PinocchioExtended:
 
     def fc(self, q: np.ndarray) -> np.ndarray:
         """f_c(θ) (r,)."""
-        _, _, N, _, obj, _ = self._first_order(q, None)
+        _, _, N, _, obj, _ = self._first_order(q, False)
         return N.T @ obj.grad
 
     def _task_hessian(self) -> np.ndarray:
@@ -242,9 +249,9 @@ class PinocchioExtended:
             parts.append(H[3 + task.rotation_rows])
         return np.concatenate(parts, axis=0)
 
-    def evaluate(self, q: np.ndarray, reference: Reference) -> ExtendedSystem:
-        """The extended system at ``q`` for ``reference``."""
-        e, JE, N, det, obj, dset = self._first_order(q, reference)
+    def evaluate(self, q: np.ndarray) -> ExtendedSystem:
+        """The extended system at ``q`` for the task's target."""
+        e, JE, N, det, obj, dset = self._first_order(q, True)
         if self.analytic:
             st = self.state
             pin.computeJointKinematicHessians(self.model, st.data, st.q)
@@ -293,17 +300,17 @@ class PlanarExtended:
         InputError: the scenario is not planar in that sense (the message says why).
     """
 
-    def __init__(self, scenario, task: FrameTask, points, objective: str, hessian: str, fd_step: float):
-        self.model = scenario.robot.model
-        self.chain = PlanarChain.from_robot(scenario.robot)
+    def __init__(self, robot, obstacles, links, task: FrameTask, points, objective: str, hessian: str, fd_step: float):
+        self.model = robot.model
+        self.chain = PlanarChain.from_robot(robot)
         if task.rotation_rows.size or list(task.position_rows) != [0, 1]:
             raise InputError("the planar EJM path needs an xy position task (task type position2d)")
-        if not scenario.obstacles or not all(isinstance(o, Circle) for o in scenario.obstacles):
+        if not obstacles or not all(isinstance(o, Circle) for o in obstacles):
             raise InputError("the planar EJM path needs circle obstacles")
         self.task = task
         f = self.model.frames[task.frame_id]
         self.ee_joint, self.ee_local = planar_points(
-            scenario.robot, [BodyPoint("ee", f.parentJoint, np.array(f.placement.translation))]
+            robot, [BodyPoint("ee", f.parentJoint, np.array(f.placement.translation))]
         )
         self.objective = objective
         self.analytic = hessian == "analytic" and objective == "points"
@@ -311,16 +318,16 @@ class PlanarExtended:
         n = self.chain.n
         self.n = n
         if objective == "points":
-            pj, pl = planar_points(scenario.robot, points)
+            pj, pl = planar_points(robot, points)
             self.p_joint = np.concatenate([self.ee_joint, pj])
             self.p_local = np.concatenate([self.ee_local, pl])
         else:
-            sj, self.seg_a, self.seg_b = planar_segments(scenario.links)
+            sj, self.seg_a, self.seg_b = planar_segments(links)
             self.p_joint, self.p_local = self.ee_joint, self.ee_local
             self.seg_joint = sj
             self.seg_mask, _ = PlanarChain.masks(sj, n)
         self.mask, self.mask2 = PlanarChain.masks(self.p_joint, n)
-        self.set_obstacles(scenario.obstacles)
+        self.set_obstacles(obstacles)
         self._fd_dirs = np.vstack([np.zeros(n), fd_step * np.eye(n), -fd_step * np.eye(n)])
         self._eye_r = np.eye(n - 2)
         c = self.chain
@@ -397,9 +404,9 @@ class PlanarExtended:
         """f_c(θ) (r,)."""
         return self._batch_fc(q[None])[8][0]
 
-    def evaluate(self, q: np.ndarray, reference: Reference) -> ExtendedSystem:
-        """The extended system at ``q`` for ``reference``."""
-        e, JE, N, det, g, grad, fc, Jc = self.fast(q, reference.position[:2])
+    def evaluate(self, q: np.ndarray) -> ExtendedSystem:
+        """The extended system at ``q`` for the task's target."""
+        e, JE, N, det, g, grad, fc, Jc = self.fast(q, _target_rows(self.task))
         return ExtendedSystem(e, JE, N, float(det), float(g), grad, fc, Jc)
 
     def fast(self, q: np.ndarray, x_ref: np.ndarray):
@@ -546,16 +553,17 @@ class PlanarExtended:
         return [xr - pex, yr - pey], [JEx, JEy], N, det, g, grad, fc, Jc
 
 
-def make_extended(scenario, task, points, objective: str, hessian: str, kinematics: str, fd_step: float):
+def make_extended(robot, obstacles, links, task, points, objective: str, hessian: str, kinematics: str, fd_step: float):
     """The evaluator of the extended system: planar closed form when possible (``kinematics="auto"``)."""
+    args = (robot, obstacles, links, task, points, objective, hessian, fd_step)
     if kinematics in ("auto", "planar"):
         try:
-            return PlanarExtended(scenario, task, points, objective, hessian, fd_step)
+            return PlanarExtended(*args)
         except InputError as err:
             if kinematics == "planar":
-                raise InputError(f"kinematics='planar' does not apply to scenario {scenario.name!r}: {err}") from None
+                raise InputError(f"kinematics='planar' does not apply here: {err}") from None
             log.debug("EJM: general Pinocchio path (%s)", err)
-    return PinocchioExtended(scenario, task, points, objective, hessian, fd_step)
+    return PinocchioExtended(*args)
 
 
 # ============================================================================ controllers
@@ -583,6 +591,8 @@ class EJMParams:
         hessian: "analytic" or "fd" (central differences of f_c); the segments objective always uses "fd".
         fd_step: finite-difference step [rad].
         divergence: ‖ε‖ above this factor times its start value ends the sample as "failed".
+        limit_step: scale a sample's step beyond the URDF velocity limits down to them ("limited"); off, it
+            is kept and flagged "over_velocity" (the paper's scenes: EJM's first-sample jump stays visible).
     """
 
     objective: str = "points"
@@ -596,6 +606,7 @@ class EJMParams:
     hessian: str = "analytic"
     fd_step: float = 1e-6
     divergence: float = 1e6
+    limit_step: bool = True
 
     def validate(self) -> None:
         _validate_shared(self)
@@ -629,6 +640,7 @@ class EJMNewtonParams:
         objective, control_points, eps_d, ramp_samples, kinematics, hessian, fd_step: as for ``ejm``.
         max_iter: iteration cap per sample ("max_iter" status).
         step_limit: largest joint change per iteration [rad] (the Newton step is scaled down to it).
+        limit_step: as for ``ejm``.
     """
 
     objective: str = "points"
@@ -640,6 +652,7 @@ class EJMNewtonParams:
     kinematics: str = "auto"
     hessian: str = "analytic"
     fd_step: float = 1e-6
+    limit_step: bool = True
 
     def validate(self) -> None:
         _validate_shared(self)
@@ -647,32 +660,68 @@ class EJMNewtonParams:
             raise InputError(f"step_limit must be > 0 [rad], got {self.step_limit}")
 
 
-class _EJMBase(Controller):
-    """Shared set-up: task, evaluator, Seraji ramp and the per-sample indicators."""
+class _EJMBase:
+    """Shared set-up: task, evaluator, Seraji ramp and the per-sample indicators.
 
-    def __init__(self, scenario, params=None, solver=None):
-        super().__init__(scenario, params, solver)
-        p = self.params
-        self.task = scenario.task()
-        if not scenario.obstacles:
-            raise InputError(f"EJM needs obstacles: scenario {scenario.name!r} has none (g = Σ 1/d is empty)")
+    Args:
+        robot: the robot.
+        task: the task (a FrameTask; its target set by the caller); m = task.dim < nv.
+        obstacles: the obstacles of g = Σ 1/d.
+        points: the control points of the "points" objective (BodyPoint or frame names; default: the
+            ``control_points`` parameter, else :func:`qpik.potentials.default_control_points`).
+        links: the link segments of the "segments" objective (default :func:`qpik.distances.link_segments`).
+        **params: the method's parameters by name.
+    """
+
+    name: str
+    Params: type
+
+    def __init__(
+        self,
+        robot: Robot,
+        task: FrameTask,
+        obstacles: Sequence[Obstacle] = (),
+        points: Sequence[BodyPoint | str] = (),
+        links: Sequence[Segment] | None = None,
+        **params: Any,
+    ):
+        self.robot, self.task = robot, task
+        self.params = p = build_params(self.Params, params, type(self).__name__)
+        obstacles = check_obstacles(list(obstacles), type(self).__name__)
+        if not obstacles:
+            raise InputError("EJM needs obstacles (g = Σ 1/d is empty without them)")
         m, n = self.task.dim, self.robot.nv
         if n <= m:
             raise InputError(f"EJM needs n > m: the arm has {n} joints and the task {m} rows")
-        points = select_control_points(self.robot, scenario.control_points, p.control_points)
-        self.extended = make_extended(scenario, self.task, points, p.objective, p.hessian, p.kinematics, p.fd_step)
+        given = [robot.body_point(c) if isinstance(c, str) else c for c in points]
+        points = select_control_points(self.robot, given, p.control_points)
+        links = link_segments(robot) if links is None else list(links)
+        self.extended = make_extended(
+            robot, obstacles, links, task, points, p.objective, p.hessian, p.kinematics, p.fd_step
+        )
+        self.limit = StepLimit(robot, p.limit_step)
+        self._k = 0
         self._planar = isinstance(self.extended, PlanarExtended)
         self.fc0 = np.zeros(n - m)
         self._prev_det_ext = np.nan
         self._prev_det_a = np.nan
         self.crossings = 0
 
-    def set_obstacles(self, obstacles) -> None:
-        """Obstacles moved (the simulation calls this)."""
-        self.extended.set_obstacles(obstacles)
+    def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
+        """Obstacles moved."""
+        self.extended.set_obstacles(check_obstacles(list(obstacles), f"{type(self).__name__}.set_obstacles"))
+
+    def solve(self, state: KinematicState, dt: float) -> StepResult:
+        """One sample of the iteration towards the task's target (the k-th solve since :meth:`reset`)."""
+        if self._k == 0 and not hasattr(self, "_reset_done"):
+            self.reset(state)
+        self._k += 1
+        return self.limit.apply(self._iterate(state, self._k), dt)
 
     def reset(self, state: KinematicState) -> None:
-        """Record f_c(θ0) for the ramp, and clear the singularity bookkeeping."""
+        """Record f_c(θ0) for the ramp, and clear the singularity bookkeeping (sample counter back to 0)."""
+        self._reset_done = True
+        self._k = 0
         try:
             self.fc0 = self.extended.fc(np.array(state.q))
         except _Penetration:
@@ -689,11 +738,11 @@ class _EJMBase(Controller):
         tau = min(1.0, k / K)
         return (1.0 - (3.0 * tau * tau - 2.0 * tau**3)) * self.fc0
 
-    def _eval(self, q, reference, x_ref):
+    def _eval(self, q, x_ref):
         """(e, JE, N, det J_a, g, ∇g, f_c, J_c) at q."""
         if self._planar:
             return self.extended.fast(q, x_ref)
-        s = self.extended.evaluate(q, reference)
+        s = self.extended.evaluate(q)
         return s.e, s.JE, s.N, s.det_ja, s.g, s.grad, s.fc, s.Jc
 
     def _info(self, q0, q, ev, eps_norm) -> dict[str, float]:
@@ -732,33 +781,33 @@ def _stability_note(gamma: float, J_ext: np.ndarray) -> str:
     return ""
 
 
-class EJMController(_EJMBase):
+class ExtendedJacobian(_EJMBase):
     """EJM with the transpose-Jacobian iteration of eq. 3.5 (see the module docstring)."""
 
     name = "ejm"
     Params = EJMParams
 
-    def _eval_lists(self, qs: list[float], reference: Reference, x_ref: np.ndarray):
+    def _eval_lists(self, qs: list[float], x_ref: np.ndarray):
         """The evaluation as Python lists (e, J_E rows, N, det J_a, g, ∇g, f_c, J_c rows)."""
         if self._planar and self.extended.analytic:
             return self.extended.lists(qs, float(x_ref[0]), float(x_ref[1]))
-        e, JE, N, det, g, grad, fc, Jc = self._eval(np.array(qs), reference, x_ref)
+        e, JE, N, det, g, grad, fc, Jc = self._eval(np.array(qs), x_ref)
         return e.tolist(), JE.tolist(), N, det, g, grad, fc.tolist(), Jc.tolist()
 
-    def step(self, state: KinematicState, reference: Reference) -> StepResult:
+    def _iterate(self, state: KinematicState, k: int) -> StepResult:
         # The loop runs on Python floats: n is small, and numpy's per-call overhead would dominate.
         p = self.params
         model = self.robot.model
         q0 = np.array(state.q)
         qs = q0.tolist()
-        x_ref = _reference_rows(self.task, reference)
-        fcd = self.target(reference.k).tolist()
+        x_ref = _target_rows(self.task)
+        fcd = self.target(k).tolist()
         n = model.nv
         rng = range(n)
         rule = p.step_rule
         eps_d2 = p.eps_d * p.eps_d
         try:
-            ev = self._eval_lists(qs, reference, x_ref)
+            ev = self._eval_lists(qs, x_ref)
         except _Penetration as err:
             return StepResult(np.zeros(n), "failed", 0, message=str(err))
         start = None
@@ -807,7 +856,7 @@ class EJMController(_EJMBase):
             qs = pin.integrate(model, np.array(qs), gamma * np.array(u)).tolist()
             it += 1
             try:
-                ev = self._eval_lists(qs, reference, x_ref)
+                ev = self._eval_lists(qs, x_ref)
             except _Penetration as err:
                 msg = f"iteration {it}: {err}" + _stability_note(gamma, np.array(rows))
                 return StepResult(np.zeros(n), "failed", it, (nrm,), message=msg)
@@ -817,23 +866,23 @@ class EJMController(_EJMBase):
         return StepResult(dq, status, it, (nrm,), info=info, message=message)
 
 
-class EJMNewtonController(_EJMBase):
+class ExtendedJacobianNewton(_EJMBase):
     """EJM with Newton steps θ⁽ⁱ⁺¹⁾ = θ⁽ⁱ⁾ ⊕ J_ext⁻¹ ε, limited to ``step_limit`` rad per joint."""
 
     name = "ejm-newton"
     Params = EJMNewtonParams
 
-    def step(self, state: KinematicState, reference: Reference) -> StepResult:
+    def _iterate(self, state: KinematicState, k: int) -> StepResult:
         p = self.params
         model = self.robot.model
         q0 = np.array(state.q)
         q = q0
-        x_ref = _reference_rows(self.task, reference)
-        fcd = self.target(reference.k)
+        x_ref = _target_rows(self.task)
+        fcd = self.target(k)
         m = self.task.dim
         eps = np.empty(model.nv)
         try:
-            ev = self._eval(q, reference, x_ref)
+            ev = self._eval(q, x_ref)
         except _Penetration as err:
             return StepResult(np.zeros(model.nv), "failed", 0, message=str(err))
         it = 0
@@ -862,7 +911,7 @@ class EJMNewtonController(_EJMBase):
             q = pin.integrate(model, q, delta)
             it += 1
             try:
-                ev = self._eval(q, reference, x_ref)
+                ev = self._eval(q, x_ref)
             except _Penetration as err:
                 return StepResult(np.zeros(model.nv), "failed", it, message=str(err))
         dq = pin.difference(model, q0, q)

@@ -29,17 +29,24 @@ Per sample, ``StepResult.info`` records σ_min(J_E), ΣU and ‖z‖.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from qpik.controllers.base import Controller, StepResult
+from qpik.constraints import check_obstacles
+from qpik.controllers.base import build_params
+from qpik.controllers.step_limit import StepLimit
 from qpik.distances import DistanceModel
 from qpik.exceptions import InputError
-from qpik.paths import Reference
+from qpik.geometry import Obstacle
 from qpik.planar import PlanarGPM, check_kinematics, select_planar
 from qpik.potentials import repulsive_field, select_control_points
+from qpik.result import StepResult
+from qpik.robot import BodyPoint, Robot
 from qpik.state import KinematicState
+from qpik.tasks.base import Task
 
 
 @dataclass(frozen=True)
@@ -57,6 +64,8 @@ class GPMParams:
         kinematics: "auto" (the closed-form planar path of :mod:`qpik.planar` when it applies: a planar
             chain, an xy task, circles), "planar" (required) or "pinocchio" (always the general path).
             Both give the same δθ up to rounding.
+        limit_step: scale a step beyond the URDF velocity limits down to them (status "limited"); off, it
+            is kept and flagged "over_velocity" (the paper's scenes run the faithful method).
     """
 
     eta: float = 0.2
@@ -67,6 +76,7 @@ class GPMParams:
     rho_floor: float = 1e-3
     rank_tol: float = 1e-10
     kinematics: str = "auto"
+    limit_step: bool = True
 
     def validate(self) -> None:
         check_kinematics(self.kinematics)
@@ -104,36 +114,56 @@ def _sigma_min(JJt: np.ndarray) -> float:
     return float(np.sqrt(max(lam, 0.0)))
 
 
-class GPMController(Controller):
-    """δθ = J⁺ δx + (I − J⁺J) Σ_j F_j (eqs. 2.1–2.5; see the module docstring)."""
+class GradientProjection:
+    """δθ = J⁺ δx + (I − J⁺J) Σ_j F_j (eqs. 2.1–2.5; see the module docstring), for any task.
+
+    Args:
+        robot: the robot.
+        task: the task (its target set by the caller); m = task.dim < nv.
+        obstacles: the obstacles the control points are repelled from.
+        points: the control points Khatib's potential acts on (BodyPoint, or frame names; default: the
+            ``control_points`` parameter, else :func:`qpik.potentials.default_control_points`).
+        **params: :class:`GPMParams` by name.
+
+    Raises:
+        InputError: not a redundant arm, bad parameters, no control point.
+    """
 
     name = "gpm"
-    Params = GPMParams
 
-    def __init__(self, scenario, params=None, solver=None):
-        super().__init__(scenario, params, solver)
-        self.task = scenario.task()
-        m, n = self.task.dim, self.robot.nv
+    def __init__(
+        self,
+        robot: Robot,
+        task: Task,
+        obstacles: Sequence[Obstacle] = (),
+        points: Sequence[BodyPoint | str] = (),
+        **params: Any,
+    ):
+        self.robot, self.task = robot, task
+        self.params = p = build_params(GPMParams, params, "GradientProjection")
+        m, n = task.dim, robot.nv
         if n <= m:
             raise InputError(f"GPM needs a redundant arm (n > m): {n} joints for {m} task rows")
-        self.points = select_control_points(self.robot, scenario.control_points, self.params.control_points)
-        self.distances = DistanceModel(self.points, scenario.obstacles)
+        given = [robot.body_point(c) if isinstance(c, str) else c for c in points]
+        self.points = select_control_points(robot, given, p.control_points)
+        obstacles = check_obstacles(list(obstacles), "GradientProjection")
+        self.distances = DistanceModel(self.points, obstacles)
         self._eye = np.eye(n)
-        self._scale = scenario.dt if self.params.rate_form else 1.0
-        p = self.params
+        self.limit = StepLimit(robot, p.limit_step)
         self._planar = select_planar(
             p.kinematics,
-            lambda: PlanarGPM(self.robot, self.task, self.points, scenario.obstacles, p.eta, p.rho0, p.rho_floor),
-            f"gpm on {scenario.name!r}",
+            lambda: PlanarGPM(robot, task, self.points, obstacles, p.eta, p.rho0, p.rho_floor),
+            "gpm",
         )
 
     def reset(self, state: KinematicState) -> None:
+        """Before the first step: the planar path reads only q, so the state may defer Pinocchio's work."""
         if self._planar is not None:
             state.lazy = True  # the planar step reads only q: Pinocchio runs when someone reads its data
 
-    def set_obstacles(self, obstacles) -> None:
-        """Obstacles moved (the simulation calls this)."""
-        self.distances.set_obstacles(obstacles)
+    def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
+        """Obstacles moved."""
+        self.distances.set_obstacles(check_obstacles(list(obstacles), "GradientProjection.set_obstacles"))
         if self._planar is not None:
             try:
                 self._planar.set_obstacles(self.distances.obstacles)
@@ -149,23 +179,39 @@ class GPMController(Controller):
         field = repulsive_field(dset, p.eta, p.rho0, p.rho_floor)
         return field.z, field.total
 
-    def step(self, state: KinematicState, reference: Reference) -> StepResult:
+    def solve(self, state: KinematicState, dt: float) -> StepResult:
+        """One step towards the task's target (z scaled by dt in the rate form)."""
+        return self.limit.apply(self._solve(state, dt), dt)
+
+    def _solve(self, state: KinematicState, dt: float) -> StepResult:
         p = self.params
+        scale = dt if p.rate_form else 1.0
         if self._planar is not None:
+            target = self.task.target_position
+            if target is None:
+                raise self.task._missing()
+            if not math.isfinite(sum(target.tolist())):
+                return StepResult(
+                    np.zeros(self.robot.nv), "failed", message=f"task {self.task.name!r}: non-finite target"
+                )
             if p.damping == 0.0:
-                return self._step_planar(state, reference)
-            J0, J1, dx, z, U = self._planar.evaluate(state.q, reference.position)
+                return self._step_planar(state, target, scale)
+            J0, J1, dx, z, U = self._planar.evaluate(state.q, target)
             J = np.array([J0, J1])
             dx, z = np.array(dx), np.array(z)
         else:
             J = self.task.jacobian(state)
-            dx = self.task.error(state, reference)
+            dx = self.task.error(state)
+            if not np.all(np.isfinite(dx)):
+                return StepResult(
+                    np.zeros(self.robot.nv), "failed", message=f"task {self.task.name!r}: non-finite error"
+                )
             z, U = self.null_space_vector(state)
-        return self._step(J, dx, z, U)
+        return self._step(J, dx, z, U, scale)
 
-    def _step_planar(self, state: KinematicState, reference: Reference) -> StepResult:
+    def _step_planar(self, state: KinematicState, target: np.ndarray, scale: float) -> StepResult:
         """:meth:`_step` with damping = 0 for an xy task, on floats (:meth:`qpik.planar.PlanarGPM.gpm_step`)."""
-        dq, _det, lam, U, zn, finite = self._planar.gpm_step(state.q, reference.position, self._scale)
+        dq, _det, lam, U, zn, finite = self._planar.gpm_step(state.q, target, scale)
         if dq is None:
             return StepResult(
                 np.zeros(self.robot.nv), "singular", message="J Jᵀ is singular (set damping > 0)", info={"U": U}
@@ -174,10 +220,10 @@ class GPMController(Controller):
             return StepResult(np.zeros(self.robot.nv), "singular", message="J Jᵀ is numerically singular")
         return StepResult(dq, "ok", 1, info={"sigma_min_JE": math.sqrt(max(lam, 0.0)), "U": U, "z_norm": zn})
 
-    def _step(self, J: np.ndarray, dx: np.ndarray, z: np.ndarray, U: float) -> StepResult:
-        """δθ = J⁺ δx + P z from the task Jacobian J, the task error δx and Khatib's z (unscaled)."""
+    def _step(self, J: np.ndarray, dx: np.ndarray, z: np.ndarray, U: float, scale: float) -> StepResult:
+        """δθ = J⁺ δx + P z from the task Jacobian J, the task error δx and Khatib's z (times ``scale``)."""
         p = self.params
-        z = z * self._scale
+        z = z * scale
         if p.damping == 0.0:
             JJt = J @ J.T
             try:

@@ -9,13 +9,17 @@ null-space term; λ > 0: damped least squares, Wampler 1986 / Nakamura 1986).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from qpik.controllers.base import Controller, StepResult
+from qpik.controllers.base import build_params
+from qpik.controllers.step_limit import StepLimit
 from qpik.exceptions import InputError
-from qpik.paths import Reference
+from qpik.result import StepResult
+from qpik.robot import Robot
 from qpik.state import KinematicState
+from qpik.tasks.base import Task
 
 
 def damped_pinv(J: np.ndarray, damping: float = 0.0) -> np.ndarray:
@@ -32,34 +36,49 @@ class PinvParams:
 
     Attributes:
         damping: λ of damped least squares [m] (0 = exact pseudoinverse).
+        limit_step: scale a step beyond the URDF velocity limits down to them (status "limited"); off, the
+            step is kept and flagged "over_velocity" (the paper's scenes run the faithful method).
     """
 
     damping: float = 0.0
+    limit_step: bool = True
 
     def validate(self) -> None:
         if self.damping < 0:
             raise InputError(f"damping must be ≥ 0, got {self.damping}")
 
 
-class PinvController(Controller):
-    """δθ = J⁺ δx (no avoidance)."""
+class PseudoInverse:
+    """δθ = J⁺ δx (no avoidance), for any task.
+
+    Args:
+        robot: the robot.
+        task: the task to track (its target set by the caller).
+        **params: :class:`PinvParams` by name.
+    """
 
     name = "pinv"
-    Params = PinvParams
 
-    def __init__(self, scenario, params=None, solver=None):
-        super().__init__(scenario, params, solver)
-        self.task = scenario.task()
+    def __init__(self, robot: Robot, task: Task, **params: Any):
+        self.robot, self.task = robot, task
+        self.params = build_params(PinvParams, params, "PseudoInverse")
+        self.limit = StepLimit(robot, self.params.limit_step)
 
-    def step(self, state: KinematicState, reference: Reference) -> StepResult:
+    def solve(self, state: KinematicState, dt: float) -> StepResult:
+        """One step towards the task's target."""
         J = self.task.jacobian(state)
-        e = self.task.error(state, reference)
+        e = self.task.error(state)
+        nv = state.model.nv
+        if not np.all(np.isfinite(e)):
+            return StepResult(
+                np.zeros(nv), "failed", message=f"task {self.task.name!r} has a non-finite error (target?)"
+            )
         try:
             with np.errstate(all="ignore"):  # inf/NaN (J Jᵀ singular to rounding, an overflow) are reported below
                 dq = damped_pinv(J, self.params.damping) @ e
         except np.linalg.LinAlgError:
-            return StepResult(np.zeros(state.model.nv), "singular", message="J Jᵀ is singular (use damping > 0)")
+            return StepResult(np.zeros(nv), "singular", message="J Jᵀ is singular (use damping > 0)")
         if not np.all(np.isfinite(dq)):
             message = "Δq is not finite: J Jᵀ is singular to rounding (use damping > 0) or the error overflows"
-            return StepResult(np.zeros(state.model.nv), "singular", message=message)
-        return StepResult(dq, "ok")
+            return StepResult(np.zeros(nv), "singular", message=message)
+        return self.limit.apply(StepResult(dq, "ok"), dt)

@@ -19,7 +19,10 @@ from qpik.geometry import Obstacle
 from qpik.paths import CirclePath, Path, WaypointsPath
 from qpik.robot import BodyPoint, Robot, Segment
 from qpik.state import KinematicState
-from qpik.tasks import TASK_TYPES, FrameTask, make_frame_task
+from qpik.tasks import FrameTask
+
+#: the end-effector task types a scenario may name (rows of a FrameTask, qpik.tasks.ROWS)
+TASK_TYPES = ("position", "position2d", "pose", "pose2d")
 
 #: scenario settings that ``--set`` may change, with their meaning
 SCENARIO_PARAMS = {
@@ -114,8 +117,12 @@ class Scenario:
         return self.task_type in ("position2d", "pose2d")
 
     def task(self) -> FrameTask:
-        """A fresh end-effector task for this scenario."""
-        return make_frame_task(self.robot, self.task_type, self.end_effector, self.q0)
+        """A fresh end-effector task for this scenario, its target the end-effector's pose at q0."""
+        task = FrameTask(
+            self.robot, self.end_effector, rows=self.task_type, name=f"{self.task_type}:{self.end_effector}"
+        )
+        task.set_target_from_state(KinematicState(self.robot, self.q0))
+        return task
 
     def link_distances(self) -> DistanceModel:
         """Distances of every link (segment, or collision body with ``distance_model``) to every obstacle."""

@@ -58,6 +58,8 @@ def _planar_scene(
         links=tuple(robot.chain_segments("M_E")),
         control_points=(robot.body_point("J3"), robot.body_point("J4")),
         tolerance=5e-3,
+        # the paper's methods as the paper has them: no velocity bound on their steps (flagged when exceeded)
+        controller={"limit_step": False},
     )
 
 

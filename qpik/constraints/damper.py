@@ -1,0 +1,331 @@
+"""VelocityDamper: keep robot bodies off obstacles (and off each other) with velocity-damper rows.
+
+Faverjon & Tournassoud 1987; Kanoun, Lamiraux & Wieber 2011 (shared THEORY §4). For every
+robot-body × obstacle pair i with d_i < d_infl,
+
+    n_iᵀ J_i Δq ≥ −ξ (d_i − d_s)/(d_infl − d_s) + n_iᵀ v_obs,i dt          (row name damper:BODY/OBSTACLE)
+
+written as −n_iᵀJ_i Δq ≤ ξ (d_i − d_s)/(d_infl − d_s) − n_iᵀ v_obs,i dt; h in [m] per sample. ξ [m]
+bounds how far a pair may approach in one sample at d_i = d_infl, so the damper lives in displacement
+units and does not change with dt (only the obstacle's feed-forward term scales with dt). With
+0 < ξ ≤ d_infl − d_s, d(q ⊕ Δq) ≥ d_s to first order (the one-step invariant). Self pairs (bodies of
+the robot, from its collision model and SRDF) get their own safety distance ``d_s_self``.
+
+Bodies. A robot loaded with collision geometry (:func:`qpik.collision.load_arm`) is measured by coal
+on that geometry; a robot without it by its link segments (:func:`qpik.distances.link_segments`: joint
+to child joint, and to every leaf frame), analytically. Pairs farther than d_infl keep their row with
+h = +inf, so the row count stays fixed while the obstacles move (it changes only when obstacles are
+added or removed; a problem then lays itself out again).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any, ClassVar
+
+import numpy as np
+import pinocchio as pin
+
+from qpik.constraints.base import Constraint, Inequality
+from qpik.distances import DistanceModel, link_segments
+from qpik.exceptions import InputError
+from qpik.geometry import Circle, Obstacle, Sphere
+from qpik.vecmath import cross_rows
+
+if TYPE_CHECKING:
+    from qpik.robot import Robot
+    from qpik.state import KinematicState
+
+log = logging.getLogger(__name__)
+
+_EPS = 1e-12
+#: default safety distance of self pairs [m] (convex hulls of neighbouring links often sit a few mm apart)
+SELF_SAFETY_DISTANCE = 0.005
+
+
+def check_obstacles(obstacles: object, owner: str) -> list[Obstacle]:
+    """``obstacles`` as a list of :class:`~qpik.geometry.Obstacle`, with distinct names.
+
+    Raises:
+        InputError: not a list or tuple of obstacles, or two obstacles with one name.
+    """
+    if isinstance(obstacles, Obstacle) or not isinstance(obstacles, (list, tuple)):
+        raise InputError(
+            f"{owner}: obstacles must be a list of qpik.geometry obstacles (Sphere, Circle, Box, ...), "
+            f"got {type(obstacles).__name__}"
+        )
+    out = list(obstacles)
+    for o in out:
+        if not isinstance(o, Obstacle):
+            raise InputError(
+                f"{owner}: every obstacle must be a qpik.geometry shape (Sphere, Circle, Box, ...), got {o!r}"
+            )
+    names = [o.name for o in out]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise InputError(
+            f"{owner}: obstacle names must be distinct (their rows are named after them), got {twice} twice"
+        )
+    return out
+
+
+class _RoundPairs:
+    """Fast, vectorised distances and rows for segments × circles/spheres (same values as DistanceModel).
+
+    Segment end points come from one batched product with the joint placements, distances from
+    broadcasting over (obstacles, segments), and the rows nᵀJ_p from the world Jacobian data.J
+    (computeJointJacobians): for a point p fixed to body k, nᵀJ_p = [n ; p × n]ᵀ J_world restricted
+    to the columns that support body k.
+    """
+
+    def __init__(self, model: DistanceModel, pin_model: pin.Model):
+        segs = model.segments
+        self.joints = [int(s.joint) for s in segs]
+        self._joint_key = tuple(self.joints)
+        K = len(segs)
+        L = np.zeros((K, 4, 2))
+        for k, s in enumerate(segs):
+            L[k, :3, 0] = s.a
+            L[k, 3, 0] = 1.0
+            L[k, :3, 1] = np.asarray(s.b) - np.asarray(s.a)
+        self._L = L
+        nv = pin_model.nv
+        support = np.zeros((K, nv))
+        for k, j in enumerate(self.joints):
+            for i in pin_model.supports[j]:
+                if i > 0:
+                    jm = pin_model.joints[i]
+                    support[k, jm.idx_v : jm.idx_v + jm.nv] = 1.0
+        self._support = support
+        self.set_obstacles(model.obstacles)
+
+    @staticmethod
+    def applicable(model) -> bool:
+        return type(model) is DistanceModel and all(type(o) in (Circle, Sphere) for o in model.obstacles)
+
+    def set_obstacles(self, obstacles) -> None:
+        O = len(obstacles)  # noqa: E741
+        self.count = O * len(self.joints)
+        self._c = np.array([o.center3 for o in obstacles]).reshape(O, 1, 3)
+        self._r = np.array([o.radius for o in obstacles]).reshape(O, 1)
+        self._m = np.array([[1.0, 1.0, 0.0] if type(o) is Circle else [1.0, 1.0, 1.0] for o in obstacles])
+        self._m = self._m.reshape(O, 1, 3)
+        vel = np.zeros((O, 3))
+        for i, o in enumerate(obstacles):
+            v = np.asarray(o.velocity, dtype=float).reshape(-1)
+            vel[i, : v.size] = v[:3]
+        self.velocity = np.repeat(vel, len(self.joints), axis=0)
+        self.moving = bool(np.any(vel))
+        self._support_all = np.tile(self._support, (O, 1))
+
+    def evaluate(self, state: KinematicState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(d (P,), normals (P, 3), rows (P, nv)), obstacle-major like DistanceModel.names.
+
+        With a the segment start, u its direction, c the centre and M = diag(mask) the metric (xy for
+        circles), the closest point is p = a + s u with s = clip(−(a − c)ᵀM u / uᵀM u, 0, 1); the
+        normal is M(p − c)/‖M(p − c)‖ and the row [n ; p × n]ᵀ J_world on the supporting columns.
+        """
+        E = state.joint_transforms(self._joint_key)[:, :3] @ self._L  # (K, 3, 2): [a, u] in world
+        a, u = E[:, :, 0], E[:, :, 1]
+        mask = self._m  # (O, 1, 3)
+        um = u * mask  # (O, K, 3)
+        w0 = (a - self._c) * mask  # M(a − c)
+        s = (w0 * um).sum(axis=2)
+        den = (um * um).sum(axis=2)
+        np.maximum(den, _EPS, out=den)
+        s /= den
+        np.negative(s, out=s)
+        np.maximum(s, 0.0, out=s)  # np.clip's wrapper costs ≈4 µs here
+        np.minimum(s, 1.0, out=s)
+        s = s[:, :, None]
+        diff = w0 + s * um  # M(p − c)
+        rho = np.sqrt((diff * diff).sum(axis=2))
+        n = (diff / np.maximum(rho, _EPS)[:, :, None]).reshape(-1, 3)
+        p = (a + s * u).reshape(-1, 3)
+        rows = np.concatenate((n, cross_rows(p, n)), axis=1) @ state.data.J  # [n ; p × n]ᵀ J_world
+        rows *= self._support_all
+        return (rho - self._r).reshape(-1), n, rows
+
+
+class VelocityDamper(Constraint):
+    """Velocity dampers for every robot-body × obstacle pair, and self pairs (module doc; h in [m] per sample).
+
+    Args:
+        robot: the robot; its collision geometry is used when it was loaded with it, else its link segments.
+        obstacles: the obstacles (a list of :mod:`qpik.geometry` shapes with distinct names).
+        d_s: safety distance [m].
+        d_infl: influence distance [m] (> d_s); pairs farther away are inactive (h = +inf).
+        xi: ξ [m per sample], 0 < ξ ≤ d_infl − d_s (default d_infl − d_s).
+        feed_forward: subtract the obstacles' own approach nᵀ v_obs dt [m].
+        self_collision: add the robot's self pairs (needs collision geometry; ``srdf`` disables pairs).
+        srdf: an SRDF whose ``disable_collisions`` entries are left out of the self pairs.
+        d_s_self: safety distance of self pairs [m] (default :data:`SELF_SAFETY_DISTANCE`).
+        distances: a distance model to use instead (``evaluate(state) -> DistanceSet``, ``set_obstacles``,
+            ``body_names`` or ``names``), e.g. a scenario's own link model.
+        name: prefix of the row names.
+
+    Raises:
+        InputError: distances out of order, ξ outside (0, d_infl − d_s], a robot with neither collision
+            geometry nor link segments, self pairs without collision geometry, or bad obstacles.
+    """
+
+    resizable: ClassVar[bool] = True
+
+    def __init__(
+        self,
+        robot: Robot,
+        obstacles: Sequence[Obstacle] = (),
+        d_s: float = 0.02,
+        d_infl: float = 0.10,
+        xi: float | None = None,
+        feed_forward: bool = True,
+        self_collision: bool = False,
+        srdf: str | None = None,
+        d_s_self: float = SELF_SAFETY_DISTANCE,
+        distances: Any = None,
+        name: str = "damper",
+    ):
+        for what, v in (("d_s", d_s), ("d_infl", d_infl), ("d_s_self", d_s_self)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise InputError(f"VelocityDamper: {what} must be a finite number of metres, got {v!r}")
+        if not (d_s >= 0 and d_infl > d_s and d_infl > d_s_self >= 0):
+            raise InputError(
+                f"VelocityDamper: need 0 ≤ d_s < d_infl and 0 ≤ d_s_self < d_infl [m], "
+                f"got d_s={d_s}, d_s_self={d_s_self}, d_infl={d_infl}"
+            )
+        xi = d_infl - d_s if xi is None else xi
+        if isinstance(xi, bool) or not (0 < xi <= d_infl - d_s + 1e-12):
+            raise InputError(
+                f"VelocityDamper: xi must be in (0, d_infl - d_s] = (0, {d_infl - d_s:g}] m per sample for the "
+                f"damper to hold d_s, got {xi}"
+            )
+        self.robot = robot
+        self.d_s, self.d_infl, self.xi, self.d_s_self = float(d_s), float(d_infl), float(xi), float(d_s_self)
+        self.gain = self.xi / (self.d_infl - self.d_s)
+        self.feed_forward = bool(feed_forward)
+        self.prefix = name
+        if distances is None:
+            distances = _distance_model(robot, check_obstacles(obstacles, "VelocityDamper"), self_collision, srdf)
+        elif obstacles:
+            distances.set_obstacles(check_obstacles(obstacles, "VelocityDamper"))
+        self.distances = distances
+        self._fast = _RoundPairs(distances, robot.model) if _RoundPairs.applicable(distances) else None
+        #: the distance model gives the damper's terms without a DistanceSet (coal's sphere path)
+        self._lean = hasattr(distances, "damper_terms")
+        self._warned_inside = False
+        self._warned_fast: set[str] = set()
+        self._refresh()
+        #: distances [m] of the last evaluate (for diagnosis)
+        self.last_d = np.full(len(self.names), np.inf)
+
+    def _refresh(self) -> None:
+        """Row names, per-row safety distances and the obstacles' speeds, after the obstacles changed."""
+        pair_names = getattr(self.distances, "names", None)
+        if pair_names is None:
+            body = tuple(self.distances.body_names)
+            pair_names = tuple(f"{b}/{o.name}" for o in self.distances.obstacles for b in body)
+        self.pair_names = tuple(pair_names)
+        self.names = tuple(f"{self.prefix}:{n}" for n in self.pair_names)
+        n_self = len(getattr(self.distances, "self_pairs", ()))
+        d_s = np.full(len(self.names), self.d_s)
+        if n_self:
+            d_s[len(self.names) - n_self :] = self.d_s_self
+        self._d_s_rows = d_s
+        self._uniform = not n_self or self.d_s_self == self.d_s
+        self._gain_rows = self.xi / (self.d_infl - d_s)
+        self._speeds = {o.name: float(np.linalg.norm(getattr(o, "velocity", 0.0))) for o in self.distances.obstacles}
+
+    @property
+    def obstacles(self) -> list[Obstacle]:
+        """The obstacles the dampers act on."""
+        return list(self.distances.obstacles)
+
+    def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
+        """Move the obstacles (same or new set; the row names follow). Accepts a list of shapes with distinct names.
+
+        Raises:
+            InputError: not a list of obstacles, or two with one name.
+        """
+        self.distances.set_obstacles(check_obstacles(obstacles, "VelocityDamper.set_obstacles"))
+        if self._fast is not None:
+            if _RoundPairs.applicable(self.distances):
+                self._fast.set_obstacles(self.distances.obstacles)
+            else:
+                self._fast = None
+        self._refresh()
+        if len(self.last_d) != len(self.names):
+            self.last_d = np.full(len(self.names), np.inf)
+
+    def measure(self, state: KinematicState) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+        """(d [m], rows nᵀJ [m/rad], normals, obstacle velocities [m/s] or None when all are at rest)."""
+        fast = self._fast
+        if fast is not None:
+            d, n, rows = fast.evaluate(state)
+            return d, rows, n, (fast.velocity if fast.moving else None)
+        if self._lean:
+            terms = self.distances.damper_terms(state)
+            if terms is not None:
+                return terms
+        ds = self.distances.evaluate(state)
+        v = ds.obstacle_velocity
+        return ds.d, ds.rows, ds.normal, (v if len(v) and np.any(v) else None)
+
+    def evaluate(self, state: KinematicState, dt: float) -> Inequality:
+        """G = −nᵀJ (P, nv); h = ξ (d − d_s)/(d_infl − d_s) − nᵀ v_obs dt [m], +inf where d ≥ d_infl."""
+        d, rows, n, v = self.measure(state)
+        self.last_d = d
+        h = self.gain * (d - self.d_s) if self._uniform else self._gain_rows * (d - self._d_s_rows)
+        if v is not None and self.feed_forward:
+            h -= dt * np.einsum("ij,ij->i", n, v)
+            self._warn_fast(dt)
+        h[d >= self.d_infl] = np.inf
+        if not self._warned_inside:
+            self._warn_inside(d)
+        return Inequality(-rows, h, self.names)
+
+    def _warn_inside(self, d: np.ndarray) -> None:
+        """Warn once, naming the pairs that start inside their safety distance (the first evaluation)."""
+        self._warned_inside = True
+        inside = [n for n, di, ds in zip(self.pair_names, d.tolist(), self._d_s_rows.tolist(), strict=True) if di < ds]
+        if inside:
+            log.warning(
+                "%d pair(s) start inside their safety distance (every step recovers until they leave it): %s",
+                len(inside),
+                ", ".join(inside[:8]) + (" ..." if len(inside) > 8 else ""),
+            )
+
+    def _warn_fast(self, dt: float) -> None:
+        """Warn once per obstacle that moves farther than d_infl − d_s in one sample (it may tunnel)."""
+        margin = self.d_infl - self.d_s
+        for name, speed in self._speeds.items():
+            if speed * dt > margin and name not in self._warned_fast:
+                self._warned_fast.add(name)
+                log.warning(
+                    "obstacle %r moves %.3g m per sample, more than d_infl − d_s = %.3g m: it can pass through a "
+                    "body between two samples (raise d_infl or shorten dt)",
+                    name,
+                    speed * dt,
+                    margin,
+                )
+
+
+def _distance_model(robot: Robot, obstacles: list[Obstacle], self_collision: bool, srdf: str | None) -> Any:
+    """The damper's distance model: coal on the robot's collision geometry, else its link segments."""
+    if robot.collision_model is not None and robot.collision_model.ngeoms:
+        from qpik.collision import CoalDistanceModel  # coal's model only when the robot has geometry
+
+        return CoalDistanceModel(robot, obstacles, self_collision=self_collision, srdf=srdf)
+    if self_collision:
+        raise InputError(
+            f"VelocityDamper: self_collision needs the robot's collision geometry; load {robot.name!r} with "
+            "qpik.collision.load_arm(urdf, package_dirs)"
+        )
+    segments = link_segments(robot)
+    if not segments:
+        raise InputError(
+            f"VelocityDamper: robot {robot.name!r} has neither collision geometry nor link segments to measure; "
+            "load it with qpik.collision.load_arm(urdf, package_dirs), or pass distances="
+        )
+    return DistanceModel(segments, obstacles)

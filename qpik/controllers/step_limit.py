@@ -1,0 +1,54 @@
+"""StepLimit: bound a method's step by the URDF velocity limits, |Δq| ≤ q̇_max dt.
+
+The paper's methods (pinv, gpm, ejm) have no limits of their own. With ``scale`` (their parameter
+``limit_step``, on by default) a step beyond q̇_max dt on some joint is scaled down uniformly (the
+direction kept) to meet the tightest joint, with status "limited"; without it (the faithful method,
+as the paper's scenes run it) the step is kept and flagged "over_velocity". Neither is ever "ok".
+Joints without a positive finite limit are free.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from qpik.result import StepResult
+from qpik.robot import Robot
+
+
+class StepLimit:
+    """Scale Δq into the velocity box |Δq| ≤ q̇_max dt (module doc).
+
+    Args:
+        robot: the robot (its URDF velocity limits).
+        scale: scale the step down (True) or only flag it (False).
+    """
+
+    def __init__(self, robot: Robot, scale: bool = True):
+        self.scale = scale
+        v = np.array(robot.v_max, dtype=float)
+        self.v_max = np.where(np.isfinite(v) & (v > 0), v, np.inf)
+        self.active = bool(np.any(np.isfinite(self.v_max)))
+        self._dt: float | None = None
+        self._inv: list[float] = []
+
+    def apply(self, result: StepResult, dt: float) -> StepResult:
+        """``result`` with its Δq scaled into the box (status "limited" when it had to be)."""
+        if not self.active:
+            return result
+        dq = result.dq
+        if dt != self._dt:  # 1/(q̇_max dt) per joint, on Python floats (cheaper than numpy for a Δq)
+            self._dt, self._inv = dt, (1.0 / (self.v_max * dt)).tolist()
+        ratio = max(abs(a) * b for a, b in zip(dq.tolist(), self._inv, strict=False))
+        if ratio <= 1.0:
+            return result
+        worst = int(np.argmax(np.abs(dq) / (self.v_max * dt)))
+        what = f"scaled by 1/{ratio:.3g}" if self.scale else f"{ratio:.3g} times the limit, kept (limit_step off)"
+        message = (
+            f"step {np.abs(dq[worst]):.3g} rad on joint {worst} exceeds q̇_max dt = {self.v_max[worst] * dt:.3g} "
+            f"rad: {what}" + (f"; {result.message}" if result.message else "")
+        )
+        status = result.status
+        if status == "ok":
+            status = "limited" if self.scale else "over_velocity"
+        dq = dq / ratio if self.scale else dq
+        return StepResult(dq, status, result.iterations, result.residuals, result.conflicts, result.info, message)

@@ -1,0 +1,100 @@
+"""The named controllers of the application: a method built for a scenario, stepped along its path.
+
+A preset is built from a scenario (robot, start, end-effector task type, obstacles, link model,
+control points) and a set of named parameters (``--set key=value``, the JSON's ``params``). It builds
+the core objects — the end-effector :class:`qpik.tasks.FrameTask`, the obstacles, a
+:class:`qpik.problem.Problem` or one of the paper's methods of :mod:`qpik.controllers` — and, per
+sample, sets the task's target from the path's reference and calls the method's ``solve(state, dt)``.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Mapping, Sequence
+from typing import Any, ClassVar, Protocol
+
+import numpy as np
+
+from qpik.controllers.base import build_params
+from qpik.exceptions import InputError
+from qpik.geometry import Obstacle
+from qpik.paths import Reference
+from qpik.result import StepResult
+from qpik.state import KinematicState
+from qpik.tasks import FrameTask
+
+
+class Method(Protocol):
+    """What a preset steps: ``solve(state, dt)`` (a Problem, or a method of qpik.controllers)."""
+
+    def solve(self, state: KinematicState, dt: float) -> StepResult: ...
+
+
+def scenario_task(scenario: Any) -> FrameTask:
+    """The scenario's end-effector task (its ``task_type`` rows on its ``end_effector`` frame)."""
+    kind = scenario.task_type
+    return FrameTask(scenario.robot, scenario.end_effector, rows=kind, name=f"{kind}:{scenario.end_effector}")
+
+
+class ReferenceTarget:
+    """Sets a frame task's absolute target from a path's reference: the reference position, and the
+    reference rotation (relative to the start) composed with the frame's orientation at q0."""
+
+    def __init__(self, task: FrameTask, q0: np.ndarray):
+        self.task = task
+        state = KinematicState(task.robot, q0)
+        self.rotation0 = np.array(state.frame_placement(task.frame_id).rotation)
+        self._tracks_rotation = task.rotation_rows.size > 0
+        self._last_rotation: np.ndarray | None = None
+
+    def set(self, reference: Reference) -> None:
+        """The target of ``reference``'s sample."""
+        task = self.task
+        task.target_position = reference.position
+        if self._tracks_rotation and reference.rotation is not self._last_rotation:
+            task.target_rotation = reference.rotation @ self.rotation0
+            self._last_rotation = reference.rotation
+
+
+class Controller(ABC):
+    """Base class of the named controllers (presets).
+
+    Subclasses set ``name`` and ``Params`` (a frozen dataclass of named parameters with defaults) and
+    build ``self.method`` and ``self.task`` in ``build``.
+    """
+
+    name: ClassVar[str]
+    Params: ClassVar[type]
+    uses_solver: ClassVar[bool] = False
+
+    def __init__(self, scenario: Any, params: Mapping[str, Any] | None = None, solver: str | None = None):
+        self.scenario = scenario
+        self.robot = scenario.robot
+        self.params = build_params(self.Params, dict(params or {}), f"controller {self.name!r}")
+        if solver is not None and not self.uses_solver:
+            raise InputError(f"controller {self.name!r} uses no QP solver, so --solver {solver!r} does not apply")
+        self.solver_name: str | None = solver
+        self.task = scenario_task(scenario)
+        self.target = ReferenceTarget(self.task, scenario.q0)
+        self.method: Method = self.build()
+
+    @abstractmethod
+    def build(self) -> Method:
+        """The core object this preset steps."""
+
+    def step(self, state: KinematicState, reference: Reference) -> StepResult:
+        """One control step from ``state`` (θ(k−1)) towards ``reference`` (sample k)."""
+        self.target.set(reference)
+        return self.method.solve(state, self.scenario.dt)
+
+    def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
+        """Obstacles moved: every term that measures them follows."""
+        setter = getattr(self.method, "set_obstacles", None)
+        if setter is not None:
+            setter(obstacles)
+
+    def reset(self, state: KinematicState) -> None:
+        """Called once before the first step, at q0 (warm starts, ramps)."""
+        reset = getattr(self.method, "reset", None)
+        if reset is not None:
+            reset(state)

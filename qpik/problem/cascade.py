@@ -1,0 +1,491 @@
+"""Strict priorities: the levels solved as a cascade of QPs with frozen slacks (Kanoun, Lamiraux & Wieber 2011).
+
+Level k solves (shared THEORY §4), with x = Δq [rad]:
+
+    min ½‖w_k‖² + ½‖W^{1/2}(A_k x − b_k)‖² + ½ε‖x‖²
+    s.t. G_k x − w_k ≤ h_k,  lower_k − w ≤ x ≤ upper_k + w'   (the level's own constraints, softened)
+         G_j x ≤ h_j + w_j*   for j < k                       (inequalities of the levels above, slacks frozen)
+         A_j x = A_j x_j*     for j < k                       (tasks of the levels above, residual frozen)
+         the boxes of the levels above, widened by their frozen slacks
+
+so a lower level can never degrade a higher one; inequalities are allowed at any level. A level with
+constraints only (``w``'s) uses ε = 1e-9, which only picks one of the minimisers of its slacks.
+
+Shortcuts that give the same point: a constraint-only level already met by the point of the levels
+above keeps zero slacks without a solve (the minimum of ½‖w‖² is 0); a level of tasks without
+constraints of its own is first solved in closed form, as the equality-constrained QP on a guessed
+active set of the frozen inequality rows (the rows found at their bound by the level above or at the
+previous sample), accepted when its KKT conditions hold — which, the QP being strictly convex, makes it
+the level's solution (compiled in qpik/_qp_kernel.c ``level_qp``; on numpy only while every frozen row is
+inactive). Otherwise the QP backend solves the level on a persistent workspace.
+
+Conflicts: slacks of the first level above 1e-7 (its rows cannot all hold) and rows of the first level
+already violated at the state are named in ``StepResult.conflicts`` with status "relaxed". Residuals:
+each level's ‖violation‖ (inequalities and box) plus its weighted task error at the returned Δq.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from qpik.kernels import qp as _qpk
+from qpik.problem.terms import CONFLICT_TOL, LevelTerms
+from qpik.result import StepResult
+from qpik.solvers import QPSolver, Solution, make_solver
+from qpik.state import KinematicState
+
+try:  # LAPACK through scipy (a dependency of qpsolvers): ≈1 µs against ≈4 µs for np.linalg.solve's wrapper
+    from scipy.linalg.lapack import dgesv as _dgesv
+    from scipy.linalg.lapack import dposv as _dposv
+
+    def _spd_solve(H: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, int]:
+        """x with H x = b for H symmetric positive definite; info ≠ 0 when H is not."""
+        _, x, info = _dposv(H, b)
+        return x, info
+
+    def _solve(K: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, int]:
+        """x with K x = b (LU with partial pivoting); info ≠ 0 when K is singular."""
+        _, _, x, info = _dgesv(K, b)
+        return x, info
+
+except ImportError:  # pragma: no cover - scipy is installed with qpsolvers
+
+    def _spd_solve(H: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, int]:
+        try:
+            return np.linalg.solve(H, b), 0
+        except np.linalg.LinAlgError:
+            return b, 1
+
+    _solve = _spd_solve
+
+
+def _within(x: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> bool:
+    """lower ≤ x ≤ upper entrywise (False for a NaN), on Python floats (cheaper than numpy for a Δq)."""
+    return all(a <= v <= b for v, a, b in zip(x.tolist(), lower.tolist(), upper.tolist(), strict=False))
+
+
+@dataclass(frozen=True)
+class LevelQP:
+    """The QP one level hands the solver: min ½ xᵀHx + gᵀx s.t. lower ≤ A x ≤ upper, lb ≤ x ≤ ub.
+
+    x = [Δq; slacks]: the level's own inequality slacks first, then the box slacks (below, above).
+
+    Attributes:
+        level: the level's 0-based rank.
+        H, g: the objective.
+        A, lower, upper: the rows (frozen rows of the levels above first, then the level's own).
+        lb, ub: bounds on x.
+        row_names: one name per row of A.
+        nv: number of Δq entries at the start of x.
+    """
+
+    level: int
+    H: np.ndarray
+    g: np.ndarray
+    A: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    lb: np.ndarray
+    ub: np.ndarray
+    row_names: tuple[str, ...]
+    nv: int
+
+
+@dataclass(eq=False)
+class _Plan:
+    """One level's fixed layout (sizes, row offsets) and its per-sample buffers."""
+
+    terms: LevelTerms
+    k: int
+    n_in: int
+    n_box: int
+    n_eq: int
+    ns: int
+    mi: int
+    me: int
+    n: int
+    m: int
+    H: np.ndarray
+    g: np.ndarray
+    A: np.ndarray
+    lo: np.ndarray
+    up: np.ndarray
+    lb: np.ndarray
+    ub: np.ndarray
+    K: np.ndarray | None
+    rhs: np.ndarray | None
+    closed_form: bool
+    identity_only: bool
+    solver: QPSolver | None = None
+    Ec: np.ndarray | None = None
+    bc: np.ndarray | None = None
+
+
+class Cascade:
+    """The persistent workspace of a problem of two or more levels (module doc).
+
+    Args:
+        levels: the levels' laid-out terms, highest priority first.
+        solver_name: the QP backend.
+        damping: ε, the regularisation of task levels [per rad²].
+    """
+
+    def __init__(self, levels: list[LevelTerms], solver_name: str, damping: float):
+        self.levels, self.solver_name = levels, solver_name
+        self.nv = nv = levels[0].nv
+        self.eps = float(damping)
+        self._eye = np.eye(nv)
+        self._reg = self.eps * self._eye
+        self._empty = np.zeros((0, nv))
+        inf = np.inf
+        plans: list[_Plan] = []
+        mi = me = 0
+        for k, t in enumerate(levels):
+            ns = t.n_in + 2 * t.n_box
+            n, m = nv + ns, mi + me + ns
+            H = np.zeros((n, n))
+            if ns:
+                H[nv:, nv:] = np.eye(ns)
+            if not t.n_eq:
+                H[:nv, :nv] = 1e-9 * self._eye
+            A = np.zeros((m, n))
+            r = mi + me
+            if t.n_in:
+                A[r : r + t.n_in, nv : nv + t.n_in] = -np.eye(t.n_in)
+                r += t.n_in
+            if t.n_box:
+                A[r : r + nv, :nv] = -self._eye
+                A[r : r + nv, nv + t.n_in : nv + t.n_in + nv] = -self._eye
+                A[r + nv : r + 2 * nv, :nv] = self._eye
+                A[r + nv : r + 2 * nv, nv + t.n_in + nv :] = -self._eye
+            closed_form = bool(t.n_eq) and not ns
+            K = rhs = None
+            if closed_form and me:
+                K = np.zeros((nv + me, nv + me))
+                rhs = np.zeros(nv + me)
+            plans.append(
+                _Plan(
+                    t,
+                    k,
+                    t.n_in,
+                    t.n_box,
+                    t.n_eq,
+                    ns,
+                    mi,
+                    me,
+                    n,
+                    m,
+                    H,
+                    np.zeros(n),
+                    A,
+                    np.full(m, -inf),
+                    np.full(m, inf),
+                    np.zeros(n),
+                    np.full(n, inf),
+                    K,
+                    rhs,
+                    closed_form,
+                    t.identity_only and t.unit_weights,
+                )
+            )
+            mi += t.n_in
+            me += t.n_eq
+        self.plans = plans
+        self._frozen_G = np.zeros((mi, nv))
+        self._frozen_up = np.full(mi, inf)
+        self._frozen_E = np.zeros((me, nv))
+        self._frozen_f = np.zeros(me)
+        #: the warm active set of the frozen inequality rows (1.0: at its bound), kept from level to level
+        #: and from sample to sample
+        self._active = np.zeros(mi)
+        self._box_lo = np.full(nv, -inf)
+        self._box_hi = np.full(nv, inf)
+        self._residual_names = tuple(f"residual_level{i + 1}" for i in range(len(levels)))
+
+    def reset(self) -> None:
+        """Forget the warm starts."""
+        self._active.fill(0.0)
+        for lp in self.plans:
+            if lp.solver is not None:
+                lp.solver.reset()
+
+    def _solver(self, lp: _Plan) -> QPSolver:
+        if lp.solver is None:
+            lp.solver = make_solver(self.solver_name, lp.n, lp.m)
+            equalities = np.zeros(lp.m, dtype=bool)  # the frozen task rows of the levels above
+            equalities[lp.mi : lp.mi + lp.me] = True
+            lp.solver.declare_equalities(equalities)
+        return lp.solver
+
+    # ----------------------------------------------------------------- a level's objective and rows
+    def _objective(self, lp: _Plan) -> None:
+        """½‖W^{1/2}(E x − b)‖² + ½ε‖x‖² of the level's tasks in ``lp.H``, ``lp.g`` (from ``lp.Ec``, ``lp.bc``)."""
+        nv = self.nv
+        E, w = lp.Ec, lp.terms.w
+        EtW = E.T if lp.terms.unit_weights else E.T * w
+        H = lp.H[:nv, :nv]
+        np.matmul(EtW, E, out=H)
+        H += self._reg
+        g = lp.g[:nv]
+        np.matmul(EtW, lp.bc, out=g)
+        np.negative(g, out=g)
+
+    def _closed_form(self, lp: _Plan, E: np.ndarray, f: np.ndarray) -> np.ndarray | None:
+        """The level's point when its relaxation without inequalities meets the box, else None (numpy).
+
+        Without frozen equalities: (EᵀWE + εI) x = EᵀW b (Cholesky); with them (E_f x = f) the KKT system
+        [H E_fᵀ; E_f 0] (LU), accepted when E_f x = f holds to 1e-9.
+        """
+        nv = self.nv
+        self._objective(lp)
+        if not len(f):
+            x, info = _spd_solve(lp.H[:nv, :nv], -lp.g[:nv])
+            if info:
+                return None
+        else:
+            K, rhs = lp.K, lp.rhs
+            K[:nv, :nv] = lp.H[:nv, :nv]
+            K[:nv, nv:] = E.T
+            K[nv:, :nv] = E
+            K[nv:, nv:] = 0.0
+            np.negative(lp.g[:nv], out=rhs[:nv])
+            rhs[nv:] = f
+            sol, info = _solve(K, rhs)
+            if info:
+                return None
+            x = sol[:nv]
+            r = E @ x
+            r -= f
+            if not float(r @ r) <= 1e-18:  # also false for NaN
+                return None
+        if not _within(x, self._box_lo, self._box_hi):
+            return None
+        return x
+
+    def _fill(self, lp: _Plan, G, h, lower, upper, frozen_rows) -> None:
+        """The level's rows in its buffers: frozen rows above, then its own (softened) rows."""
+        nv, mi, me = self.nv, lp.mi, lp.me
+        A, lo, up = lp.A, lp.lo, lp.up
+        if mi:
+            A[:mi, :nv] = frozen_rows[0][:mi]
+            up[:mi] = frozen_rows[1][:mi]
+        if me:
+            A[mi : mi + me, :nv] = self._frozen_E[:me]
+            lo[mi : mi + me] = self._frozen_f[:me]
+            up[mi : mi + me] = self._frozen_f[:me]
+        r = mi + me
+        if lp.n_in:
+            A[r : r + lp.n_in, :nv] = G
+            up[r : r + lp.n_in] = h
+            r += lp.n_in
+        if lp.n_box:
+            np.negative(lower, out=up[r : r + nv])
+            up[r + nv : r + 2 * nv] = upper
+        lp.lb[:nv] = self._box_lo
+        lp.ub[:nv] = self._box_hi
+
+    def _solve_level(self, lp: _Plan, G, h, lower, upper, frozen_rows) -> Solution:
+        nv = self.nv
+        if not lp.ns and not lp.me:  # only frozen inequalities: their arrays as they are
+            A, up = (frozen_rows[0][: lp.mi], frozen_rows[1][: lp.mi]) if lp.mi else (self._empty, lp.up)
+            return self._solver(lp).solve(lp.H, lp.g, A, lp.lo, up, self._box_lo, self._box_hi)
+        self._fill(lp, G, h, lower, upper, frozen_rows)
+        if not lp.ns:
+            return self._solver(lp).solve(lp.H, lp.g, lp.A, lp.lo, lp.up, self._box_lo, self._box_hi)
+        return self._solver(lp).solve(lp.H, lp.g, lp.A, lp.lo, lp.up, lp.lb, lp.ub)
+
+    def _freeze(self, lp: _Plan, x: np.ndarray) -> None:
+        """Freeze the level's tasks for the levels below: E x = E x*."""
+        rows = slice(lp.me, lp.me + lp.n_eq)
+        self._frozen_E[rows] = lp.Ec
+        np.matmul(lp.Ec, x, out=self._frozen_f[rows])
+
+    # ----------------------------------------------------------------- the cascade
+    def solve(self, state: KinematicState, dt: float, inspect: int | None = None) -> StepResult | LevelQP:
+        """One sample of the cascade (module doc); with ``inspect`` = k, level k's QP instead of a step."""
+        nv = self.nv
+        plans = self.plans
+        box_lo, box_hi = self._box_lo, self._box_hi
+        box_lo.fill(-np.inf)
+        box_hi.fill(np.inf)
+        frozen_G, frozen_up = self._frozen_G, self._frozen_up
+        rows_of: list[tuple] = []
+        x: np.ndarray | None = None  # Δq of the levels solved so far (None: 0)
+        iterations = 0
+        conflicts: list[str] = []
+        first_outside = False
+        for lp in plans:
+            t = lp.terms
+            mi = lp.mi
+            G = h = lower = upper = None
+            outside = False
+            if lp.n_in:
+                G, h = t.inequality_rows(state, dt)
+            if lp.n_box:
+                lower, upper, outside = t.box(state, dt)
+            if lp.n_eq:
+                lp.Ec, lp.bc = t.task_rows(state)
+            if lp.k == 0:
+                first_outside = outside
+            rows_of.append((G, h, lower, upper))
+            idle = not mi or min(frozen_up[:mi].tolist()) == math.inf  # every frozen row inactive
+            if idle and mi:
+                self._active[:mi] = 0.0
+            if inspect == lp.k:
+                return self._inspect(lp, G, h, lower, upper)
+            solved = False
+            if not lp.n_eq:  # constraints only: zero slack without a solve when x meets the rows
+                if x is None:
+                    ok = not lp.n_in or min(h.tolist()) >= -CONFLICT_TOL
+                    if ok and lp.n_box:
+                        ok = max(lower.tolist()) <= CONFLICT_TOL and min(upper.tolist()) >= -CONFLICT_TOL
+                else:
+                    ok = not lp.n_in or bool(np.all(G @ x <= h + CONFLICT_TOL))
+                    if ok and lp.n_box:
+                        ok = _within(x, lower - CONFLICT_TOL, upper + CONFLICT_TOL)
+                if ok:
+                    if lp.n_in:
+                        frozen_G[mi : mi + lp.n_in] = G
+                        frozen_up[mi : mi + lp.n_in] = h
+                    if lp.n_box:
+                        np.maximum(box_lo, lower, out=box_lo)
+                        np.minimum(box_hi, upper, out=box_hi)
+                    continue
+            elif lp.closed_form:
+                x_cf = None
+                if t.unit_weights and _qpk is not None:
+                    x_cf = np.empty(nv)
+                    above = (self._frozen_E[: lp.me], self._frozen_f[: lp.me]) if lp.me else (None, None)
+                    frozen = (
+                        (frozen_G[:mi], frozen_up[:mi], self._active[:mi]) if mi and not idle else (None, None, None)
+                    )
+                    Ec, bc = contiguous_pair(lp.Ec, lp.bc)
+                    if _qpk.level_qp(Ec, bc, self.eps, *above, *frozen, box_lo, box_hi, x_cf) != 1:
+                        x_cf = None
+                elif idle:
+                    x_cf = self._closed_form(lp, self._frozen_E[: lp.me], self._frozen_f[: lp.me])
+                if x_cf is not None:
+                    x = x_cf
+                    self._freeze(lp, x)
+                    solved = True
+            if solved:
+                continue
+            if lp.n_eq:
+                self._objective(lp)
+            sol = self._solve_level(lp, G, h, lower, upper, (frozen_G, frozen_up))
+            iterations += sol.iterations
+            if not sol.ok:
+                return self._fallback(lp.k, sol, rows_of, iterations, x, state, dt)
+            x = sol.x[:nv]
+            slack = sol.x[nv:]
+            if mi and _qpk is not None:  # the rows at their bound: the next level's (or sample's) guess
+                self._active[:mi] = frozen_G[:mi] @ x >= frozen_up[:mi] - 1e-9
+            if lp.n_in:
+                w_in = slack[: lp.n_in]
+                frozen_G[mi : mi + lp.n_in] = G
+                frozen_up[mi : mi + lp.n_in] = h + w_in
+                if lp.k == 0:
+                    conflicts += [n for n, s in zip(t.row_names, w_in.tolist(), strict=True) if s > CONFLICT_TOL]
+            if lp.n_box:
+                w_lo, w_hi = slack[lp.n_in : lp.n_in + nv], slack[lp.n_in + nv :]
+                np.maximum(box_lo, lower - w_lo, out=box_lo)
+                np.minimum(box_hi, upper + w_hi, out=box_hi)
+                if lp.k == 0:
+                    names = t.box_names(state, dt)
+                    conflicts += [n for n, a, b in zip(names, w_lo, w_hi, strict=True) if max(a, b) > CONFLICT_TOL]
+            if lp.n_eq:
+                self._freeze(lp, x)
+        if x is None:
+            x = np.zeros(nv)
+        first = plans[0]
+        h0 = rows_of[0][1]
+        if (h0 is not None and min(h0.tolist()) < 0.0) or first_outside:
+            conflicts += [n for n in first.terms.violated_rows(h0, first_outside, state, dt) if n not in conflicts]
+        residuals = self.residuals(x, rows_of)
+        info = dict(zip(self._residual_names, residuals, strict=True))
+        if conflicts:
+            message = "level-1 rows relaxed or violated: " + ", ".join(conflicts)
+            return StepResult(x, "relaxed", max(iterations, 1), residuals, tuple(conflicts), info, message)
+        return StepResult(x, "ok", max(iterations, 1), residuals, (), info, "")
+
+    def residuals(self, x: np.ndarray, rows_of: list[tuple]) -> tuple[float, ...]:
+        """Per level: ‖max(0, G x − h)‖ ⊕ box violation ⊕ ‖W^{1/2}(A x − b)‖ at x."""
+        out = []
+        for lp, (G, h, lower, upper) in zip(self.plans, rows_of, strict=False):
+            t = lp.terms
+            E, b = (lp.Ec, lp.bc) if lp.n_eq else (None, None)
+            w = None if t.unit_weights else t.w
+            if _qpk is not None:
+                if E is not None:
+                    E, b = contiguous_pair(E, b)
+                total = _qpk.residual_sq(x, G, h, lower, upper, E, b, w if E is not None else None)
+            else:
+                total = 0.0
+                if G is not None:
+                    v = np.maximum(G @ x - h, 0.0)
+                    total += float(v @ v)
+                if lower is not None:
+                    v = np.maximum(np.maximum(lower - x, x - upper), 0.0)
+                    total += float(v @ v)
+                if E is not None:
+                    r = E @ x - b
+                    total += float(r @ r) if w is None else float(r @ (w * r))
+            out.append(math.sqrt(total))
+        return tuple(out)
+
+    def _fallback(self, k: int, sol: Solution, rows_of, iterations: int, x, state, dt) -> StepResult:
+        """Level k could not be solved: level 1 gives Δq = 0 ("failed"), a lower level the point of the levels
+        above ("relaxed", which meets every higher priority)."""
+        nv = self.nv
+        dq = np.zeros(nv) if k == 0 or x is None else x
+        for lp in self.plans[len(rows_of) :]:  # rows of the levels not reached, for the residuals
+            t = lp.terms
+            G, h = t.inequality_rows(state, dt) if lp.n_in else (None, None)
+            lower = upper = None
+            if lp.n_box:
+                lower, upper, _ = t.box(state, dt)
+            if lp.n_eq:
+                lp.Ec, lp.bc = t.task_rows(state)
+            rows_of.append((G, h, lower, upper))
+        residuals = self.residuals(dq, rows_of)
+        info = dict(zip(self._residual_names, residuals, strict=True))
+        label = self.plans[k].terms.label
+        return StepResult(
+            dq,
+            "failed" if k == 0 else "relaxed",
+            max(iterations, 1),
+            residuals,
+            (f"level{k + 1}",),
+            info,
+            message=f"{label} has no solution ({sol.status}); " + ("Δq = 0" if k == 0 else "Δq of the levels above"),
+        )
+
+    def _inspect(self, lp: _Plan, G, h, lower, upper) -> LevelQP:
+        """Level ``lp``'s QP as the backend would receive it (copies)."""
+        if lp.n_eq:
+            self._objective(lp)
+        self._fill(lp, G, h, lower, upper, (self._frozen_G, self._frozen_up))
+        t = lp.terms
+        above: list[str] = []
+        for q in self.plans[: lp.k]:
+            above += [f"frozen:{n}" for n in q.terms.row_names]
+        for q in self.plans[: lp.k]:
+            for slot in q.terms.tasks:
+                above += [f"frozen:{slot.task.name}[{i}]" for i in range(slot.task.dim)]
+        own = list(t.row_names)
+        if lp.n_box:
+            own += [f"box_lower[{i}]" for i in range(self.nv)] + [f"box_upper[{i}]" for i in range(self.nv)]
+        lb, ub = lp.lb.copy(), lp.ub.copy()
+        lb[: self.nv], ub[: self.nv] = self._box_lo, self._box_hi
+        return LevelQP(lp.k, lp.H.copy(), lp.g.copy(), lp.A.copy(), lp.lo.copy(), lp.up.copy(), lb, ub,
+                       tuple(above + own), self.nv)  # fmt: skip
+
+
+def contiguous_pair(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Both arrays C-contiguous (the compiled kernel reads them in place)."""
+    return (A if A.flags.c_contiguous else np.ascontiguousarray(A)), (
+        b if b.flags.c_contiguous else np.ascontiguousarray(b)
+    )

@@ -1,0 +1,235 @@
+"""Problem: levels of tasks and constraints, laid out once, solved once per control cycle.
+
+    problem = Problem(robot, levels=[Level(tasks=[hand, posture], constraints=[avoid, *limits])])
+    result = problem.solve(state, dt)          # StepResult: dq [rad], status, conflicts, residuals
+
+One level is the weighted QP of :mod:`qpik.problem.weighted`; two or more are the strict cascade of
+:mod:`qpik.problem.cascade`, with inequalities at any level. The layout (sizes, buffers, the persistent
+solver workspaces) is made at the first solve, when every constraint has said how many rows of which
+kind it gives; it is made again only when a resizable constraint (a damper whose obstacles were added or
+removed) changes its row count. :meth:`Problem.inspect` returns what a level hands the solver.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from qpik.exceptions import InputError
+from qpik.problem.cascade import Cascade, LevelQP
+from qpik.problem.level import Level
+from qpik.problem.terms import LevelTerms
+from qpik.problem.weighted import WeightedLevel
+from qpik.result import StepResult
+from qpik.robot import Robot
+from qpik.solvers import check_solver
+from qpik.state import KinematicState
+
+
+class Problem:
+    """Tasks and constraints in priority levels, for one robot.
+
+    Args:
+        robot: the robot every task and constraint is built for.
+        levels: the levels, highest priority first (a single Level may be given as is).
+        solver: the QP backend (:func:`qpik.solvers.installed_solvers`; default daqp).
+        damping: λ (one level) or ε (cascade), the weight of ½‖Δq‖² that keeps each QP strictly convex.
+        slack_weight: ρ of the one-level relaxation, weight of ½‖s‖² on slacks [1/m²].
+
+    Raises:
+        InputError: no level, a task or constraint of another robot, a task or constraint used twice,
+            duplicate row names, or bad numbers.
+        SolverNotAvailable, UnknownNameError: an unknown or missing backend.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        levels: Sequence[Level] | Level,
+        solver: str | None = None,
+        damping: float = 1e-3,
+        slack_weight: float = 1e6,
+    ):
+        if not isinstance(robot, Robot):
+            raise InputError(f"Problem needs a qpik Robot first, got {type(robot).__name__}")
+        if isinstance(levels, Level):
+            levels = [levels]
+        if not isinstance(levels, (list, tuple)) or not levels:
+            raise InputError("Problem needs at least one Level: levels=[Level(tasks=[...], constraints=[...])]")
+        for i, level in enumerate(levels):
+            if not isinstance(level, Level):
+                raise InputError(f"Problem levels must be Level objects; item {i} is {type(level).__name__}")
+        for what, value in (("damping", damping), ("slack_weight", slack_weight)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+                raise InputError(f"Problem {what} must be a finite number ≥ 0, got {value!r}")
+        if not slack_weight > 0:
+            raise InputError(f"Problem slack_weight must be > 0, got {slack_weight!r}")
+        self.robot = robot
+        self.levels = tuple(levels)
+        self.solver_name = check_solver(solver)
+        self.damping = float(damping)
+        self.slack_weight = float(slack_weight)
+        self._check_terms()
+        self._layout: WeightedLevel | Cascade | None = None
+        self.fused = None
+        self._reads_only_q = False
+        self._counts: tuple[int, ...] = ()
+        #: try the fused planar evaluator of qpik.planar at layout (False: every term evaluates itself)
+        self.fuse = True
+        #: refuse to solve when the fused planar evaluator does not apply (``kinematics="planar"``)
+        self.require_fused = False
+
+    # ----------------------------------------------------------------- checks
+    def _check_terms(self) -> None:
+        seen: dict[int, str] = {}
+        names: dict[str, str] = {}
+        for k, level in enumerate(self.levels):
+            where = level.name or f"level {k + 1}"
+            for term in (*level.tasks, *level.constraints):
+                if id(term) in seen:
+                    raise InputError(f"{term!r} appears twice ({seen[id(term)]} and {where}); give each place its own")
+                seen[id(term)] = where
+                other = getattr(term, "robot", None)
+                if other is not None and isinstance(other, Robot) and other.model is not self.robot.model:
+                    raise InputError(
+                        f"{term!r} in {where} was built for robot {other.name!r}, not for this problem's "
+                        f"robot {self.robot.name!r}"
+                    )
+            for c in level.constraints:
+                for n in c.names:
+                    if n in names:
+                        raise InputError(
+                            f"row name {n!r} is used twice ({names[n]} and {where}); row names must be distinct"
+                        )
+                    names[n] = where
+
+    def _row_counts(self) -> tuple[int, ...]:
+        return tuple(len(c.names) for level in self.levels for c in level.constraints)
+
+    # ----------------------------------------------------------------- layout
+    def _lay_out(self, state: KinematicState, dt: float) -> WeightedLevel | Cascade:
+        self._check_terms()
+        fused = fused_evaluator(self, state, dt) if self.fuse else None
+        if fused is None and self.require_fused:
+            raise InputError("kinematics='planar' does not apply to this problem (see qpik.planar.PlanarFused)")
+        sources = fused.sources if fused is not None else {}
+        terms = [LevelTerms(level, k, self.robot.nv, state, dt, sources) for k, level in enumerate(self.levels)]
+        self._counts = self._row_counts()
+        if len(terms) == 1:
+            layout: WeightedLevel | Cascade = WeightedLevel(terms[0], self.solver_name, self.damping, self.slack_weight)
+            if fused is not None:
+                layout.fused = fused.weighted(terms[0], self.damping)
+        else:
+            layout = Cascade(terms, self.solver_name, self.damping)
+        self.fused = fused
+        self._reads_only_q = (
+            fused is not None
+            and all(
+                id(t) in fused.sources or (type(t).__name__ == "PostureTask" and self.robot.vector_joints)
+                for level in self.levels
+                for t in level.tasks
+            )
+            and all(
+                id(c) in fused.sources or any(isinstance(k, tuple) and id(c) in k for k in fused.sources)
+                for level in self.levels
+                for c in level.constraints
+            )
+        )
+        return layout
+
+    def _ready(self, state: KinematicState, dt: float) -> WeightedLevel | Cascade:
+        if not isinstance(state, KinematicState):
+            raise InputError(
+                f"Problem.solve needs a KinematicState, got {type(state).__name__} (use KinematicState(robot, q))"
+            )
+        if state.robot.model is not self.robot.model:
+            raise InputError(
+                f"Problem.solve: the state is of robot {state.robot.name!r}, the problem of {self.robot.name!r}"
+            )
+        if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (math.isfinite(dt) and dt > 0):
+            raise InputError(f"Problem.solve: dt must be a positive number of seconds, got {dt!r}")
+        layout = self._layout
+        if layout is None or self._row_counts() != self._counts:
+            for level in self.levels:
+                for c in level.constraints:
+                    if layout is not None and not getattr(c, "resizable", False):
+                        counts = dict(
+                            zip((id(x) for lv in self.levels for x in lv.constraints), self._counts, strict=True)
+                        )
+                        if counts.get(id(c)) != len(c.names):
+                            raise InputError(
+                                f"constraint {c!r} changed its row count from {counts.get(id(c))} to {len(c.names)}; "
+                                "a constraint's row count is fixed for the life of a problem"
+                            )
+            layout = self._layout = self._lay_out(state, dt)
+        return layout
+
+    def reset(self, state: KinematicState | None = None) -> None:
+        """Forget the warm starts (the next solve starts cold); ``state`` is not needed."""
+        if self._layout is not None:
+            self._layout.reset()
+
+    # ----------------------------------------------------------------- solve
+    def solve(self, state: KinematicState, dt: float) -> StepResult:
+        """One control step at ``state`` for a sample of ``dt`` seconds: Δq [rad] and its status.
+
+        A failed solve is a status (``failed`` with Δq = 0, or ``relaxed`` with the rows named), never an
+        exception; an InputError is raised only for misuse (a state of another robot, a task without target,
+        a term of the wrong shape).
+        """
+        layout = self._ready(state, dt)
+        if self._reads_only_q:
+            state.lazy = True  # every term reads q only: Pinocchio runs when someone reads the state's data
+        if self.fused is not None and isinstance(layout, Cascade):
+            self.fused.evaluate(state, dt)
+        result = layout.solve(state, dt)
+        dq = result.dq
+        if not (math.isfinite(sum(dq.tolist())) or bool(np.all(np.isfinite(dq)))):
+            return StepResult(np.zeros(self.robot.nv), "failed", result.iterations, message=self._nonfinite(state, dt))
+        return result
+
+    def _nonfinite(self, state: KinematicState, dt: float) -> str:
+        """Which task or constraint gave non-finite values (the reason of a non-finite Δq)."""
+        for level in self.levels:
+            for t in level.tasks:
+                if not (np.all(np.isfinite(t.error(state))) and np.all(np.isfinite(t.jacobian(state)))):
+                    return f"task {t.name!r} gives a non-finite error or Jacobian; Δq = 0"
+            for c in level.constraints:
+                v = c.evaluate(state, dt)
+                arrays = (v.G, np.where(np.isinf(v.h), 0.0, v.h)) if hasattr(v, "G") else ()
+                if any(not np.all(np.isfinite(a)) for a in arrays):
+                    return f"constraint {c!r} gives non-finite rows; Δq = 0"
+        return "the solver returned a non-finite Δq; Δq = 0"
+
+    def inspect(self, state: KinematicState, dt: float, level: int = 0) -> LevelQP:
+        """What level ``level`` (0-based) hands the QP solver at ``state`` (the levels above solved first).
+
+        Returns:
+            A :class:`LevelQP` (H, g, rows A with lower ≤ A x ≤ upper, bounds lb ≤ x ≤ ub, row names).
+
+        Raises:
+            InputError: no such level.
+        """
+        if isinstance(level, bool) or not isinstance(level, int) or not 0 <= level < len(self.levels):
+            raise InputError(f"Problem.inspect: level must be an index in 0..{len(self.levels) - 1}, got {level!r}")
+        layout = self._ready(state, dt)
+        if isinstance(layout, Cascade):
+            if self.fused is not None:
+                self.fused.evaluate(state, dt)
+            out = layout.solve(state, dt, inspect=level)
+            if not isinstance(out, LevelQP):  # pragma: no cover - the cascade returns the level's QP when asked
+                raise TypeError("the cascade did not stop at the inspected level")
+            return out
+        H, g, G, h, lo, hi, _ = layout.rows(state, dt)
+        t = layout.terms
+        return LevelQP(0, H.copy(), g.copy(), np.array(G), np.full(len(h), -np.inf), np.array(h), np.array(lo),
+                       np.array(hi), t.row_names, self.robot.nv)  # fmt: skip
+
+
+def fused_evaluator(problem: Problem, state: KinematicState, dt: float):
+    """The planar chain's fused evaluator of the problem's terms, or None where it does not apply."""
+    from qpik.planar import PlanarFused  # the planar kernel only when a problem may use it
+
+    return PlanarFused.build(problem, state, dt)

@@ -1,0 +1,314 @@
+"""A level's terms at one state: its tasks as rows (A, b, w), its inequalities (G, h), its box (lower, upper).
+
+Laid out once (at the problem's first solve, when every constraint has said whether it gives an
+Inequality or Bounds and how many rows), then refilled every solve into buffers that never change
+size. Tasks whose Jacobian is the identity (a posture, a potential descent) with a scalar weight are
+also kept apart, so that a weighted level folds them into H and g without stacking nv rows.
+
+Faster variants of terms plug in here, chosen at layout: the joint-position and velocity boxes of one
+level in one compiled call (qpik/_qp_kernel.c ``box``), and a fused evaluator (qpik.planar) that gives a
+planar chain's frame task, dampers and box in one pass; both give the terms' own values (the tests
+compare them).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from qpik.constraints.base import Bounds, Constraint, Inequality
+from qpik.constraints.joint_limits import JointPositionLimits
+from qpik.constraints.velocity_limits import VelocityLimits
+from qpik.exceptions import InputError
+from qpik.kernels import contiguous
+from qpik.kernels import qp as _qpk
+from qpik.problem.level import Level
+from qpik.state import KinematicState
+from qpik.tasks.base import Task
+
+#: a slack (or violation) above this counts as a conflict [m] or [rad]
+CONFLICT_TOL = 1e-7
+
+TaskSource = Callable[[KinematicState], tuple[np.ndarray, np.ndarray]]
+RowSource = Callable[[KinematicState, float], Any]
+
+
+def _evaluate_task(task: Task) -> TaskSource:
+    def source(state: KinematicState) -> tuple[np.ndarray, np.ndarray]:
+        return task.jacobian(state), task.error(state)
+
+    return source
+
+
+@dataclass(eq=False)
+class TaskSlot:
+    """One task's place in its level: rows ``rows`` of A, b, w; ``identity``: J = I with a scalar weight."""
+
+    task: Task
+    rows: slice
+    identity: bool
+    source: TaskSource
+    weight: Any = None
+
+
+@dataclass(eq=False)
+class ConstraintSlot:
+    """One constraint's place in its level: rows ``rows`` of G, h (inequalities), or a box (bounds)."""
+
+    constraint: Constraint
+    kind: str
+    rows: slice
+    source: RowSource
+
+
+class LevelTerms:
+    """The terms of one level, laid out (see the module doc).
+
+    Args:
+        level: the level.
+        index: its 0-based rank.
+        nv: number of joint velocity coordinates.
+        state: a state to lay out at (every constraint is evaluated once).
+        dt: the sample time [s].
+        sources: faster sources for some terms (term → callable), from a fused evaluator.
+
+    Raises:
+        InputError: a constraint returning something else than Inequality or Bounds, a row count that
+            differs from its names, a box of the wrong size, a task whose Jacobian or error has the wrong shape.
+    """
+
+    def __init__(
+        self,
+        level: Level,
+        index: int,
+        nv: int,
+        state: KinematicState,
+        dt: float,
+        sources: dict[int, Callable[..., Any]] | None = None,
+    ):
+        sources = sources or {}
+        self.level, self.index, self.nv = level, index, nv
+        self.label = level.name or f"level {index + 1}"
+        eye = np.eye(nv)
+        # tasks: every task is a block of rows; identity tasks are also folded in weighted levels
+        r = 0
+        self.tasks: list[TaskSlot] = []
+        for t in level.tasks:
+            J = np.asarray(t.jacobian(state), dtype=float)
+            if J.shape != (t.dim, nv):
+                raise InputError(f"task {t.name!r}: jacobian has shape {J.shape}, expected ({t.dim}, {nv})")
+            identity = bool(getattr(t, "constant_jacobian", False)) and t.dim == nv and np.array_equal(J, eye)
+            source = sources.get(id(t)) or _evaluate_task(t)
+            self.tasks.append(TaskSlot(t, slice(r, r + t.dim), identity, source))
+            r += t.dim
+        self.n_eq = r
+        self.A = np.zeros((r, nv))
+        self.b = np.zeros(r)
+        self.w = np.ones(r)
+        self.unit_weights = True
+        for slot in self.tasks:
+            if getattr(slot.task, "constant_jacobian", False):
+                self.A[slot.rows] = slot.task.jacobian(state)
+        self.refresh_weights()
+        self.identity_tasks = [s for s in self.tasks if s.identity and np.ndim(s.task.weight) == 0]
+        self.row_tasks = [s for s in self.tasks if s not in self.identity_tasks]
+        self.identity_only = bool(self.tasks) and not self.row_tasks
+        # constraints
+        self.inequalities: list[ConstraintSlot] = []
+        self.bounds: list[ConstraintSlot] = []
+        r = 0
+        for c in level.constraints:
+            value = c.evaluate(state, dt)
+            names = tuple(c.names)
+            if isinstance(value, Inequality):
+                m = len(value.h)
+                if len(names) != m or np.shape(value.G) != (m, nv):
+                    raise InputError(
+                        f"constraint {c!r}: {m} rows with G of shape {np.shape(value.G)} and {len(names)} names; "
+                        f"expected one name per row and G of shape ({m}, {nv})"
+                    )
+                self.inequalities.append(
+                    ConstraintSlot(c, "inequality", slice(r, r + m), sources.get(id(c)) or c.evaluate)
+                )
+                r += m
+            elif isinstance(value, Bounds):
+                if np.shape(value.lower) != (nv,) or np.shape(value.upper) != (nv,) or len(names) != nv:
+                    raise InputError(f"constraint {c!r}: a Bounds box needs {nv} lower, upper and names")
+                self.bounds.append(ConstraintSlot(c, "bounds", slice(0, nv), sources.get(id(c)) or c.evaluate))
+            else:
+                raise InputError(
+                    f"constraint {c!r}: evaluate(state, dt) returned {type(value).__name__}; expected an "
+                    "Inequality(G, h, names) or Bounds(lower, upper, names)"
+                )
+        self.n_in = r
+        self.row_names = tuple(n for s in self.inequalities for n in s.constraint.names)
+        self.G = np.zeros((r, nv))
+        self.h = np.full(r, np.inf)
+        self.n_box = nv if self.bounds else 0
+        self.lower = np.full(nv, -np.inf)
+        self.upper = np.full(nv, np.inf)
+        self._box_source = self._fused_box(sources)
+        self.constraint_names = tuple(n for c in level.constraints for n in c.names)
+        self.row_counts = tuple(len(c.names) for c in level.constraints)
+
+    # ----------------------------------------------------------------- layout helpers
+    def _fused_box(self, sources: dict[int, Callable[..., Any]]) -> Callable[[KinematicState, float], Any] | None:
+        """One call for the box of a level whose bounds are a JointPositionLimits of vector joints and/or a
+        VelocityLimits (compiled), or a fused evaluator's box; None: the generic intersection."""
+        kinds = {type(s.constraint) for s in self.bounds}
+        if not self.bounds or not kinds <= {JointPositionLimits, VelocityLimits} or len(kinds) != len(self.bounds):
+            return None
+        key = tuple(sorted(id(s.constraint) for s in self.bounds))
+        if key in sources:
+            return sources[key]
+        jl = next((s.constraint for s in self.bounds if type(s.constraint) is JointPositionLimits), None)
+        vl = next((s.constraint for s in self.bounds if type(s.constraint) is VelocityLimits), None)
+        if _qpk is None or (jl is not None and not jl._vector):
+            return None
+        lo, hi = self.lower, self.upper
+        limits = (jl._lo, jl._hi) if jl is not None else (None, None)
+
+        def box(state: KinematicState, dt: float) -> tuple[np.ndarray, np.ndarray, bool]:
+            vdt = vl.arrays(dt)[1] if vl is not None else None
+            return lo, hi, bool(_qpk.box(*limits, vdt, state.q, lo, hi, CONFLICT_TOL))
+
+        return box
+
+    def refresh_weights(self) -> None:
+        """Read the tasks' weights into w (when a task's weight object changed)."""
+        changed = False
+        for slot in self.tasks:
+            weight = slot.task.weight
+            if weight is not slot.weight:
+                w = np.asarray(weight, dtype=float)
+                if not np.all(np.isfinite(w) & (w > 0)):
+                    raise InputError(f"task {slot.task.name!r}: weight must be positive and finite, got {weight!r}")
+                self.w[slot.rows] = w
+                slot.weight = weight
+                changed = True
+        if changed:
+            self.unit_weights = bool(np.all(self.w == 1.0))
+
+    # ----------------------------------------------------------------- per solve
+    def task_rows(self, state: KinematicState) -> tuple[np.ndarray, np.ndarray]:
+        """(A, b) with A the stacked Jacobians and b = gain · e; weights in ``self.w``.
+
+        A single task's own arrays are returned as they are (contiguous) when its gain is 1.
+
+        Raises:
+            InputError: a task's Jacobian or error of the wrong shape.
+        """
+        self.refresh_weights()
+        if len(self.tasks) == 1 and self.tasks[0].task.gain == 1.0 and not self.tasks[0].identity:
+            J, e = self.tasks[0].source(state)
+            return contiguous(J), contiguous(e)
+        A, b = self.A, self.b
+        for slot in self.tasks:
+            task = slot.task
+            J, e = slot.source(state)
+            try:
+                if not slot.identity:
+                    A[slot.rows] = J
+                if task.gain == 1.0:
+                    b[slot.rows] = e
+                else:
+                    np.multiply(e, task.gain, out=b[slot.rows])
+            except ValueError:
+                raise InputError(
+                    f"task {task.name!r}: jacobian {np.shape(J)} and error {np.shape(e)}; expected "
+                    f"({task.dim}, {self.nv}) and ({task.dim},)"
+                ) from None
+        return A, b
+
+    def inequality_rows(self, state: KinematicState, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """(G, h) of the level's inequalities (a single constraint's own arrays as they are).
+
+        Raises:
+            InputError: a constraint whose row count changed.
+        """
+        if len(self.inequalities) == 1:
+            value = self.inequalities[0].source(state, dt)
+            if len(value.h) != self.n_in:
+                raise self._resized(self.inequalities[0].constraint, len(value.h))
+            return value.G, value.h
+        G, h = self.G, self.h
+        for slot in self.inequalities:
+            value = slot.source(state, dt)
+            if len(value.h) != slot.rows.stop - slot.rows.start:
+                raise self._resized(slot.constraint, len(value.h))
+            G[slot.rows] = value.G
+            h[slot.rows] = value.h
+        return G, h
+
+    def _resized(self, constraint: Constraint, rows: int) -> InputError:
+        return InputError(
+            f"constraint {constraint!r} returned {rows} rows after it was laid out with "
+            f"{len(constraint.names)}; a constraint's row count is fixed for the life of a problem"
+        )
+
+    def box(self, state: KinematicState, dt: float) -> tuple[np.ndarray, np.ndarray, bool]:
+        """(lower, upper) of the level's box [rad] (the intersection of its Bounds), and whether it excludes 0
+        (q outside a limit). The arrays are the level's buffers, valid until the next call."""
+        if self._box_source is not None:
+            return self._box_source(state, dt)
+        lo, hi = self.lower, self.upper
+        lo.fill(-np.inf)
+        hi.fill(np.inf)
+        for slot in self.bounds:
+            value = slot.source(state, dt)
+            np.maximum(lo, value.lower, out=lo)
+            np.minimum(hi, value.upper, out=hi)
+        outside = bool(self.bounds) and (max(lo.tolist()) > CONFLICT_TOL or min(hi.tolist()) < -CONFLICT_TOL)
+        return lo, hi, outside
+
+    def box_names(self, state: KinematicState, dt: float) -> tuple[str, ...]:
+        """Per coordinate, the name of the Bounds row that bounds it (the tightest side of the box)."""
+        names: list[str] = []
+        lower = upper = None
+        for slot in self.bounds:
+            value = slot.constraint.evaluate(state, dt)
+            if lower is None:
+                names, lower, upper = list(value.names), value.lower, value.upper
+                continue
+            for i, (lo, hi) in enumerate(zip(value.lower > lower, value.upper < upper, strict=True)):
+                if lo or hi:
+                    names[i] = value.names[i]
+            lower, upper = np.maximum(lower, value.lower), np.minimum(upper, value.upper)
+        return tuple(names)
+
+    def split_box(self, state: KinematicState, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(soft lower, soft upper, hard lower, hard upper): the box of the constraints that may be softened
+        and of those that may not (``Constraint.hard``, e.g. velocity limits) [rad]."""
+        nv = self.nv
+        soft_lo, soft_hi = np.full(nv, -np.inf), np.full(nv, np.inf)
+        hard_lo, hard_hi = np.full(nv, -np.inf), np.full(nv, np.inf)
+        for slot in self.bounds:
+            value = slot.constraint.evaluate(state, dt)
+            lo, hi = (hard_lo, hard_hi) if getattr(slot.constraint, "hard", False) else (soft_lo, soft_hi)
+            np.maximum(lo, value.lower, out=lo)
+            np.minimum(hi, value.upper, out=hi)
+        return soft_lo, soft_hi, hard_lo, hard_hi
+
+    def violated_rows(self, h: np.ndarray | None, outside: bool, state: KinematicState, dt: float) -> list[str]:
+        """Rows already violated at Δq = 0: inequalities with h < 0 and box sides that exclude 0."""
+        out: list[str] = []
+        if h is not None and self.n_in and min(h.tolist()) < 0.0:
+            out += [n for n, v in zip(self.row_names, h.tolist(), strict=True) if v < 0.0]
+        if outside:
+            lo, hi, _ = self.box(state, dt)
+            names = self.box_names(state, dt)
+            out += [
+                n
+                for n, a, b in zip(names, lo.tolist(), hi.tolist(), strict=True)
+                if a > CONFLICT_TOL or b < -CONFLICT_TOL
+            ]
+        return out
+
+
+def finite(x: np.ndarray) -> bool:
+    """Every entry of ``x`` is finite (its sum is; or, when the sum overflows, every entry is)."""
+    return math.isfinite(sum(x.tolist())) or bool(np.all(np.isfinite(x)))

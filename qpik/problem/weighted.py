@@ -1,0 +1,226 @@
+"""One weighted level: the tasks' least squares under hard constraints, relaxed in a documented order.
+
+    min  ½ Σ_t ‖W_t^{1/2}(J_t Δq − k_t e_t)‖² + ½ λ‖Δq‖²
+    s.t. G Δq ≤ h  (every inequality of the level),   lower ≤ Δq ≤ upper  (every Bounds, intersected)
+
+with e_t = x_target − x the tasks' errors, k_t their gains, W_t their weights and λ the damping
+(keeps the problem strictly convex). H = Σ J_tᵀW_tJ_t + λI and g = −Σ J_tᵀW_t k_t e_t; a task whose
+Jacobian is the identity with a scalar weight w (a posture) adds w I to H and −w k e to g.
+
+Infeasibility (documented order). The hard problem is solved first. When it has no solution, the
+inequality rows are softened with slacks s ≥ 0 penalised by ½ρ‖s‖² (``slack_weight``); if that still
+fails, every box that may be softened (joint position limits, a user's Bounds) is softened too.
+Constraints marked ``hard`` (velocity limits: their box always holds Δq = 0) are never softened, so
+the last relaxation is feasible. Rows that needed a slack are named in ``StepResult.conflicts`` and
+the status is "relaxed". Rows already violated at the current state (a pair inside d_s: h < 0; a joint
+outside its limits) are reported the same way even when the hard rows could be met: the step is then
+a recovering motion. When no solve succeeds the step is Δq = 0 with status "failed" and a message.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from qpik.kernels import qp as _qpk
+from qpik.problem.terms import CONFLICT_TOL, LevelTerms
+from qpik.result import StepResult
+from qpik.solvers import QPSolver, Solution, make_solver
+from qpik.state import KinematicState
+
+
+class SoftSolver:
+    """min ½xᵀHx + gᵀx with the inequality rows (and, with ``soft_box``, the softenable box) softened by
+    slacks s ≥ 0 penalised by ½ρ‖s‖²; the softened box becomes rows ±Δq ≤ ±bound with slacks."""
+
+    def __init__(self, solver_name: str, nv: int, rows: int, soft_box: bool, rho: float):
+        self.nv, self.rows, self.soft_box = nv, rows, soft_box
+        ns = rows + (2 * nv if soft_box else 0)
+        self.solver = make_solver(solver_name, nv + ns, ns)
+        self.solver.declare_equalities(np.zeros(ns, dtype=bool))
+        self.H = np.zeros((nv + ns, nv + ns))
+        self.H[nv:, nv:] = rho * np.eye(ns)
+        self.g = np.zeros(nv + ns)
+        self.A = np.zeros((ns, nv + ns))
+        self.A[:, nv:] = -np.eye(ns)
+        if soft_box:
+            self.A[rows : rows + nv, :nv] = np.eye(nv)
+            self.A[rows + nv :, :nv] = -np.eye(nv)
+        self.l = np.full(ns, -np.inf)
+        self.u = np.empty(ns)
+        self.lb = np.zeros(nv + ns)
+        self.ub = np.full(nv + ns, np.inf)
+
+    def solve(self, H, g, G, h, lo, hi, soft_lo=None, soft_hi=None) -> Solution:
+        nv, r = self.nv, self.rows
+        self.H[:nv, :nv] = H
+        self.g[:nv] = g
+        self.A[:r, :nv] = G
+        self.u[:r] = h
+        self.lb[:nv] = lo
+        self.ub[:nv] = hi
+        if self.soft_box:
+            self.u[r : r + nv] = soft_hi
+            self.u[r + nv :] = -soft_lo
+        return self.solver.solve(self.H, self.g, self.A, self.l, self.u, self.lb, self.ub)
+
+
+class WeightedLevel:
+    """The persistent workspace of a one-level problem (module doc).
+
+    Args:
+        terms: the level's laid-out terms.
+        solver_name: the QP backend.
+        damping: λ [unit of the tasks' cost per rad²].
+        slack_weight: ρ of the relaxation [1/m²].
+    """
+
+    def __init__(self, terms: LevelTerms, solver_name: str, damping: float, slack_weight: float):
+        self.terms, self.solver_name, self.damping, self.rho = terms, solver_name, float(damping), float(slack_weight)
+        nv, m = terms.nv, terms.n_in
+        self.nv, self.m = nv, m
+        self.solver: QPSolver = make_solver(solver_name, nv, m)
+        self.solver.declare_equalities(np.zeros(m, dtype=bool))
+        self._soft: dict[bool, SoftSolver] = {}
+        self._l = np.full(m, -np.inf)
+        self._A0 = np.zeros((0, nv))
+        self._H = np.empty((nv, nv))
+        self._g = np.empty(nv)
+        self._p = np.zeros(nv)
+        self._eye = np.eye(nv)
+        #: a fused evaluator of (H, g, G, h, lower, upper, outside), or None (qpik.planar)
+        self.fused = None
+
+    def reset(self) -> None:
+        """Forget the warm starts."""
+        self.solver.reset()
+        for s in self._soft.values():
+            s.solver.reset()
+
+    def objective(self, state: KinematicState) -> tuple[np.ndarray, np.ndarray]:
+        """(H, g) of the level at ``state`` (the workspace's buffers, valid until the next call)."""
+        t = self.terms
+        reg = self.damping
+        pc, p = 0.0, None
+        if t.identity_tasks:
+            t.refresh_weights()
+            if len(t.identity_tasks) == 1:
+                slot = t.identity_tasks[0]
+                w = float(slot.task.weight)
+                reg += w
+                pc = w * slot.task.gain
+                p = slot.source(state)[1]
+            else:
+                p = self._p
+                p.fill(0.0)
+                for slot in t.identity_tasks:
+                    w = float(slot.task.weight)
+                    reg += w
+                    p += (w * slot.task.gain) * slot.source(state)[1]
+                pc = 1.0
+        H, g = self._H, self._g
+        if t.row_tasks:
+            if len(t.row_tasks) == len(t.tasks):
+                J, e = t.task_rows(state)
+                w = None if t.unit_weights else t.w
+            else:
+                J, e, w = self._row_subset(state)
+        else:
+            J = e = w = None
+        if _qpk is not None and J is not None:
+            _qpk.ls_objective(J, e, w, reg, pc, p, H, g)
+            return H, g
+        if J is None:
+            np.multiply(self._eye, reg, out=H)
+            g.fill(0.0)
+        else:
+            JtW = J.T if w is None else J.T * w
+            np.matmul(JtW, J, out=H)
+            H += reg * self._eye
+            np.matmul(JtW, e, out=g)
+            np.negative(g, out=g)
+        if p is not None:
+            g -= pc * p
+        return H, g
+
+    def _row_subset(self, state: KinematicState) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """(A, b, w) of the tasks that are not folded identities (a contiguous copy of their rows)."""
+        t = self.terms
+        A, b = t.task_rows(state)
+        keep = np.concatenate([np.arange(s.rows.start, s.rows.stop) for s in t.row_tasks])
+        w = t.w[keep]
+        return np.ascontiguousarray(A[keep]), np.ascontiguousarray(b[keep]), (None if np.all(w == 1.0) else w)
+
+    def rows(self, state: KinematicState, dt: float) -> tuple:
+        """(H, g, G, h, lower, upper, outside) of the level at ``state``."""
+        if self.fused is not None:
+            return self.fused(state, dt)
+        H, g = self.objective(state)
+        lo, hi, outside = self.terms.box(state, dt)
+        if self.m:
+            G, h = self.terms.inequality_rows(state, dt)
+        else:
+            G, h = self._A0, self._l
+        return H, g, G, h, lo, hi, outside
+
+    def solve(self, state: KinematicState, dt: float) -> StepResult:
+        """One step: the hard QP, then the relaxations (module doc)."""
+        H, g, G, h, lo, hi, outside = self.rows(state, dt)
+        if self.m:
+            sol = self.solver.solve(H, g, G, self._l, h, lo, hi)
+            inside = outside or min(h.tolist()) < 0.0
+        else:
+            sol = self.solver.solve(H, g, self._A0, self._l, self._l, lo, hi)
+            inside = outside
+        if sol.ok:
+            dq = sol.x
+            if inside:
+                conflicts = self.terms.violated_rows(h if self.m else None, outside, state, dt)
+                if conflicts:
+                    message = "recovering: rows violated at the current state: " + ", ".join(conflicts)
+                    return StepResult(dq, "relaxed", sol.iterations, conflicts=tuple(conflicts), message=message)
+            return StepResult(dq, "ok", sol.iterations)
+        return self._relax(state, dt, H, g, G, h, lo, hi, outside, sol)
+
+    def _relax(self, state, dt, H, g, G, h, lo, hi, outside, first: Solution) -> StepResult:
+        t, nv, m = self.terms, self.nv, self.m
+        iterations = first.iterations
+        H, g = H.copy(), g.copy()  # the buffers may be refilled by the box evaluation below
+        G, h, lo, hi = np.array(G), np.array(h), np.array(lo), np.array(hi)
+        split = t.split_box(state, dt) if t.bounds else None
+        violated = t.violated_rows(h if m else None, outside, state, dt)
+        for soft_box in (False, True):
+            if soft_box and (split is None or not np.any(np.isfinite(split[0]) | np.isfinite(split[1]))):
+                break
+            soft = self._soft.get(soft_box)
+            if soft is None:
+                soft = self._soft[soft_box] = SoftSolver(self.solver_name, nv, m, soft_box, self.rho)
+            if soft_box:
+                sol = soft.solve(H, g, G, h, split[2], split[3], split[0], split[1])
+            else:
+                sol = soft.solve(H, g, G, h, lo, hi)
+            iterations += sol.iterations
+            if not sol.ok:
+                continue
+            dq = sol.x[:nv]
+            s = sol.x[nv:]
+            names = [n for n, v in zip(t.row_names, s[:m].tolist(), strict=True) if v > CONFLICT_TOL]
+            if soft_box:
+                box_names = t.box_names(state, dt)
+                wl = np.maximum(s[m : m + nv], s[m + nv :])
+                names += [n for n, v in zip(box_names, wl.tolist(), strict=True) if v > CONFLICT_TOL]
+            names += [n for n in violated if n not in names]
+            what = "inequalities and boxes" if soft_box else "inequalities"
+            return StepResult(
+                dq,
+                "relaxed",
+                iterations,
+                conflicts=tuple(names),
+                message=f"hard rows infeasible ({first.status}); relaxed {what}: " + ", ".join(names),
+            )
+        return StepResult(
+            np.zeros(nv),
+            "failed",
+            iterations,
+            conflicts=tuple(violated),
+            message=f"no QP solution ({first.status}), even relaxed; Δq = 0",
+        )

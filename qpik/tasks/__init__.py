@@ -1,0 +1,14 @@
+"""Tasks: what the arm must do, each an error and a Jacobian (one file per kind).
+
+- :class:`Task`: the base class a user's task derives from (``dim``, ``name``, ``error``, ``jacobian``).
+- :class:`FrameTask`: position and/or orientation of a frame towards an absolute world target.
+- :class:`PostureTask`: the joints towards a reference configuration.
+- :class:`DistancePotentialTask`: descent of g = Σ 1/d over control points (the EJM objective).
+"""
+
+from qpik.tasks.base import Task
+from qpik.tasks.frame import ROWS, FrameTask
+from qpik.tasks.posture import PostureTask
+from qpik.tasks.potential import DistancePotentialTask
+
+__all__ = ["ROWS", "DistancePotentialTask", "FrameTask", "PostureTask", "Task"]

@@ -1,0 +1,197 @@
+"""FrameTask: the position and/or orientation of one frame, in world axes, towards an absolute target.
+
+Rows are taken from [x, y, z, ωx, ωy, ωz]: the position error p_target − p [m] and the orientation
+error log₃(R_target Rᵀ) [rad], both in world axes. The rate of the orientation error is −ω to first
+order, so the rows of J for it are the world angular Jacobian (``LOCAL_WORLD_ALIGNED``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pinocchio as pin
+
+from qpik.exceptions import InputError, UnknownNameError
+from qpik.tasks.base import Task, check_gain, check_weight
+
+if TYPE_CHECKING:
+    from qpik.robot import Robot
+    from qpik.state import KinematicState
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+#: named row sets of a frame task (indices into [x, y, z, ωx, ωy, ωz])
+ROWS: dict[str, tuple[int, ...]] = {
+    "position": (0, 1, 2),
+    "orientation": (3, 4, 5),
+    "pose": (0, 1, 2, 3, 4, 5),
+    "position2d": (0, 1),
+    "pose2d": (0, 1, 5),
+}
+
+
+def frame_rows(rows: str | Sequence[int]) -> np.ndarray:
+    """The sorted row indices of ``rows`` (a name of :data:`ROWS` or indices in 0..5).
+
+    Raises:
+        UnknownNameError: an unknown name.
+        InputError: indices outside 0..5, repeated, or none.
+    """
+    if isinstance(rows, str):
+        if rows not in ROWS:
+            raise UnknownNameError("frame task rows", rows, ROWS)
+        return np.array(ROWS[rows], dtype=int)
+    try:
+        idx = [int(r) for r in rows]
+    except (TypeError, ValueError):
+        raise InputError(
+            f"frame task rows must be a name ({', '.join(ROWS)}) or indices in 0..5, got {rows!r}"
+        ) from None
+    if not idx or min(idx) < 0 or max(idx) > 5 or len(set(idx)) != len(idx):
+        raise InputError(f"frame task rows must be distinct indices in 0..5 of [x y z ωx ωy ωz], got {list(rows)}")
+    return np.array(sorted(idx), dtype=int)
+
+
+def check_position(value: object, what: str) -> np.ndarray:
+    """A finite world position (3,) [m], copied."""
+    try:
+        p = np.array(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise InputError(f"{what} must be 3 numbers [m], got {value!r}") from None
+    if p.size != 3:
+        raise InputError(f"{what} must be 3 numbers [m], got {p.size}")
+    if not np.all(np.isfinite(p)):
+        raise InputError(f"{what} must be finite, got {p.tolist()}")
+    return p
+
+
+def check_rotation(value: object, what: str) -> np.ndarray:
+    """A rotation matrix (3×3, orthonormal to 1e-6, det +1), copied.
+
+    Raises:
+        InputError: wrong shape, a non-finite entry, or not a rotation.
+    """
+    try:
+        R = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"{what} must be a 3×3 rotation matrix, got {value!r}") from None
+    if R.shape != (3, 3):
+        raise InputError(f"{what} must be a 3×3 rotation matrix, got shape {R.shape}")
+    if not np.all(np.isfinite(R)):
+        raise InputError(f"{what} must be finite, got {R.tolist()}")
+    error = float(np.abs(R.T @ R - np.eye(3)).max())
+    if error > 1e-6 or np.linalg.det(R) < 0:
+        raise InputError(
+            f"{what} is not a rotation matrix (‖RᵀR − I‖ = {error:.2g}, det = {np.linalg.det(R):.3g}); "
+            "expected an orthonormal matrix with det +1"
+        )
+    return R
+
+
+class FrameTask(Task):
+    """Position and/or orientation of one frame towards an absolute world target.
+
+    Args:
+        robot: the robot.
+        frame: the frame's name.
+        rows: "position", "orientation", "pose", "position2d" (x, y), "pose2d" (x, y, ωz) or indices
+            into [x, y, z, ωx, ωy, ωz].
+        weight: a scalar or one positive weight per row [1/m², 1/rad²].
+        gain: fraction of the error corrected per sample [0, 1].
+        name: the task's name (default ``frame:FRAME``).
+
+    The target is set with :meth:`set_target` (position [m] and rotation, world frame); until then the
+    task has none and a problem refuses to solve it.
+
+    Raises:
+        FrameNotFound: ``frame`` is not a frame of the robot.
+        InputError: bad rows, weight or gain.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        frame: str,
+        rows: str | Sequence[int] = "pose",
+        weight: float | Sequence[float] = 1.0,
+        gain: float = 1.0,
+        name: str | None = None,
+    ):
+        self.robot = robot
+        self.frame = frame
+        self.frame_id = robot.frame_id(frame)
+        self.rows = frame_rows(rows)
+        self.position_rows = self.rows[self.rows < 3]
+        self.rotation_rows = self.rows[self.rows >= 3] - 3
+        self.dim = int(self.rows.size)
+        self.name = name or f"frame:{frame}"
+        self.weight = check_weight(weight, self.dim, self.name)
+        self.gain = check_gain(gain, self.name)
+        self.target_position: np.ndarray | None = None
+        self.target_rotation: np.ndarray | None = None
+        contiguous = np.array_equal(self.position_rows, np.arange(self.position_rows.size))
+        self._p_rows = slice(0, int(self.position_rows.size)) if contiguous else self.position_rows
+        self._full_pose = self.dim == 6
+
+    def set_target(
+        self,
+        target: pin.SE3 | None = None,
+        *,
+        position: Sequence[float] | np.ndarray | None = None,
+        rotation: np.ndarray | None = None,
+    ) -> None:
+        """Set the absolute world target: a ``pin.SE3``, or ``position`` [m] and/or ``rotation`` (3×3).
+
+        The arrays are copied; a side left out keeps its previous value.
+
+        Raises:
+            InputError: a non-finite position, a matrix that is not a rotation, or nothing given.
+        """
+        if target is not None:
+            if not isinstance(target, pin.SE3):
+                raise InputError(
+                    f"task {self.name!r}: set_target takes a pin.SE3 or position=/rotation=, got {target!r}"
+                )
+            position, rotation = target.translation, target.rotation
+        if position is None and rotation is None:
+            raise InputError(f"task {self.name!r}: set_target needs a pin.SE3, position= or rotation=")
+        if position is not None:
+            self.target_position = check_position(position, f"target position of task {self.name!r}")
+        if rotation is not None:
+            self.target_rotation = check_rotation(rotation, f"target rotation of task {self.name!r}")
+
+    def set_target_from_state(self, state: KinematicState) -> None:
+        """Hold the frame where it is at ``state``."""
+        M = state.frame_placement(self.frame_id)
+        self.set_target(position=M.translation, rotation=M.rotation)
+
+    def _missing(self) -> InputError:
+        side = "position" if self.target_position is None and self.position_rows.size else "rotation"
+        return InputError(f"task {self.name!r} has no target {side}: call set_target first")
+
+    def error(self, state: KinematicState) -> np.ndarray:
+        """[p_target − p ; log₃(R_target Rᵀ)] restricted to the tracked rows [m, rad]."""
+        M = state.data.oMf[self.frame_id]
+        if self.rotation_rows.size == 0:
+            if self.target_position is None:
+                raise self._missing()
+            return (self.target_position - M.translation)[self._p_rows]
+        if self.target_rotation is None or (self.position_rows.size and self.target_position is None):
+            raise self._missing()
+        e_r = pin.log3(self.target_rotation @ M.rotation.T)
+        if self._full_pose:
+            return np.concatenate((self.target_position - M.translation, e_r))
+        if not self.position_rows.size:
+            return e_r[self.rotation_rows]
+        return np.concatenate(((self.target_position - M.translation)[self.position_rows], e_r[self.rotation_rows]))
+
+    def jacobian(self, state: KinematicState) -> np.ndarray:
+        """World-aligned frame Jacobian rows (dim, nv)."""
+        J = pin.getFrameJacobian(state.model, state.data, self.frame_id, _LWA)
+        if self._full_pose:
+            return J
+        if self.rotation_rows.size == 0:
+            return J[self._p_rows]
+        return J[self.rows]
