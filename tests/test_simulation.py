@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qpik.controllers import make_controller
 from qpik.controllers.pinv import damped_pinv
 from qpik.metrics import compute_metrics
+from qpik.presets import make_controller
 from qpik.simulation import Trajectory, simulate
 
 
@@ -110,5 +110,48 @@ def test_singular_jacobian_is_a_status(paper):
     state = KinematicState(paper.robot, np.zeros(4))  # stretched straight up: J_E has rank 1
     result = make_controller("pinv", paper).step(state, paper.path.reference(1))
     assert result.status == "singular" and np.all(result.dq == 0)
-    damped = make_controller("pinv", paper, {"damping": 0.1}).step(state, paper.path.reference(1))
-    assert damped.ok and np.all(np.isfinite(damped.dq))
+    # damping gives the finite damped least-squares step; at the singularity it exceeds q̇_max dt, so it is
+    # flagged (limit_step off, as the paper's scene runs pinv) or scaled into the velocity limits
+    faithful = make_controller("pinv", paper, {"damping": 0.1, "limit_step": False})
+    damped = faithful.step(state, paper.path.reference(1))
+    assert damped.status == "over_velocity" and np.all(np.isfinite(damped.dq))
+    J, e = faithful.task.jacobian(state), faithful.task.error(state)
+    np.testing.assert_allclose(damped.dq, damped_pinv(J, 0.1) @ e, atol=1e-12)
+    limited = make_controller("pinv", paper, {"damping": 0.1}).step(state, paper.path.reference(1))
+    assert limited.status == "limited"
+    bound = paper.robot.v_max * paper.dt
+    ratio = np.max(np.abs(damped.dq) / bound)
+    np.testing.assert_allclose(limited.dq, damped.dq / ratio, atol=1e-15)
+    assert np.max(np.abs(limited.dq) / bound) == pytest.approx(1.0, abs=1e-12)
+
+
+def test_pseudo_inverse_in_a_user_loop_equals_the_preset(paper):
+    """PseudoInverse built from a FrameTask without a Scenario, stepped in the user's own loop on the
+    paper's arm, gives the preset's Δq on the same state (1e-12) and the same run as `simulate`."""
+    import pinocchio as pin
+
+    from qpik.controllers import PseudoInverse
+    from qpik.robot import Robot, builtin_urdf
+    from qpik.state import KinematicState
+    from qpik.tasks import FrameTask
+
+    robot = Robot.from_urdf(builtin_urdf("planar4.urdf"))
+    task = FrameTask(robot, "M_E", rows="position2d")
+    pinv = PseudoInverse(robot, task)
+    preset = make_controller("pinv", paper)
+    center = np.array([2 * np.sqrt(3), 2.0])
+    steps, dt = 40, 0.01
+    q = np.radians([30.0, 30.0, 60.0, 30.0])
+    state = KinematicState(robot, q)
+    for k in range(1, steps + 1):
+        alpha = np.radians(k)
+        task.set_target(position=[*(center + 2.0 * np.array([np.cos(alpha), np.sin(alpha)])), 0.0])
+        state.update(q)
+        result = pinv.solve(state, dt)
+        expected = preset.step(KinematicState(paper.robot, q), paper.path.reference(k))
+        assert result.status == expected.status == "ok"
+        np.testing.assert_allclose(result.dq, expected.dq, rtol=0, atol=1e-12)
+        q = pin.integrate(robot.model, q, result.dq)
+    traj = simulate(make_controller("pinv", paper), paper, steps=steps)
+    np.testing.assert_allclose(q, traj.q[-1], rtol=0, atol=1e-10)
+    assert traj.tracking_error.max() < 1e-3
