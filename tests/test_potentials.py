@@ -23,6 +23,7 @@ from qpik.potentials import (
 )
 from qpik.robot import Robot
 from qpik.scenarios import load_scenario
+from qpik.scenarios.arms import panda
 from qpik.state import KinematicState
 
 ARM3D_URDF = """<?xml version="1.0"?>
@@ -266,8 +267,45 @@ def test_select_control_points(paper):
     np.testing.assert_allclose(state.point_position(pts[1])[:2], [5.464102, 2.0], atol=1e-6)
     with pytest.raises(InputError, match="J33"):
         select_control_points(paper.robot, paper.control_points, ("J33",))
-    with pytest.raises(InputError, match="no control points"):
-        select_control_points(paper.robot, (), ())
+    # neither frames nor a default: the origins of the joints in the second half of the chain (J3, J4)
+    default = select_control_points(paper.robot, (), ())
+    assert [(p.name, p.joint, p.local.tolist()) for p in default] == [("J3", 3, [0, 0, 0]), ("J4", 4, [0, 0, 0])]
+    assert [(p.name, p.joint) for p in paper.control_points] == [("J3", 3), ("J4", 4)]
     # distances to several obstacles: one pair per point and obstacle
     model = DistanceModel(pts, [paper.obstacles[0], Circle("far", center=(20, 0), radius=1)])
     assert len(model.evaluate(state).d) == 4
+
+
+def test_default_control_points_of_a_3d_arm():
+    """The Panda without control points: the origins of panda_joint4..7 (second half of the chain), each
+    moved by the joints above it; GPM built without points uses them."""
+    from qpik.controllers import GradientProjection
+    from qpik.tasks import FrameTask
+
+    robot = panda()
+    points = select_control_points(robot, (), ())
+    assert [(p.name, p.joint) for p in points] == [(f"panda_joint{j}", j) for j in (4, 5, 6, 7)]
+    state = KinematicState(robot, np.random.default_rng(2).uniform(-1, 1, robot.nq))
+    for p in points:
+        np.testing.assert_allclose(state.point_position(p), state.joint_placement(p.joint).translation)
+        assert np.linalg.norm(state.point_jacobian(p.joint, state.point_position(p))) > 0.1
+    sphere = Sphere("s", center=(0.5, 0.0, 0.5), radius=0.05)
+    gpm = GradientProjection(robot, FrameTask(robot, "panda_hand", rows="position"), [sphere])
+    assert [(p.name, p.joint, p.local.tolist()) for p in gpm.points] == [
+        (p.name, p.joint, p.local.tolist()) for p in points
+    ]
+
+
+def test_no_control_point_at_all_names_the_arms_joints():
+    """The Panda with only panda_joint7 free has no joint origin that some joint moves: the error says so
+    and names the arm's joints."""
+    from qpik.scenarios.arms import PANDA_FINGERS, example_robot_data_dir, example_robot_package_dirs
+
+    urdf = example_robot_data_dir() / "panda_description" / "urdf" / "panda.urdf"
+    locked = (*PANDA_FINGERS, *(f"panda_joint{j}" for j in range(1, 7)))
+    robot = Robot.from_urdf(urdf, example_robot_package_dirs(), locked_joints=locked)
+    assert robot.joint_names == ["panda_joint7"]
+    with pytest.raises(InputError, match=r"no control points on robot .*panda_joint7"):
+        select_control_points(robot, (), ())
+    # frames given explicitly still work
+    assert [p.name for p in select_control_points(robot, (), ("panda_hand",))] == ["panda_hand"]
