@@ -7,9 +7,9 @@ import subprocess
 import sys
 
 import pytest
-from helpers import PAPER_TOML, PLANAR_URDF, paper_toml
 
 from qpik.cli import main
+from tests.helpers import PAPER_TOML, PLANAR_URDF, paper_toml
 
 REQUIRED_KEYS = [
     "scenario", "controller", "solver", "params", "steps", "completed_steps", "success",
@@ -37,12 +37,14 @@ def test_run_pinv_json_contract(capsys):
     assert r["completed_steps"] == 360 and r["steps"] == 360
     assert r["tracking_error_max"] < 1e-3
     assert r["penetration_steps"] > 0 and r["success"] is False
-    assert r["solver"] is None and r["params"] == {"damping": 0.0}
+    # the paper's scene runs the faithful method: its limit_step=false applies to pinv
+    assert r["solver"] is None and r["params"] == {"damping": 0.0, "limit_step": False}
 
 
 def test_toml_run_gives_the_same_numbers(capsys):
     a = run_json(capsys, "run", "paper", "--controller", "pinv")
-    b = run_json(capsys, "run", str(PAPER_TOML), "--controller", "pinv")
+    # examples/paper.toml has no limit_step = false in its [controller] table (the built-in scene has)
+    b = run_json(capsys, "run", str(PAPER_TOML), "--controller", "pinv", "--set", "limit_step=false")
     for key in REQUIRED_KEYS:
         if key.startswith("step_time") or key == "scenario":
             continue
@@ -53,6 +55,26 @@ def test_set_and_steps(capsys):
     r = run_json(capsys, "run", "paper", "-c", "pinv", "--set", "damping=0.01", "--steps", "20")
     assert r["params"]["damping"] == 0.01
     assert r["completed_steps"] == 20
+
+
+def test_limit_step_is_a_parameter_of_the_paper_methods(capsys):
+    for controller in ("pinv", "gpm", "ejm", "ejm-newton"):
+        r = run_json(capsys, "run", "paper", "-c", controller, "--steps", "1", "--set", "limit_step=true")
+        assert r["params"]["limit_step"] is True, controller
+        r = run_json(capsys, "run", "paper", "-c", controller, "--steps", "1")
+        assert r["params"]["limit_step"] is False, controller  # the scene's default
+    assert main(["run", "paper", "-c", "pinv", "--set", "limit_step=maybe", "--steps", "1"]) == 2
+    assert "limit_step" in capsys.readouterr().err
+
+
+def test_ejm_first_sample_jump_is_flagged_or_limited(capsys):
+    """EJM's first sample jumps ≈ 83° to the optimum of g: kept and flagged on the paper's scene, scaled into
+    q̇_max dt = 0.1 rad with limit_step=true."""
+    kept = run_json(capsys, "run", "paper", "-c", "ejm-newton", "--steps", "3")
+    assert kept["statuses"] == {"over_velocity": 1, "ok": 2} and kept["max_joint_step"] > 0.5
+    limited = run_json(capsys, "run", "paper", "-c", "ejm-newton", "--steps", "3", "--set", "limit_step=true")
+    assert limited["statuses"] == {"limited": 3}  # still catching up with the optimum after the first sample
+    assert limited["max_joint_step"] == pytest.approx(0.1, rel=1e-9)
 
 
 def test_scenarios_and_solvers_list(capsys):
