@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from qpik.cli import main
-from qpik.controllers import make_controller
 from qpik.controllers.ejm import (
     PinocchioExtended,
     PlanarExtended,
@@ -19,18 +18,33 @@ from qpik.controllers.ejm import (
 )
 from qpik.exceptions import InputError, UnknownNameError
 from qpik.metrics import compute_metrics
+from qpik.presets import make_controller
+from qpik.presets.base import ReferenceTarget
 from qpik.scenarios import load_scenario
 from qpik.simulation import simulate
 from qpik.state import KinematicState
 from tests.test_potentials import arm5_scene
 
 
+def scene_controller(name, scenario, params=None):
+    """Controller ``name`` with the scene's defaults under ``params``, as ``qpik run`` builds it (the paper's
+    scenes run the faithful method, ``limit_step=False``: EJM's first-sample jump is kept, flagged)."""
+    return make_controller(name, scenario, {**scenario.controller, **(params or {})})
+
+
+def _evaluator(cls, scenario, task, objective, hessian="analytic"):
+    args = (scenario.robot, scenario.obstacles, scenario.links, task, scenario.control_points)
+    return cls(*args, objective, hessian, 1e-6)
+
+
 def _evaluators(scenario, objective, hessian="analytic"):
     task = scenario.task()
-    return [
-        cls(scenario, task, scenario.control_points, objective, hessian, 1e-6)
-        for cls in (PinocchioExtended, PlanarExtended)
-    ]
+    return [_evaluator(cls, scenario, task, objective, hessian) for cls in (PinocchioExtended, PlanarExtended)]
+
+
+def _aim(scenario, task, reference):
+    """Set the task's target from a path reference (as the presets do)."""
+    ReferenceTarget(task, scenario.q0).set(reference)
 
 
 def _fd(f, q, h=1e-6):
@@ -47,7 +61,8 @@ def arm3d_scene(tmp_path_factory):
 @pytest.mark.parametrize("kind", ["pinocchio", "planar"])
 def test_theory_vectors(paper, kind):
     ev = _evaluators(paper, "points")[0 if kind == "pinocchio" else 1]
-    s = ev.evaluate(paper.q0, paper.path.reference(0))
+    _aim(paper, ev.task, paper.path.reference(0))
+    s = ev.evaluate(paper.q0)
     np.testing.assert_allclose(
         s.JE, [[0, -1.732051, -2.732051, -1.732051], [-5.464102, -4.464102, -2.732051, -1]], atol=1e-6
     )
@@ -138,9 +153,9 @@ def _clear_configs(scenario, count, seed, spread=0.3):
 @pytest.mark.parametrize("objective", ["points", "segments"])
 def test_planar_path_equals_pinocchio_path(paper, objective):
     pin_ev, planar_ev = _evaluators(paper, objective)
-    ref = paper.path.reference(7)
+    _aim(paper, pin_ev.task, paper.path.reference(7))  # the task both evaluators read
     for q in _clear_configs(paper, 5, 14):
-        a, b = pin_ev.evaluate(q, ref), planar_ev.evaluate(q, ref)
+        a, b = pin_ev.evaluate(q), planar_ev.evaluate(q)
         for name in ("e", "JE", "N", "det_ja", "g", "grad", "fc"):
             np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-10, atol=1e-10, err_msg=name)
         np.testing.assert_allclose(a.Jc, b.Jc, rtol=1e-6, atol=1e-6)
@@ -149,8 +164,9 @@ def test_planar_path_equals_pinocchio_path(paper, objective):
 @pytest.mark.parametrize("kind", [0, 1])
 def test_analytic_Jc_matches_finite_differences_of_fc(paper, kind):
     ev = _evaluators(paper, "points")[kind]
+    _aim(paper, ev.task, paper.path.reference(0))
     for q in _clear_configs(paper, 4, 15):
-        s = ev.evaluate(q, paper.path.reference(0))
+        s = ev.evaluate(q)
         np.testing.assert_allclose(s.Jc, _fd(ev.fc, q), rtol=1e-6, atol=1e-5)
 
 
@@ -158,11 +174,12 @@ def test_general_path_on_pose_task_and_3d_arm(arm3d_scene):
     g3 = load_scenario("paper-g3")  # planar pose task: m = 3, r = 1, orientation row
     for scenario in (g3, arm3d_scene):
         task = scenario.task()
-        ev = PinocchioExtended(scenario, task, scenario.control_points, "points", "analytic", 1e-6)
+        ev = _evaluator(PinocchioExtended, scenario, task, "points")
         with pytest.raises(InputError):
-            PlanarExtended(scenario, task, scenario.control_points, "points", "analytic", 1e-6)
+            _evaluator(PlanarExtended, scenario, task, "points")
+        _aim(scenario, task, scenario.path.reference(1))
         for q in _clear_configs(scenario, 3, 16, spread=0.1):
-            s = ev.evaluate(q, scenario.path.reference(1))
+            s = ev.evaluate(q)
             np.testing.assert_allclose(s.JE @ s.N, 0, atol=1e-12)
             np.testing.assert_allclose(s.Jc, _fd(ev.fc, q), rtol=1e-5, atol=1e-5)
             assert s.Jc.shape == (scenario.robot.nv - task.dim, scenario.robot.nv)
@@ -171,11 +188,11 @@ def test_general_path_on_pose_task_and_3d_arm(arm3d_scene):
 # ----------------------------------------------------------------------------- iterations
 def test_transpose_iteration_converged_samples_meet_eps_d(paper):
     eps_d = 1e-3
-    c = make_controller("ejm", paper, {"eps_d": eps_d})
+    c = scene_controller("ejm", paper, {"eps_d": eps_d})
     traj = simulate(c, paper, steps=12)
-    ok = traj.status == "ok"
-    assert ok.all()
-    assert np.all(traj.info["eps_norm"][ok] <= eps_d)
+    # every sample converged; the first one's jump exceeds q̇_max dt and is kept, flagged
+    assert list(traj.status) == ["over_velocity"] + ["ok"] * 11
+    assert np.all(traj.info["eps_norm"] <= eps_d)
     assert np.all(traj.tracking_error[1:] <= eps_d)
     assert traj.iterations.min() > 1
     # the first sample jumps to the nearest optimum of g (≈ 83° in total)
@@ -184,8 +201,8 @@ def test_transpose_iteration_converged_samples_meet_eps_d(paper):
 
 
 def test_transpose_and_newton_reach_the_same_optimum(paper):
-    a = simulate(make_controller("ejm", paper, {"eps_d": 1e-6}), paper, steps=3)
-    b = simulate(make_controller("ejm-newton", paper, {"eps_d": 1e-6}), paper, steps=3)
+    a = simulate(scene_controller("ejm", paper, {"eps_d": 1e-6}), paper, steps=3)
+    b = simulate(scene_controller("ejm-newton", paper, {"eps_d": 1e-6}), paper, steps=3)
     np.testing.assert_allclose(a.q, b.q, atol=1e-5)
     assert b.iterations.max() < 10 < a.iterations.max()
 
@@ -211,27 +228,28 @@ def test_fixed_step_and_iteration_cap(paper):
 
 
 def test_seraji_ramp_removes_the_first_sample_jump(paper):
-    plain = simulate(make_controller("ejm-newton", paper), paper, steps=5)
-    ramp = simulate(make_controller("ejm-newton", paper, {"ramp_samples": 30}), paper, steps=5)
+    plain = simulate(scene_controller("ejm-newton", paper), paper, steps=5)
+    ramp = simulate(scene_controller("ejm-newton", paper, {"ramp_samples": 30}), paper, steps=5)
     assert plain.info["dq_l1_deg"][0] > 80
     assert ramp.info["dq_l1_deg"][0] < 5
     assert np.all(ramp.status == "ok")
     # at the start the ramp asks for f_c(θ0): a tiny step
     c = make_controller("ejm", paper, {"ramp_samples": 30})
     c.reset(KinematicState(paper.robot, paper.q0))
-    np.testing.assert_allclose(c.target(0), [-4.619811, -9.855938], atol=1e-6)
-    np.testing.assert_allclose(c.target(30), 0, atol=1e-15)
+    np.testing.assert_allclose(c.method.target(0), [-4.619811, -9.855938], atol=1e-6)
+    np.testing.assert_allclose(c.method.target(30), 0, atol=1e-15)
 
 
 def test_newton_on_paper_fails_where_link3_crosses_the_circle(paper):
     """The paper's objective watches J3 and J4 only: link l3 crosses the circle near α = 241°."""
-    traj = simulate(make_controller("ejm-newton", paper), paper, stop_on_failure=True)
+    traj = simulate(scene_controller("ejm-newton", paper), paper, stop_on_failure=True)
     m = compute_metrics(traj)
     assert 230 <= m.first_failure_step <= 250
     assert "link3" in m.failure_reason and "penetrates" in m.failure_reason
     assert m.min_clearance_control_points > 0.2
     assert m.tracking_error_max < 1e-3
-    ok = traj.status == "ok"
+    assert traj.status[0] == "over_velocity"  # the first sample's jump to the optimum of g, kept
+    ok = np.isin(traj.status, ["ok", "over_velocity"])  # converged samples
     assert np.all(traj.info["eps_norm"][ok] <= 1e-3)
     # one algorithmic singularity crossed, with det J_a and σ_min(J_E) regular, between 120° and 150°
     det = traj.info["det_Jext"]
@@ -242,8 +260,9 @@ def test_newton_on_paper_fails_where_link3_crosses_the_circle(paper):
 
 
 def test_ejm_on_a_3d_arm(arm3d_scene):
-    newton = simulate(make_controller("ejm-newton", arm3d_scene), arm3d_scene, steps=4)
-    assert list(newton.status) == ["ok"] * 4
+    # the faithful method: the first sample jumps 0.73 rad to the optimum of g (over q̇_max dt = 0.02 rad)
+    newton = simulate(make_controller("ejm-newton", arm3d_scene, {"limit_step": False}), arm3d_scene, steps=4)
+    assert list(newton.status) == ["over_velocity"] + ["ok"] * 3
     assert np.all(newton.info["eps_norm"] <= 1e-3)
     # one transpose step from the optimum Newton reached at sample 1 (the general Pinocchio path)
     c = make_controller("ejm", arm3d_scene, {"eps_d": 1e-3})
@@ -276,3 +295,63 @@ def test_cli_short_runs_record_indicators(capsys, controller):
     for key in ("sigma_min_JE", "det_Ja", "det_Jext", "algorithmic_crossings"):
         assert key in m["indicators"]
     assert m["indicators"]["det_Ja"]["max"] < 0
+
+
+# ----------------------------------------------------------------------------- the core object in a user's loop
+def test_extended_jacobian_newton_in_a_user_loop_equals_the_preset(paper):
+    """ExtendedJacobianNewton built from a FrameTask without a Scenario, stepped in the user's own loop on the
+    paper's arm (Seraji's ramp: the method counts its samples from the first solve), gives the preset's Δq on
+    the same state (1e-12) and the same run as `qpik run paper -c ejm-newton --set ramp_samples=10`."""
+    import pinocchio as pin
+
+    from qpik.controllers import ExtendedJacobianNewton
+    from qpik.geometry import Circle
+    from qpik.robot import Robot, builtin_urdf
+    from qpik.tasks import FrameTask
+
+    params = {"ramp_samples": 10}
+    robot = Robot.from_urdf(builtin_urdf("planar4.urdf"))
+    center = np.array([2 * np.sqrt(3), 2.0])
+    task = FrameTask(robot, "M_E", rows="position2d")
+    newton = ExtendedJacobianNewton(
+        robot, task, [Circle("c", center=tuple(center), radius=1)], limit_step=False, **params
+    )
+    preset = scene_controller("ejm-newton", paper, params)
+    q = np.radians([30.0, 30.0, 60.0, 30.0])
+    preset.reset(KinematicState(paper.robot, q))
+    state = KinematicState(robot, q)
+    steps, dt = 15, 0.01
+    for k in range(1, steps + 1):
+        alpha = np.radians(k)
+        task.set_target(position=[*(center + 2.0 * np.array([np.cos(alpha), np.sin(alpha)])), 0.0])
+        state.update(q)
+        result = newton.solve(state, dt)
+        expected = preset.step(KinematicState(paper.robot, q), paper.path.reference(k))
+        assert result.status == expected.status == "ok"
+        assert result.iterations == expected.iterations
+        np.testing.assert_allclose(result.dq, expected.dq, rtol=0, atol=1e-12)
+        for key, value in expected.info.items():
+            assert result.info[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+        q = pin.integrate(robot.model, q, result.dq)
+    np.testing.assert_allclose(newton.target(steps), 0, atol=1e-15)  # the ramp has ended: f_cd = 0
+    traj = simulate(scene_controller("ejm-newton", paper, params), paper, steps=steps)
+    np.testing.assert_allclose(q, traj.q[-1], rtol=0, atol=1e-10)
+    assert traj.tracking_error.max() < 1e-3
+
+
+@pytest.mark.parametrize(
+    "method", ["PseudoInverse", "GradientProjection", "ExtendedJacobian", "ExtendedJacobianNewton"]
+)
+def test_a_core_method_refuses_a_task_without_target(method):
+    import qpik.controllers
+    from qpik.geometry import Circle
+    from qpik.robot import Robot, builtin_urdf
+    from qpik.tasks import FrameTask
+
+    robot = Robot.from_urdf(builtin_urdf("planar4.urdf"))
+    task = FrameTask(robot, "M_E", rows="position2d")
+    cls = getattr(qpik.controllers, method)
+    args = () if method == "PseudoInverse" else ([Circle("c", center=(2 * np.sqrt(3), 2), radius=1)],)
+    solver = cls(robot, task, *args)
+    with pytest.raises(InputError, match="no target position: call set_target"):
+        solver.solve(KinematicState(robot, np.radians([30.0, 30.0, 60.0, 30.0])), 0.01)
