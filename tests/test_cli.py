@@ -7,9 +7,9 @@ import subprocess
 import sys
 
 import pytest
+from helpers import PAPER_TOML, PLANAR_URDF, paper_toml
 
 from qpik.cli import main
-from tests.helpers import PAPER_TOML, PLANAR_URDF, paper_toml
 
 REQUIRED_KEYS = [
     "scenario", "controller", "solver", "params", "steps", "completed_steps", "success",
