@@ -7,10 +7,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from qpik.controllers import make_controller
 from qpik.exceptions import InputError, UnknownNameError
 from qpik.geometry import Circle, Sphere
 from qpik.planar import NATIVE_KERNEL, PlanarGPM, PlanarQP
+from qpik.presets import make_controller
 from qpik.simulation import simulate
 from qpik.state import KinematicState
 
@@ -152,11 +152,21 @@ def test_qp_moving_circle_with_active_dampers(paper):
     assert a.clearance_links.min() < general.params.d_infl  # the dampers acted
 
 
+def _gpm_pair(scenario, params=None):
+    """GPM on the planar path and on the general one (``kinematics`` auto and pinocchio)."""
+    params = dict(params or {})
+    fast = make_controller("gpm", scenario, {**params, "kinematics": "auto"})
+    general = make_controller("gpm", scenario, {**params, "kinematics": "pinocchio"})
+    assert fast.method._planar is not None
+    assert general.method._planar is None
+    return fast, general
+
+
 def test_gpm_moving_circle(paper):
     """The paper's circle drifting: the planar path follows the obstacle like the general one."""
     circle = dataclasses.replace(paper.obstacles[0], velocity=np.array([0.5, -0.3]))
     scene = dataclasses.replace(paper, obstacles=(circle,))
-    fast, general = _pair("gpm", scene)
+    fast, general = _gpm_pair(scene)
     a, b = simulate(fast, scene, steps=60), simulate(general, scene, steps=60)
     np.testing.assert_allclose(a.q, b.q, rtol=0, atol=TOL)
     np.testing.assert_allclose(a.info["U"], b.info["U"], rtol=1e-9, atol=0)
@@ -249,7 +259,7 @@ def test_compiled_gpm_step_equals_the_python_step(paper):
         q = paper.q0 + rng.uniform(-1.2, 1.2, paper.robot.nv)
         circle = _near_circle(paper, q, rng, rng.choice([-0.01, 0.05, 0.5, 3.0]))  # inside, near, far, beyond ρ0
         p = ctrl.params
-        args = (paper.robot, ctrl.task, ctrl.points, (paper.obstacles[0], circle), p.eta, p.rho0, p.rho_floor)
+        args = (paper.robot, ctrl.task, ctrl.method.points, (paper.obstacles[0], circle), p.eta, p.rho0, p.rho_floor)
         native, python = PlanarGPM(*args, native=True), PlanarGPM(*args, native=False)
         ref = paper.path.reference(int(rng.integers(1, paper.samples)))
         scale = 0.01 if i % 2 else 1.0
@@ -263,7 +273,8 @@ def test_compiled_gpm_step_equals_the_python_step(paper):
 def test_compiled_gpm_step_at_a_singular_task_jacobian(paper):
     ctrl = make_controller("gpm", paper)
     p = ctrl.params
-    native = PlanarGPM(paper.robot, ctrl.task, ctrl.points, paper.obstacles, p.eta, p.rho0, p.rho_floor, native=True)
+    points = ctrl.method.points
+    native = PlanarGPM(paper.robot, ctrl.task, points, paper.obstacles, p.eta, p.rho0, p.rho_floor, native=True)
     q = np.zeros(paper.robot.nv)  # stretched straight: J Jᵀ is singular
     dq, det, *_rest, finite = native.gpm_step(q, paper.path.reference(1).position)
     assert dq is None and det == pytest.approx(0.0, abs=1e-9) and not finite
