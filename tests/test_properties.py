@@ -13,9 +13,9 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from qpik.controllers import STATUSES, make_controller
 from qpik.geometry import Circle
 from qpik.paths import Reference
+from qpik.presets import STATUSES, make_controller
 from qpik.scenarios import load_scenario
 from qpik.state import KinematicState
 
@@ -78,3 +78,32 @@ def test_fixed_point_when_the_task_is_met(q, name):
     np.testing.assert_allclose(J @ result.dq, 0.0, atol=1e-6)
     if name == "pinv":
         np.testing.assert_allclose(result.dq, 0.0, atol=1e-12)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(scenes(), st.sampled_from(["pinv", "gpm", "ejm", "ejm-newton"]))
+def test_the_paper_methods_keep_their_step_within_the_velocity_limits(scene, name):
+    """With limit_step (the default of the methods), a step of pinv, gpm or ejm never leaves |Δq| ≤ q̇_max dt:
+    a larger one is "limited" (scaled onto the box), never "over_velocity"; without it the same step is kept
+    and flagged, and the limited one is that step scaled down."""
+    q, circles, target = scene
+    scenario = dataclasses.replace(PAPER, obstacles=circles)
+    params = CONTROLLERS[name]
+    reference = Reference(k=1, t=0.01, position=target, angle=0.0)
+    results = {}
+    for limit in (True, False):
+        controller = make_controller(name, scenario, {**params, "limit_step": limit})
+        state = KinematicState(scenario.robot, q)
+        controller.reset(state)
+        results[limit] = controller.step(state, reference)
+    limited, kept = results[True], results[False]
+    bound = scenario.robot.v_max * scenario.dt
+    ratio = float(np.max(np.abs(kept.dq) / bound))
+    assert limited.status != "over_velocity"
+    assert np.all(np.abs(limited.dq) <= bound * (1 + 1e-12)), (name, limited.status)
+    if ratio > 1:  # whatever the status: the same step, scaled; an "ok" one is "limited" or "over_velocity"
+        np.testing.assert_allclose(limited.dq, kept.dq / ratio, rtol=0, atol=1e-12 * np.abs(kept.dq).max())
+        assert kept.status != "ok" and (kept.status == "over_velocity") == (limited.status == "limited")
+    else:
+        assert limited.status == kept.status != "over_velocity"
+        np.testing.assert_array_equal(limited.dq, kept.dq)
