@@ -355,3 +355,25 @@ def test_a_core_method_refuses_a_task_without_target(method):
     solver = cls(robot, task, *args)
     with pytest.raises(InputError, match="no target position: call set_target"):
         solver.solve(KinematicState(robot, np.radians([30.0, 30.0, 60.0, 30.0])), 0.01)
+
+
+def test_orientation_only_task(paper):
+    """EJM on a task without position rows (the tool's angle ωz, m = 1, r = 3) reads no target position."""
+    import pinocchio as pin
+
+    from qpik.controllers import ExtendedJacobianNewton
+    from qpik.tasks import FrameTask
+
+    task = FrameTask(paper.robot, "M_E", rows=[5])
+    newton = ExtendedJacobianNewton(paper.robot, task, paper.obstacles, limit_step=False)
+    state = KinematicState(paper.robot, paper.q0)
+    with pytest.raises(InputError, match="no target rotation"):
+        newton.solve(state, paper.dt)
+    rotation = pin.utils.rpyToMatrix(0.0, 0.0, 0.05) @ state.frame_placement(task.frame_id).rotation
+    task.set_target(rotation=rotation)
+    newton.reset(state)
+    result = newton.solve(state, paper.dt)
+    assert result.status == "over_velocity"  # converged, with the jump to the optimum of g
+    assert result.info["eps_norm"] <= 1e-3 and result.info["fc_norm"] <= 1e-3
+    after = KinematicState(paper.robot, pin.integrate(paper.robot.model, paper.q0, result.dq))
+    assert abs(task.error(after)[0]) <= 1e-3

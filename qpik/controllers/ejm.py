@@ -182,7 +182,9 @@ class ExtendedSystem:
 
 
 def _target_rows(task: FrameTask) -> np.ndarray:
-    """The tracked position rows of the task's target [m]."""
+    """The tracked position rows of the task's target [m] (none for an orientation-only task)."""
+    if not task.position_rows.size:
+        return np.zeros(0)
     if task.target_position is None:
         raise task._missing()
     return task.target_position[task.position_rows]
