@@ -41,6 +41,7 @@ class KinematicState:
         self._q = pin.neutral(robot.model)
         self._joint_jacobians: dict[int, np.ndarray] = {}
         self._placement_refs: dict[tuple[int, ...], list] = {}
+        self._frame_views: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._stale = False
         self.lazy = False
         self.update(self._q if q is None else q)
@@ -82,6 +83,23 @@ class KinematicState:
     def frame_placement(self, frame_id: int) -> pin.SE3:
         """World placement T_world_frame of frame ``frame_id``."""
         return self.data.oMf[frame_id]
+
+    def frame_views(self, frame_id: int) -> tuple[np.ndarray, np.ndarray]:
+        """(R_world_frame (3×3), p_world_frame (3,)) of frame ``frame_id`` as read-only views into the data.
+
+        The views are made once and stay valid for the life of the state: every ``update`` rewrites the
+        frame placements in place, so they always show the last update (read them, do not keep a copy
+        expecting it to stay).
+        """
+        data = self.data  # computes a lazy state's kinematics first
+        views = self._frame_views.get(frame_id)
+        if views is None:
+            M = data.oMf[frame_id]
+            R, p = M.rotation, M.translation
+            R.setflags(write=False)
+            p.setflags(write=False)
+            views = self._frame_views[frame_id] = (R, p)
+        return views
 
     def frame_position(self, frame_id: int) -> np.ndarray:
         """World position of frame ``frame_id`` [m] (a copy)."""

@@ -21,7 +21,10 @@ def paper():
 
 def _damper(sc, obstacles=None, d_s=0.05, d_infl=0.3, xi=0.25, fast=True):
     model = DistanceModel(sc.links, obstacles if obstacles is not None else sc.obstacles)
-    return VelocityDamper(model, d_s, d_infl, xi, robot_model=sc.robot.model if fast else None)
+    damper = VelocityDamper(sc.robot, d_s=d_s, d_infl=d_infl, xi=xi, distances=model)
+    if not fast:
+        damper._fast = None  # the distance model's own evaluation (the reference of the vectorised path)
+    return damper
 
 
 def test_row_names(paper):
@@ -100,7 +103,14 @@ def test_moving_obstacle_feed_forward_scales_with_dt(paper):
     for dt in (0.01, 0.02, 0.005):
         dh = moving.evaluate(state, dt).h - still.evaluate(state, dt).h
         np.testing.assert_allclose(dh, -dt * approach, atol=1e-15)
-    off = VelocityDamper(DistanceModel(paper.links, moving.distances.obstacles), 0.05, 9.0, 8.0, feed_forward=False)
+    off = VelocityDamper(
+        paper.robot,
+        d_s=0.05,
+        d_infl=9.0,
+        xi=8.0,
+        feed_forward=False,
+        distances=DistanceModel(paper.links, moving.obstacles),
+    )
     np.testing.assert_allclose(off.evaluate(state, 0.01).h, still.evaluate(state, 0.01).h)
 
 

@@ -9,11 +9,11 @@ import time
 import numpy as np
 import pytest
 
-from qpik.controllers import hqp as hqp_module
-from qpik.controllers import make_controller
-from qpik.controllers import qp as qp_module
 from qpik.geometry import Circle
 from qpik.metrics import compute_metrics
+from qpik.presets import make_controller
+from qpik.problem import cascade as cascade_module
+from qpik.problem import weighted as weighted_module
 from qpik.scenarios import load_scenario
 from qpik.simulation import simulate
 from qpik.solvers import DaqpSolver, Solution
@@ -65,8 +65,8 @@ def inject(monkeypatch):
         def make(solver_name, n, m):
             return cls(n, m)
 
-        monkeypatch.setattr(qp_module, "make_solver", make)
-        monkeypatch.setattr(hqp_module, "make_solver", make)
+        monkeypatch.setattr(weighted_module, "make_solver", make)
+        monkeypatch.setattr(cascade_module, "make_solver", make)
         # hqp solves a level in closed form whenever that point lies strictly inside the box; a velocity box
         # that binds at every sample makes it call its QP backend at every sample
         return make_controller(name, scenario, {"velocity_scale": 0.01} if name == "hqp" else None)
@@ -127,8 +127,8 @@ def test_pinv_with_a_non_finite_step_reports_it_without_numpy_warnings():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         result = make_controller("pinv", PAPER).step(state, far)
-    assert result.status == "singular" and np.all(result.dq == 0.0)
-    assert "not finite" in result.message
+    assert result.status == "failed" and np.all(result.dq == 0.0)
+    assert "non-finite" in result.message and "M_E" in result.message  # the input is named, not J Jᵀ
 
 
 @pytest.mark.parametrize("name", ["qp", "hqp"])

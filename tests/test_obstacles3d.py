@@ -15,10 +15,11 @@ import numpy as np
 import pytest
 
 from qpik.collision import CoalDistanceModel, coal_distance_factory
-from qpik.controllers import controller_class
-from qpik.controllers.qp import QPController
+from qpik.constraints.damper import SELF_SAFETY_DISTANCE
 from qpik.geometry import Sphere
 from qpik.paths import WaypointsPath
+from qpik.presets import controller_class
+from qpik.presets.qp import QPController
 from qpik.scenarios.arms import PANDA_Q0, panda, panda_srdf
 from qpik.scenarios.base import Scenario
 from qpik.simulation import simulate
@@ -148,13 +149,18 @@ def test_folding_posture_makes_the_hand_hit_link1():
 @pytest.mark.parametrize("controller", ["qp", "hqp"])
 def test_self_collision_pairs_stop_the_fold(controller):
     scene = fold_scene(self_collision=True)
-    trajectory = simulate(controller_class(controller)(scene, {"d_s": D_S, "d_infl": 0.1, "xi": 0.04}, None), scene)
+    params = {"d_s": D_S, "d_s_self": D_S, "d_infl": 0.1, "xi": 0.04}
+    trajectory = simulate(controller_class(controller)(scene, params, None), scene)
     assert trajectory.completed_steps == scene.samples
     distance = hand_to_link1(trajectory)
     assert distance.min() >= D_S - 1e-3
     assert distance.min() < D_S + 5e-3  # it was stopped, not just never near
     assert trajectory.clearance_links.min() >= D_S - 1e-3  # every self pair (and the far sphere)
     assert trajectory.tracking_error[-1] > 0.03  # the hand could not reach the folded reference
+    # self pairs have their own, smaller safety distance by default (d_s_self = 5 mm): held there instead
+    default = simulate(controller_class(controller)(scene, {"d_s": D_S, "d_infl": 0.1, "xi": 0.04}, None), scene)
+    held = hand_to_link1(default).min()
+    assert SELF_SAFETY_DISTANCE - 1e-3 <= held < D_S - 1e-3
 
 
 def test_without_self_collision_the_same_fold_collides():

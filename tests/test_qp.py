@@ -12,9 +12,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from qpik.cli import main
-from qpik.controllers.qp import QPController
 from qpik.exceptions import InputError, SolverNotAvailable, UnknownNameError
 from qpik.geometry import Circle
+from qpik.presets.qp import QPController
 from qpik.scenarios import load_scenario
 from qpik.simulation import simulate
 from qpik.solvers import INSTALL_HINTS, installed_solvers
@@ -66,9 +66,9 @@ def test_every_inequality_holds_and_the_damper_invariant(q, center, radius):
     res = ctrl.step(state, ref)
     assert res.status == "ok", res.message
     dq = res.dq
-    ineq = ctrl.terms.damper.evaluate(state, scene.dt)
+    ineq = ctrl.damper.evaluate(state, scene.dt)
     assert np.all(ineq.violation(dq) <= 1e-8)
-    for c in (ctrl.terms.joint_limits, ctrl.terms.velocity_limits):
+    for c in ctrl.method.levels[0].constraints[1:]:  # the joint and velocity limits
         assert np.all(c.evaluate(state, scene.dt).violation(dq) <= 1e-9)
     # one-step invariant: d(q ⊕ Δq) ≥ d_s − O(‖Δq‖²)
     d_next = _clearances(scene, pin.integrate(scene.robot.model, scene.q0, dq))
@@ -86,7 +86,7 @@ def test_backends_agree_per_sample():
         state = KinematicState(scene.robot, q)
         ref = scene.path.reference(k)
         base = ctrls["daqp"].step(state, ref).dq
-        active += int(np.isfinite(ctrls["daqp"].terms.damper.evaluate(state, scene.dt).h).any())
+        active += int(np.isfinite(ctrls["daqp"].damper.evaluate(state, scene.dt).h).any())
         for name, ctrl in ctrls.items():
             dq = ctrl.step(state, ref).dq
             tol = 1e-4 if name == "osqp" else 1e-6

@@ -8,14 +8,15 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from qpik.controllers import hqp as hqp_module
-from qpik.controllers import qp as qp_module
-from qpik.controllers.hqp import HQPController
-from qpik.controllers.qp import QPController
+from qpik.presets.hqp import HQPController
+from qpik.presets.qp import QPController
+from qpik.problem import cascade as cascade_module
+from qpik.problem import terms as terms_module
+from qpik.problem import weighted as weighted_module
 from qpik.scenarios import load_scenario
 from qpik.state import KinematicState
 
-kernel = hqp_module._qpk
+kernel = cascade_module._qpk
 
 
 def test_the_qp_kernel_is_built():
@@ -149,9 +150,15 @@ def test_the_kernel_refuses_bad_buffers():
         kernel.level_qp(np.eye(3), np.ones(3))
 
 
+def _without_kernel(m):
+    """Every use of the compiled QP kernel replaced by numpy (for problems laid out from now on)."""
+    for module in (cascade_module, terms_module, weighted_module):
+        m.setattr(module, "_qpk", None)
+
+
 def _run(scene, params, steps, monkeypatch=None):
     if monkeypatch is not None:
-        monkeypatch.setattr(hqp_module, "_qpk", None)
+        _without_kernel(monkeypatch)
     ctrl = HQPController(scene, params)
     state = KinematicState(scene.robot, scene.q0)
     out = []
@@ -203,12 +210,17 @@ def test_objective_and_box_equal_numpy(monkeypatch, scene, params):
             q = np.minimum(hi_q + 0.05, 1e3)  # outside the upper limits (where they are finite)
         state = KinematicState(scene.robot, q)
         ref = scene.path.reference(int(rng.integers(1, scene.samples)))
-        H, g = (a.copy() for a in native.objective(state, ref))
-        lo, hi, outside = (a.copy() if isinstance(a, np.ndarray) else a for a in native.terms.box_arrays(state))
+        native.target.set(ref)
+        layout = native.method._ready(state, scene.dt)
+        H, g = (a.copy() for a in layout.objective(state))
+        lo, hi, outside = (a.copy() if isinstance(a, np.ndarray) else a for a in layout.terms.box(state, scene.dt))
         with monkeypatch.context() as m:
-            m.setattr(qp_module, "_qpk", None)
-            H0, g0 = QPController(scene, params).objective(state, ref)
-            lo0, hi0, outside0 = native.terms.box_arrays(state)
+            _without_kernel(m)
+            python = QPController(scene, params)
+            python.target.set(ref)
+            plain = python.method._ready(state, scene.dt)
+            H0, g0 = plain.objective(state)
+            lo0, hi0, outside0 = plain.terms.box(state, scene.dt)
         np.testing.assert_allclose(H, H0, rtol=1e-12, atol=1e-14)
         np.testing.assert_allclose(g, g0, rtol=1e-12, atol=1e-14)
         np.testing.assert_array_equal(lo, lo0)
@@ -231,7 +243,7 @@ def test_qp_runs_the_same_with_and_without_the_kernel(monkeypatch):
         return out
 
     native = run()
-    monkeypatch.setattr(qp_module, "_qpk", None)
+    _without_kernel(monkeypatch)
     python = run()
     for a, b in zip(native, python, strict=True):
         assert a.status == b.status and a.conflicts == b.conflicts

@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from qpik.constraints import Constraint, JointPositionLimits, VelocityLimits
+from qpik.constraints.damper import SELF_SAFETY_DISTANCE
 from qpik.exceptions import InputError, UnknownNameError
 from qpik.presets.base import Controller
 from qpik.presets.qp import QPController, QPParams, make_problem, scene_damper, scene_potential, set_weights
@@ -34,7 +35,7 @@ class HQPParams:
     """Parameters of the cascade (names as in the JSON's params).
 
     Attributes:
-        d_s, d_infl, xi, feed_forward: the dampers (see QPParams) [m], [m], [m per sample].
+        d_s, d_infl, xi, d_s_self, feed_forward: the dampers (see QPParams) [m], [m], [m per sample], [m].
         damping: ε, weight of ½‖Δq‖² in the task levels [per rad²].
         weights: task row weights (empty: all 1) [1].
         posture_gain: k_p, fraction of q_ref ⊖ q corrected per sample by the posture level [1].
@@ -47,6 +48,7 @@ class HQPParams:
     d_s: float = 0.05
     d_infl: float = 0.3
     xi: float = 0.25
+    d_s_self: float = SELF_SAFETY_DISTANCE
     damping: float = 1e-3
     weights: tuple[float, ...] = ()
     posture_gain: float = 0.05
@@ -57,9 +59,18 @@ class HQPParams:
     levels: tuple[str, ...] = ("dampers+limits", "tracking", "posture")
 
     def validate(self) -> None:
-        QPParams(d_s=self.d_s, d_infl=self.d_infl, xi=self.xi, damping=self.damping, weights=self.weights,
-                 posture_gain=self.posture_gain, potential_gain=self.potential_gain,
-                 velocity_scale=self.velocity_scale, kinematics=self.kinematics).validate()  # fmt: skip
+        QPParams(
+            d_s=self.d_s,
+            d_infl=self.d_infl,
+            xi=self.xi,
+            d_s_self=self.d_s_self,
+            damping=self.damping,
+            weights=self.weights,
+            posture_gain=self.posture_gain,
+            potential_gain=self.potential_gain,
+            velocity_scale=self.velocity_scale,
+            kinematics=self.kinematics,
+        ).validate()
         if len(self.levels) < 2:
             raise InputError(f"levels needs at least 2 levels, got {list(self.levels)}")
         seen: set[str] = set()
@@ -99,7 +110,7 @@ class HQPController(Controller):
         sc, p = self.scenario, self.params
         self.solver_name = check_solver(self.solver_name)
         set_weights(self.task, p.weights)
-        qp = QPParams(d_s=p.d_s, d_infl=p.d_infl, xi=p.xi, feed_forward=p.feed_forward, velocity_scale=p.velocity_scale)
+        qp = QPParams(d_s=p.d_s, d_infl=p.d_infl, xi=p.xi, d_s_self=p.d_s_self, feed_forward=p.feed_forward)
         levels = []
         for k, items in enumerate(parse_levels(p.levels)):
             tasks: list[Task] = []

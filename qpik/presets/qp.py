@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from qpik.constraints import Constraint, JointPositionLimits, VelocityDamper, VelocityLimits
+from qpik.constraints.damper import SELF_SAFETY_DISTANCE
 from qpik.exceptions import InputError
 from qpik.planar import check_kinematics
 from qpik.presets.base import Controller
@@ -39,6 +40,8 @@ class QPParams:
         d_s: safety distance [m]: no link comes closer to an obstacle (to first order per sample).
         d_infl: influence distance [m]: pairs closer than this get a damper row.
         xi: ξ, the damper's largest approach per sample at d = d_infl [m per sample]; 0 < ξ ≤ d_infl − d_s.
+        d_s_self: safety distance of the robot's self pairs [m] (convex hulls of neighbouring links often
+            sit a few millimetres apart, so it is smaller than d_s by default).
         damping: λ, weight of ½‖Δq‖² [m²/rad²] (keeps the problem strictly convex).
         weights: task row weights W (empty: all 1) [1].
         posture: w_p, weight of the posture term [m²/rad²] (0: off).
@@ -59,6 +62,7 @@ class QPParams:
     d_s: float = 0.05
     d_infl: float = 0.3
     xi: float = 0.25
+    d_s_self: float = SELF_SAFETY_DISTANCE
     damping: float = 1e-3
     weights: tuple[float, ...] = ()
     posture: float = 0.0
@@ -94,7 +98,7 @@ class QPParams:
 def scene_damper(scenario: Any, p: QPParams) -> VelocityDamper:
     """The dampers of every link × obstacle pair of the scenario (its own link model)."""
     return VelocityDamper(
-        scenario.robot, d_s=p.d_s, d_infl=p.d_infl, xi=p.xi, feed_forward=p.feed_forward,
+        scenario.robot, d_s=p.d_s, d_infl=p.d_infl, xi=p.xi, feed_forward=p.feed_forward, d_s_self=p.d_s_self,
         distances=scenario.link_distances(),
     )  # fmt: skip
 

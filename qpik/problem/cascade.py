@@ -122,6 +122,8 @@ class _Plan:
     solver: QPSolver | None = None
     Ec: np.ndarray | None = None
     bc: np.ndarray | None = None
+    #: a single identity task (J = I, e.g. a posture): its frozen rows E = I are written once
+    single_identity: bool = False
 
 
 class Cascade:
@@ -197,6 +199,11 @@ class Cascade:
         self._frozen_G = np.zeros((mi, nv))
         self._frozen_up = np.full(mi, inf)
         self._frozen_E = np.zeros((me, nv))
+        for lp in plans:
+            tasks = lp.terms.tasks
+            lp.single_identity = len(tasks) == 1 and tasks[0].identity
+            if lp.single_identity:
+                self._frozen_E[lp.me : lp.me + nv] = self._eye
         self._frozen_f = np.zeros(me)
         #: the warm active set of the frozen inequality rows (1.0: at its bound), kept from level to level
         #: and from sample to sample
@@ -224,8 +231,8 @@ class Cascade:
     def _objective(self, lp: _Plan) -> None:
         """½‖W^{1/2}(E x − b)‖² + ½ε‖x‖² of the level's tasks in ``lp.H``, ``lp.g`` (from ``lp.Ec``, ``lp.bc``)."""
         nv = self.nv
-        E, w = lp.Ec, lp.terms.w
-        EtW = E.T if lp.terms.unit_weights else E.T * w
+        E, w = lp.Ec, lp.terms.rows.w
+        EtW = E.T if lp.terms.rows.unit_weights else E.T * w
         H = lp.H[:nv, :nv]
         np.matmul(EtW, E, out=H)
         H += self._reg
@@ -288,7 +295,6 @@ class Cascade:
         lp.ub[:nv] = self._box_hi
 
     def _solve_level(self, lp: _Plan, G, h, lower, upper, frozen_rows) -> Solution:
-        nv = self.nv
         if not lp.ns and not lp.me:  # only frozen inequalities: their arrays as they are
             A, up = (frozen_rows[0][: lp.mi], frozen_rows[1][: lp.mi]) if lp.mi else (self._empty, lp.up)
             return self._solver(lp).solve(lp.H, lp.g, A, lp.lo, up, self._box_lo, self._box_hi)
@@ -298,8 +304,11 @@ class Cascade:
         return self._solver(lp).solve(lp.H, lp.g, lp.A, lp.lo, lp.up, lp.lb, lp.ub)
 
     def _freeze(self, lp: _Plan, x: np.ndarray) -> None:
-        """Freeze the level's tasks for the levels below: E x = E x*."""
+        """Freeze the level's tasks for the levels below: E x = E x* (E = I, set once, for a single identity)."""
         rows = slice(lp.me, lp.me + lp.n_eq)
+        if lp.single_identity:
+            self._frozen_f[rows] = x
+            return
         self._frozen_E[rows] = lp.Ec
         np.matmul(lp.Ec, x, out=self._frozen_f[rows])
 
@@ -356,14 +365,13 @@ class Cascade:
                     continue
             elif lp.closed_form:
                 x_cf = None
-                if t.unit_weights and _qpk is not None:
+                if t.rows.unit_weights and _qpk is not None:
                     x_cf = np.empty(nv)
                     above = (self._frozen_E[: lp.me], self._frozen_f[: lp.me]) if lp.me else (None, None)
                     frozen = (
                         (frozen_G[:mi], frozen_up[:mi], self._active[:mi]) if mi and not idle else (None, None, None)
                     )
-                    Ec, bc = contiguous_pair(lp.Ec, lp.bc)
-                    if _qpk.level_qp(Ec, bc, self.eps, *above, *frozen, box_lo, box_hi, x_cf) != 1:
+                    if _qpk.level_qp(lp.Ec, lp.bc, self.eps, *above, *frozen, box_lo, box_hi, x_cf) != 1:
                         x_cf = None
                 elif idle:
                     x_cf = self._closed_form(lp, self._frozen_E[: lp.me], self._frozen_f[: lp.me])
@@ -417,10 +425,8 @@ class Cascade:
         for lp, (G, h, lower, upper) in zip(self.plans, rows_of, strict=False):
             t = lp.terms
             E, b = (lp.Ec, lp.bc) if lp.n_eq else (None, None)
-            w = None if t.unit_weights else t.w
+            w = None if t.rows.unit_weights else t.rows.w
             if _qpk is not None:
-                if E is not None:
-                    E, b = contiguous_pair(E, b)
                 total = _qpk.residual_sq(x, G, h, lower, upper, E, b, w if E is not None else None)
             else:
                 total = 0.0
@@ -482,10 +488,3 @@ class Cascade:
         lb[: self.nv], ub[: self.nv] = self._box_lo, self._box_hi
         return LevelQP(lp.k, lp.H.copy(), lp.g.copy(), lp.A.copy(), lp.lo.copy(), lp.up.copy(), lb, ub,
                        tuple(above + own), self.nv)  # fmt: skip
-
-
-def contiguous_pair(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Both arrays C-contiguous (the compiled kernel reads them in place)."""
-    return (A if A.flags.c_contiguous else np.ascontiguousarray(A)), (
-        b if b.flags.c_contiguous else np.ascontiguousarray(b)
-    )

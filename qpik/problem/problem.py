@@ -17,6 +17,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from qpik.constraints.base import Constraint
 from qpik.exceptions import InputError
 from qpik.problem.cascade import Cascade, LevelQP
 from qpik.problem.level import Level
@@ -75,6 +76,8 @@ class Problem:
         self._layout: WeightedLevel | Cascade | None = None
         self.fused = None
         self._reads_only_q = False
+        self._model = robot.model
+        self._resizable: list[tuple[Constraint, int]] = []
         self._counts: tuple[int, ...] = ()
         #: try the fused planar evaluator of qpik.planar at layout (False: every term evaluates itself)
         self.fuse = True
@@ -140,6 +143,14 @@ class Problem:
         return layout
 
     def _ready(self, state: KinematicState, dt: float) -> WeightedLevel | Cascade:
+        """The layout for this solve (made at the first, and again when a resizable constraint resized)."""
+        layout = self._layout
+        if layout is not None and type(state) is KinematicState and state.model is self._model and 0 < dt < math.inf:
+            for c, n in self._resizable:
+                if len(c.names) != n:
+                    break
+            else:
+                return layout
         if not isinstance(state, KinematicState):
             raise InputError(
                 f"Problem.solve needs a KinematicState, got {type(state).__name__} (use KinematicState(robot, q))"
@@ -150,11 +161,12 @@ class Problem:
             )
         if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (math.isfinite(dt) and dt > 0):
             raise InputError(f"Problem.solve: dt must be a positive number of seconds, got {dt!r}")
-        layout = self._layout
-        if layout is None or self._row_counts() != self._counts:
+        if layout is not None and any(len(c.names) != n for c, n in self._resizable):
+            layout = None
+        if layout is None:
             for level in self.levels:
                 for c in level.constraints:
-                    if layout is not None and not getattr(c, "resizable", False):
+                    if self._counts and not getattr(c, "resizable", False):
                         counts = dict(
                             zip((id(x) for lv in self.levels for x in lv.constraints), self._counts, strict=True)
                         )
@@ -164,6 +176,9 @@ class Problem:
                                 "a constraint's row count is fixed for the life of a problem"
                             )
             layout = self._layout = self._lay_out(state, dt)
+            self._resizable = [
+                (c, len(c.names)) for level in self.levels for c in level.constraints if getattr(c, "resizable", False)
+            ]
         return layout
 
     def reset(self, state: KinematicState | None = None) -> None:

@@ -37,13 +37,6 @@ TaskSource = Callable[[KinematicState], tuple[np.ndarray, np.ndarray]]
 RowSource = Callable[[KinematicState, float], Any]
 
 
-def _evaluate_task(task: Task) -> TaskSource:
-    def source(state: KinematicState) -> tuple[np.ndarray, np.ndarray]:
-        return task.jacobian(state), task.error(state)
-
-    return source
-
-
 @dataclass(eq=False)
 class TaskSlot:
     """One task's place in its level: rows ``rows`` of A, b, w; ``identity``: J = I with a scalar weight."""
@@ -51,8 +44,15 @@ class TaskSlot:
     task: Task
     rows: slice
     identity: bool
-    source: TaskSource
+    source: TaskSource | None
     weight: Any = None
+
+    def values(self, state: KinematicState) -> tuple[np.ndarray, np.ndarray]:
+        """(J, e) of the task at ``state`` (from the fused evaluator when one covers it)."""
+        if self.source is not None:
+            return self.source(state)
+        task = self.task
+        return task.jacobian(state), task.error(state)
 
 
 @dataclass(eq=False)
@@ -63,6 +63,93 @@ class ConstraintSlot:
     kind: str
     rows: slice
     source: RowSource
+
+
+class RowBlock:
+    """Tasks stacked as rows A Δq = b with weights w: A the Jacobians, b = gain · e.
+
+    Args:
+        slots: the tasks' slots (their rows are renumbered within the block).
+        nv: number of joint velocity coordinates.
+        state: a state at which the constant Jacobians are written once.
+    """
+
+    def __init__(self, slots: list[TaskSlot], nv: int, state: KinematicState):
+        self.nv = nv
+        self.slots: list[tuple[TaskSlot, slice]] = []
+        r = 0
+        for slot in slots:
+            self.slots.append((slot, slice(r, r + slot.task.dim)))
+            r += slot.task.dim
+        self.n = r
+        self.A = np.zeros((r, nv))
+        self.b = np.zeros(r)
+        self.w = np.ones(r)
+        self.unit_weights = True
+        self._weights: list[object] = [None] * len(self.slots)
+        for slot, rows in self.slots:
+            if getattr(slot.task, "constant_jacobian", False):
+                self.A[rows] = slot.task.jacobian(state)
+        self._direct = len(self.slots) == 1 and not getattr(slots[0].task, "constant_jacobian", False)
+        self.refresh_weights()
+
+    def refresh_weights(self) -> None:
+        """Read the tasks' weights into w (when a task's weight object changed).
+
+        Raises:
+            InputError: a weight that is not positive and finite.
+        """
+        changed = False
+        for i, (slot, rows) in enumerate(self.slots):
+            weight = slot.task.weight
+            if weight is not self._weights[i]:
+                w = np.asarray(weight, dtype=float)
+                if not np.all(np.isfinite(w) & (w > 0)):
+                    raise InputError(f"task {slot.task.name!r}: weight must be positive and finite, got {weight!r}")
+                self.w[rows] = w
+                self._weights[i] = weight
+                changed = True
+        if changed:
+            self.unit_weights = bool(np.all(self.w == 1.0))
+
+    def evaluate(self, state: KinematicState) -> tuple[np.ndarray, np.ndarray]:
+        """(A, b) at ``state`` (a single task's own arrays as they are, contiguous, when its gain is 1).
+
+        Raises:
+            InputError: a task's Jacobian or error of the wrong shape.
+        """
+        self.refresh_weights()
+        if self._direct:
+            slot = self.slots[0][0]
+            task = slot.task
+            if task.gain == 1.0:
+                if slot.source is None:
+                    J, e = task.jacobian(state), task.error(state)
+                else:
+                    J, e = slot.source(state)
+                if J.shape != self.A.shape or e.shape != self.b.shape:
+                    raise self._shape_error(task, J, e)
+                return contiguous(J), contiguous(e)
+        A, b = self.A, self.b
+        for slot, rows in self.slots:
+            task = slot.task
+            J, e = slot.values(state)
+            try:
+                if not getattr(task, "constant_jacobian", False):
+                    A[rows] = J
+                if task.gain == 1.0:
+                    b[rows] = e
+                else:
+                    np.multiply(e, task.gain, out=b[rows])
+            except ValueError:
+                raise self._shape_error(task, J, e) from None
+        return A, b
+
+    def _shape_error(self, task: Task, J: np.ndarray, e: np.ndarray) -> InputError:
+        return InputError(
+            f"task {task.name!r}: jacobian {np.shape(J)} and error {np.shape(e)}; expected "
+            f"({task.dim}, {self.nv}) and ({task.dim},)"
+        )
 
 
 class LevelTerms:
@@ -102,21 +189,15 @@ class LevelTerms:
             if J.shape != (t.dim, nv):
                 raise InputError(f"task {t.name!r}: jacobian has shape {J.shape}, expected ({t.dim}, {nv})")
             identity = bool(getattr(t, "constant_jacobian", False)) and t.dim == nv and np.array_equal(J, eye)
-            source = sources.get(id(t)) or _evaluate_task(t)
-            self.tasks.append(TaskSlot(t, slice(r, r + t.dim), identity, source))
+            self.tasks.append(TaskSlot(t, slice(r, r + t.dim), identity, sources.get(id(t))))
             r += t.dim
-        self.n_eq = r
-        self.A = np.zeros((r, nv))
-        self.b = np.zeros(r)
-        self.w = np.ones(r)
-        self.unit_weights = True
-        for slot in self.tasks:
-            if getattr(slot.task, "constant_jacobian", False):
-                self.A[slot.rows] = slot.task.jacobian(state)
-        self.refresh_weights()
         self.identity_tasks = [s for s in self.tasks if s.identity and np.ndim(s.task.weight) == 0]
         self.row_tasks = [s for s in self.tasks if s not in self.identity_tasks]
         self.identity_only = bool(self.tasks) and not self.row_tasks
+        #: every task's rows (a cascade level), and the rows of the tasks a weighted level does not fold
+        self.rows = RowBlock(self.tasks, nv, state)
+        self.unfolded = RowBlock(self.row_tasks, nv, state)
+        self.n_eq = self.rows.n
         # constraints
         self.inequalities: list[ConstraintSlot] = []
         self.bounds: list[ConstraintSlot] = []
@@ -171,58 +252,32 @@ class LevelTerms:
             return None
         lo, hi = self.lower, self.upper
         limits = (jl._lo, jl._hi) if jl is not None else (None, None)
+        kernel_box = _qpk.box
 
         def box(state: KinematicState, dt: float) -> tuple[np.ndarray, np.ndarray, bool]:
             vdt = vl.arrays(dt)[1] if vl is not None else None
-            return lo, hi, bool(_qpk.box(*limits, vdt, state.q, lo, hi, CONFLICT_TOL))
+            return lo, hi, bool(kernel_box(*limits, vdt, state.q, lo, hi, CONFLICT_TOL))
 
         return box
 
+    @property
+    def w(self) -> np.ndarray:
+        """The weights of every task row."""
+        return self.rows.w
+
+    @property
+    def unit_weights(self) -> bool:
+        """Every task row has weight 1."""
+        return self.rows.unit_weights
+
     def refresh_weights(self) -> None:
-        """Read the tasks' weights into w (when a task's weight object changed)."""
-        changed = False
-        for slot in self.tasks:
-            weight = slot.task.weight
-            if weight is not slot.weight:
-                w = np.asarray(weight, dtype=float)
-                if not np.all(np.isfinite(w) & (w > 0)):
-                    raise InputError(f"task {slot.task.name!r}: weight must be positive and finite, got {weight!r}")
-                self.w[slot.rows] = w
-                slot.weight = weight
-                changed = True
-        if changed:
-            self.unit_weights = bool(np.all(self.w == 1.0))
+        """Read the tasks' weights (when a task's weight object changed)."""
+        self.rows.refresh_weights()
+        self.unfolded.refresh_weights()
 
-    # ----------------------------------------------------------------- per solve
     def task_rows(self, state: KinematicState) -> tuple[np.ndarray, np.ndarray]:
-        """(A, b) with A the stacked Jacobians and b = gain · e; weights in ``self.w``.
-
-        A single task's own arrays are returned as they are (contiguous) when its gain is 1.
-
-        Raises:
-            InputError: a task's Jacobian or error of the wrong shape.
-        """
-        self.refresh_weights()
-        if len(self.tasks) == 1 and self.tasks[0].task.gain == 1.0 and not self.tasks[0].identity:
-            J, e = self.tasks[0].source(state)
-            return contiguous(J), contiguous(e)
-        A, b = self.A, self.b
-        for slot in self.tasks:
-            task = slot.task
-            J, e = slot.source(state)
-            try:
-                if not slot.identity:
-                    A[slot.rows] = J
-                if task.gain == 1.0:
-                    b[slot.rows] = e
-                else:
-                    np.multiply(e, task.gain, out=b[slot.rows])
-            except ValueError:
-                raise InputError(
-                    f"task {task.name!r}: jacobian {np.shape(J)} and error {np.shape(e)}; expected "
-                    f"({task.dim}, {self.nv}) and ({task.dim},)"
-                ) from None
-        return A, b
+        """(A, b) of every task of the level (:meth:`RowBlock.evaluate`)."""
+        return self.rows.evaluate(state)
 
     def inequality_rows(self, state: KinematicState, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """(G, h) of the level's inequalities (a single constraint's own arrays as they are).

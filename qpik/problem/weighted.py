@@ -102,28 +102,24 @@ class WeightedLevel:
         reg = self.damping
         pc, p = 0.0, None
         if t.identity_tasks:
-            t.refresh_weights()
             if len(t.identity_tasks) == 1:
                 slot = t.identity_tasks[0]
                 w = float(slot.task.weight)
                 reg += w
                 pc = w * slot.task.gain
-                p = slot.source(state)[1]
+                p = slot.values(state)[1]
             else:
                 p = self._p
                 p.fill(0.0)
                 for slot in t.identity_tasks:
                     w = float(slot.task.weight)
                     reg += w
-                    p += (w * slot.task.gain) * slot.source(state)[1]
+                    p += (w * slot.task.gain) * slot.values(state)[1]
                 pc = 1.0
         H, g = self._H, self._g
         if t.row_tasks:
-            if len(t.row_tasks) == len(t.tasks):
-                J, e = t.task_rows(state)
-                w = None if t.unit_weights else t.w
-            else:
-                J, e, w = self._row_subset(state)
+            J, e = t.unfolded.evaluate(state)
+            w = None if t.unfolded.unit_weights else t.unfolded.w
         else:
             J = e = w = None
         if _qpk is not None and J is not None:
@@ -141,14 +137,6 @@ class WeightedLevel:
         if p is not None:
             g -= pc * p
         return H, g
-
-    def _row_subset(self, state: KinematicState) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-        """(A, b, w) of the tasks that are not folded identities (a contiguous copy of their rows)."""
-        t = self.terms
-        A, b = t.task_rows(state)
-        keep = np.concatenate([np.arange(s.rows.start, s.rows.stop) for s in t.row_tasks])
-        w = t.w[keep]
-        return np.ascontiguousarray(A[keep]), np.ascontiguousarray(b[keep]), (None if np.all(w == 1.0) else w)
 
     def rows(self, state: KinematicState, dt: float) -> tuple:
         """(H, g, G, h, lower, upper, outside) of the level at ``state``."""

@@ -173,19 +173,22 @@ class FrameTask(Task):
 
     def error(self, state: KinematicState) -> np.ndarray:
         """[p_target − p ; log₃(R_target Rᵀ)] restricted to the tracked rows [m, rad]."""
-        M = state.data.oMf[self.frame_id]
+        R, p = state.frame_views(self.frame_id)
         if self.rotation_rows.size == 0:
             if self.target_position is None:
                 raise self._missing()
-            return (self.target_position - M.translation)[self._p_rows]
+            return (self.target_position - p)[self._p_rows]
         if self.target_rotation is None or (self.position_rows.size and self.target_position is None):
             raise self._missing()
-        e_r = pin.log3(self.target_rotation @ M.rotation.T)
+        e_r = pin.log3(self.target_rotation @ R.T)
         if self._full_pose:
-            return np.concatenate((self.target_position - M.translation, e_r))
+            e = np.empty(6)
+            np.subtract(self.target_position, p, out=e[:3])
+            e[3:] = e_r
+            return e
         if not self.position_rows.size:
             return e_r[self.rotation_rows]
-        return np.concatenate(((self.target_position - M.translation)[self.position_rows], e_r[self.rotation_rows]))
+        return np.concatenate(((self.target_position - p)[self.position_rows], e_r[self.rotation_rows]))
 
     def jacobian(self, state: KinematicState) -> np.ndarray:
         """World-aligned frame Jacobian rows (dim, nv)."""
