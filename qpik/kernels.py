@@ -1,8 +1,10 @@
 """The optional compiled kernels, loaded once and checked against the layout this version of qpik calls.
 
 - ``planar``: ``qpik._planar_kernel`` (qpik/_planar_kernel.c), the per-sample terms of :mod:`qpik.planar`.
-- ``qp``: ``qpik._qp_kernel`` (qpik/_qp_kernel.c), the QP controllers' objective and box, and the HQP
-  cascade's level solve and residuals.
+- ``qp``: ``qpik._qp_kernel`` (qpik/_qp_kernel.c), a weighted level's objective and box, and the
+  cascade's level solve and residuals (qpik.problem).
+- ``distance``: ``qpik._distance_kernel`` (qpik/_distance_kernel.c), the dampers' segment × sphere/circle
+  distances and rows (qpik.constraints.damper).
 
 Each is None when it is not built (no C compiler at install) or stale (built from another version of its
 source: reinstall qpik); the modules that use them then run the same computations in Python or numpy.
@@ -18,7 +20,7 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 #: the layout (version of the functions and their packing) each kernel must report
-LAYOUTS = {"_planar_kernel": 2, "_qp_kernel": 2}
+LAYOUTS = {"_planar_kernel": 2, "_qp_kernel": 2, "_distance_kernel": 1}
 
 
 def _load(name: str):
@@ -39,6 +41,7 @@ def _load(name: str):
 
 planar = _load("_planar_kernel")
 qp = _load("_qp_kernel")
+distance = _load("_distance_kernel")
 
 
 def contiguous(a: np.ndarray) -> np.ndarray:

@@ -689,8 +689,22 @@ class PlanarFused:
             self.sources[tuple(sorted(id(c) for c in box_terms))] = self._box
 
     @classmethod
-    def build(cls, problem, state, dt: float) -> PlanarFused | None:
-        """The evaluator for ``problem``, or None where it does not apply (logged at debug level)."""
+    def build(cls, problem, state, dt: float, required: bool = False) -> PlanarFused | None:
+        """The evaluator for ``problem``, or None where it does not apply (logged at debug level).
+
+        Raises:
+            InputError: ``required`` and the evaluator does not apply (the message says why).
+        """
+        try:
+            return cls._build(problem, dt)
+        except InputError as err:
+            if required:
+                raise InputError(f"kinematics='planar' does not apply: {err}") from None
+            log.debug("problem: general path (%s)", err)
+            return None
+
+    @classmethod
+    def _build(cls, problem, dt: float) -> PlanarFused:
         tasks = [t for level in problem.levels for t in level.tasks]
         constraints = [c for level in problem.levels for c in level.constraints]
         frames = [t for t in tasks if type(t) is FrameTask]
@@ -698,28 +712,22 @@ class PlanarFused:
         dampers = [c for c in constraints if type(c) is VelocityDamper]
         jls = [c for c in constraints if type(c) is JointPositionLimits]
         vls = [c for c in constraints if type(c) is VelocityLimits]
-        if (
-            len(frames) != 1
-            or len(postures) > 1
-            or len(tasks) != len(frames) + len(postures)
-            or len(dampers) > 1
-            or len(jls) > 1
-            or len(vls) > 1
-            or len(constraints) != len(dampers) + len(jls) + len(vls)
-        ):
-            return None
+        if len(frames) != 1 or len(postures) > 1 or len(tasks) != len(frames) + len(postures):
+            others = [t.name for t in tasks if type(t) not in (FrameTask, PostureTask)]
+            raise InputError(
+                "the planar path covers one frame task and at most one posture"
+                + (f", not {', '.join(others)} (e.g. a potential term)" if others else "")
+            )
+        if len(dampers) > 1 or len(jls) > 1 or len(vls) > 1 or len(constraints) != len(dampers) + len(jls) + len(vls):
+            raise InputError("the planar path covers one damper and the joint and velocity limits only")
         levels_of = {id(x): k for k, level in enumerate(problem.levels) for x in (*level.tasks, *level.constraints)}
         # in a cascade the posture is a level of its own, evaluated by the task
         posture = postures[0] if postures and len(problem.levels) == 1 else None
         box_terms = tuple(jls + vls)
         if len({levels_of[id(c)] for c in box_terms}) > 1:
             box_terms = ()  # limits at different levels: each its own box
-        try:
-            qp = PlanarQP(problem.robot, frames[0], dampers[0] if dampers else None, jls[0] if jls else None,
-                          vls[0] if vls else None, problem.damping, posture, dt)  # fmt: skip
-        except InputError as err:
-            log.debug("problem: general path (%s)", err)
-            return None
+        qp = PlanarQP(problem.robot, frames[0], dampers[0] if dampers else None, jls[0] if jls else None,
+                      vls[0] if vls else None, problem.damping, posture, dt)  # fmt: skip
         out = cls(qp, frames[0], dampers[0] if dampers else None, box_terms)
         out.postured = posture is not None
         return out

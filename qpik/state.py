@@ -12,6 +12,8 @@ displacement Δq [rad] to a displacement [m] or rotation [rad].
 
 from __future__ import annotations
 
+import ctypes
+
 import numpy as np
 import pinocchio as pin
 
@@ -42,6 +44,8 @@ class KinematicState:
         self._joint_jacobians: dict[int, np.ndarray] = {}
         self._placement_refs: dict[tuple[int, ...], list] = {}
         self._frame_views: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._joint_frames = _placements_view(self._data.oMi)
+        self._jacobian_columns: np.ndarray | None = None
         self._stale = False
         self.lazy = False
         self.update(self._q if q is None else q)
@@ -101,6 +105,23 @@ class KinematicState:
             views = self._frame_views[frame_id] = (R, p)
         return views
 
+    @property
+    def joint_frames(self) -> np.ndarray | None:
+        """Every joint's world placement as one read-only (njoints, 12) view into the data: R column-major,
+        then t (Pinocchio's SE3 layout), live across updates; None where the layout could not be checked."""
+        if self._stale:
+            self._compute()
+        return self._joint_frames
+
+    @property
+    def jacobian_columns(self) -> np.ndarray:
+        """The world Jacobian ``data.J`` transposed, (nv, 6): row i = [v_i, ω_i] (a live C-contiguous view)."""
+        data = self.data
+        cols = self._jacobian_columns
+        if cols is None:
+            cols = self._jacobian_columns = data.J.T
+        return cols
+
     def frame_position(self, frame_id: int) -> np.ndarray:
         """World position of frame ``frame_id`` [m] (a copy)."""
         return np.array(self.data.oMf[frame_id].translation)
@@ -159,3 +180,37 @@ class KinematicState:
     def frame_position_jacobian(self, frame_id: int) -> np.ndarray:
         """3×nv Jacobian of the origin of frame ``frame_id`` in world axes."""
         return pin.getFrameJacobian(self.model, self.data, frame_id, _LWA)[:3]
+
+
+def _placements_view(placements) -> np.ndarray | None:
+    """A read-only (N, 12) array over the memory of Pinocchio's placement vector, or None.
+
+    Pinocchio stores an SE3 as its rotation (3×3, column-major) then its translation, 12 doubles, and a
+    vector of them contiguously; the rotation and translation of every entry are live views into that
+    memory, so one array over it reads every placement without a call per joint. The layout is checked
+    entry by entry (addresses and values); where it does not hold, None (callers read the placements one
+    by one instead).
+    """
+    n = len(placements)
+    try:
+        addr = placements[0].rotation.__array_interface__["data"][0]
+        for i in range(n):
+            M = placements[i]
+            if (
+                M.rotation.__array_interface__["data"][0] != addr + 96 * i
+                or M.translation.__array_interface__["data"][0] != addr + 96 * i + 72
+                or not M.rotation.flags.f_contiguous
+            ):
+                return None
+        view = np.frombuffer((ctypes.c_double * (12 * n)).from_address(addr), dtype=float).reshape(n, 12)
+    except (AttributeError, KeyError, TypeError, ValueError):
+        return None
+    for i in range(n):
+        M = placements[i]
+        if not (
+            np.array_equal(view[i, :9], M.rotation.reshape(-1, order="F"))
+            and np.array_equal(view[i, 9:], M.translation)
+        ):
+            return None
+    view.setflags(write=False)
+    return view

@@ -154,3 +154,30 @@ def test_bad_damper_parameters_are_rejected(paper):
         _damper(paper, d_s=0.1, d_infl=0.3, xi=0.5)
     with pytest.raises(InputError, match="d_infl"):
         _damper(paper, d_s=0.3, d_infl=0.1, xi=0.1)
+
+
+def test_compiled_segment_distances_equal_numpy(paper):
+    """The distance kernel (qpik/_distance_kernel.c) gives the numpy path's distances, normals and rows."""
+    obstacles = [Circle("c0", (3.4, 2.0), 1.0, velocity=(0.1, -0.2)), Sphere("s1", (1.0, 3.0, 0.5), 0.3)]
+    compiled, python = _damper(paper, obstacles), _damper(paper, obstacles)
+    assert compiled._fast.native
+    python._fast.native = False
+    rng = np.random.default_rng(8)
+    state = KinematicState(paper.robot, paper.q0)
+    assert state.joint_frames is not None
+    for _ in range(30):
+        state.update(rng.uniform(-np.pi, np.pi, 4))
+        for a, b in zip(compiled.measure(state)[:3], python.measure(state)[:3], strict=True):
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+
+
+def test_the_joint_frames_view_follows_every_update(paper):
+    state = KinematicState(paper.robot, paper.q0)
+    frames = state.joint_frames
+    for q in (paper.q0 + 0.3, paper.q0 - 1.0):
+        state.update(q)
+        for j in range(paper.robot.model.njoints):
+            M = state.data.oMi[j]
+            np.testing.assert_array_equal(frames[j, 9:], M.translation)
+            np.testing.assert_array_equal(frames[j, :9].reshape(3, 3, order="F"), M.rotation)
+    np.testing.assert_array_equal(state.jacobian_columns.T, state.data.J)

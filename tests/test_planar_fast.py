@@ -17,12 +17,22 @@ from qpik.state import KinematicState
 TOL = 1e-10
 
 
+def _planar(ctrl):
+    """The planar evaluator a preset runs (qp, hqp: the problem's fused evaluator, laid out at q0; gpm: its own)."""
+    if ctrl.name == "gpm":
+        return ctrl.method._planar
+    sc = ctrl.scenario
+    ctrl.target.set(sc.path.reference(0))
+    ctrl.method.prepare(KinematicState(sc.robot, sc.q0), sc.dt)
+    return ctrl.method.fused
+
+
 def _pair(name, scenario, params=None):
     params = dict(params or {})
     fast = make_controller(name, scenario, {**params, "kinematics": "auto"})
     general = make_controller(name, scenario, {**params, "kinematics": "pinocchio"})
-    assert fast._planar is not None
-    assert general._planar is None
+    assert _planar(fast) is not None
+    assert _planar(general) is None
     return fast, general
 
 
@@ -40,15 +50,15 @@ def _near_circle(scenario, q, rng, gap):
 
 
 def test_auto_selects_the_fast_path_and_pinocchio_forces_the_general_one(paper):
-    for name in ("gpm", "qp"):
-        assert make_controller(name, paper)._planar is not None
-        assert make_controller(name, paper, {"kinematics": "pinocchio"})._planar is None
+    for name in ("gpm", "qp", "hqp"):
+        assert _planar(make_controller(name, paper)) is not None
+        assert _planar(make_controller(name, paper, {"kinematics": "pinocchio"})) is None
 
 
 def test_planar_is_refused_where_it_does_not_apply(paper):
     sphere = dataclasses.replace(paper, obstacles=(Sphere("s", center=(2.0, 3.0, 0.0), radius=0.5),))
     for name in ("gpm", "qp"):
-        assert make_controller(name, sphere)._planar is None  # auto: general path
+        assert _planar(make_controller(name, sphere)) is None  # auto: general path
         with pytest.raises(InputError, match="kinematics='planar' does not apply"):
             make_controller(name, sphere, {"kinematics": "planar"})
     with pytest.raises(InputError, match="potential"):
@@ -78,10 +88,10 @@ def test_random_configurations_active_and_inactive(paper, name):
         for key, value in b.info.items():
             assert abs(a.info[key] - value) <= 1e-9 * max(1.0, abs(value))
         if name == "qp":
-            np.testing.assert_allclose(fast.terms.damper.last_d, general.terms.damper.last_d, rtol=0, atol=1e-12)
-            n_active = int(np.sum(general.terms.damper.last_d < general.params.d_infl))
+            np.testing.assert_allclose(fast.damper.last_d, general.damper.last_d, rtol=0, atol=1e-12)
+            n_active = int(np.sum(general.damper.last_d < general.params.d_infl))
         else:
-            n_active = int(general.null_space_vector(state)[1] > 0)
+            n_active = int(general.method.null_space_vector(state)[1] > 0)
         active += n_active > 0
         inactive += n_active == 0
     assert active >= 5 and inactive >= 5
@@ -94,14 +104,17 @@ def test_qp_terms_equal_the_general_terms(paper):
         q = paper.q0 + rng.uniform(-1.0, 1.0, paper.robot.nv)
         state = KinematicState(paper.robot, q)
         ref = paper.path.reference(int(rng.integers(1, paper.samples)))
-        t = fast._planar.evaluate(state.q, ref.position)
+        fast.target.set(ref)
+        general.target.set(ref)
+        t = fast.method.fused.evaluate(state, paper.dt)
         H, g, G, h, lo, hi, outside, d, d_min = t.H, t.g, t.G, t.h, t.lower, t.upper, t.outside, t.d, t.d_min
-        J0, e0 = general.terms.task.evaluate(state, ref)
+        J0, e0 = general.task.jacobian(state), general.task.error(state)
         np.testing.assert_allclose(t.J, J0, rtol=0, atol=1e-12)
         np.testing.assert_allclose(t.e, e0, rtol=0, atol=1e-12)
-        H0, g0 = general.objective(state, ref)
-        lo0, hi0, outside0 = general.terms.box_arrays(state)
-        ineq = general.terms.damper.evaluate(state, paper.dt)
+        layout = general.method._layout
+        H0, g0 = layout.objective(state)
+        lo0, hi0, outside0 = layout.terms.box(state, paper.dt)
+        ineq = general.damper.evaluate(state, paper.dt)
         np.testing.assert_allclose(H, H0, rtol=0, atol=1e-12)
         np.testing.assert_allclose(g, g0, rtol=0, atol=1e-12)
         np.testing.assert_array_equal(lo, lo0)
@@ -111,7 +124,7 @@ def test_qp_terms_equal_the_general_terms(paper):
         np.testing.assert_allclose(h[np.isfinite(h)], ineq.h[np.isfinite(ineq.h)], rtol=0, atol=1e-12)
         active = np.isfinite(ineq.h)  # inactive rows (h = +inf) are never read by a solver
         np.testing.assert_allclose(G[active], ineq.G[active], rtol=0, atol=1e-12)
-        np.testing.assert_allclose(d, general.terms.damper.last_d, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(d, general.damper.last_d, rtol=0, atol=1e-12)
         assert d_min == pytest.approx(d.min(), abs=0)
 
 
@@ -221,8 +234,13 @@ def test_the_compiled_kernel_is_built():
 
 
 def _terms_pair(scene, params):
+    """The compiled and the Python PlanarQP of the qp preset's terms on ``scene``."""
     ctrl = make_controller("qp", scene, params)
-    return PlanarQP(scene, ctrl.terms, ctrl.params, native=True), PlanarQP(scene, ctrl.terms, ctrl.params, native=False)
+    tasks = ctrl.method.levels[0].tasks
+    damper, jl, vl = ctrl.method.levels[0].constraints
+    posture = tasks[1] if len(tasks) > 1 else None
+    args = (scene.robot, ctrl.task, damper, jl, vl, ctrl.params.damping, posture, scene.dt)
+    return PlanarQP(*args, native=True), PlanarQP(*args, native=False)
 
 
 @pytest.mark.parametrize("params", [{}, {"posture": 1e-2, "damping": 1e-4}])

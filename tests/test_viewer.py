@@ -28,8 +28,8 @@ import numpy as np
 import pytest
 
 from qpik.cli import main
-from qpik.controllers import make_controller
 from qpik.geometry import Obstacle, PrimitiveDistance, Sphere
+from qpik.presets import make_controller
 from qpik.simulation import Trajectory, simulate
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")

@@ -32,6 +32,7 @@ from qpik.constraints.base import Constraint, Inequality
 from qpik.distances import DistanceModel, link_segments
 from qpik.exceptions import InputError
 from qpik.geometry import Circle, Obstacle, Sphere
+from qpik.kernels import distance as _dk
 from qpik.vecmath import cross_rows
 
 if TYPE_CHECKING:
@@ -77,7 +78,9 @@ class _RoundPairs:
     Segment end points come from one batched product with the joint placements, distances from
     broadcasting over (obstacles, segments), and the rows nᵀJ_p from the world Jacobian data.J
     (computeJointJacobians): for a point p fixed to body k, nᵀJ_p = [n ; p × n]ᵀ J_world restricted
-    to the columns that support body k.
+    to the columns that support body k. With the compiled distance kernel (qpik/_distance_kernel.c) the
+    same formulas run in one call over the state's live views of the joint placements and of data.J; the
+    numpy path stays as its reference (the tests compare them).
     """
 
     def __init__(self, model: DistanceModel, pin_model: pin.Model):
@@ -99,6 +102,7 @@ class _RoundPairs:
                     jm = pin_model.joints[i]
                     support[k, jm.idx_v : jm.idx_v + jm.nv] = 1.0
         self._support = support
+        self.native = _dk is not None
         self.set_obstacles(model.obstacles)
 
     @staticmethod
@@ -119,6 +123,15 @@ class _RoundPairs:
         self.velocity = np.repeat(vel, len(self.joints), axis=0)
         self.moving = bool(np.any(vel))
         self._support_all = np.tile(self._support, (O, 1))
+        # the compiled kernel's constants and outputs: [K, O, per segment (joint, a, u), per obstacle (c, r, m_z)]
+        K, P, nv = len(self.joints), O * len(self.joints), self._support.shape[1]
+        consts = [float(K), float(O)]
+        for j, (a, u) in zip(self.joints, ((self._L[k, :3, 0], self._L[k, :3, 1]) for k in range(K)), strict=True):
+            consts += [float(j), *a.tolist(), *u.tolist()]
+        for o in obstacles:
+            consts += [*o.center3.tolist(), float(o.radius), 0.0 if type(o) is Circle else 1.0]
+        self._consts = np.array(consts)
+        self._shapes = (P, (P, 3), (P, nv))
 
     def evaluate(self, state: KinematicState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(d (P,), normals (P, 3), rows (P, nv)), obstacle-major like DistanceModel.names.
@@ -127,6 +140,12 @@ class _RoundPairs:
         circles), the closest point is p = a + s u with s = clip(−(a − c)ᵀM u / uᵀM u, 0, 1); the
         normal is M(p − c)/‖M(p − c)‖ and the row [n ; p × n]ᵀ J_world on the supporting columns.
         """
+        frames = state.joint_frames if self.native else None
+        if frames is not None:
+            P, P3, Pn = self._shapes
+            d, n, rows, points = np.empty(P), np.empty(P3), np.empty(Pn), np.empty(P3)
+            _dk.segment_pairs(frames, state.jacobian_columns, self._consts, self._support, d, n, rows, points)
+            return d, n, rows
         E = state.joint_transforms(self._joint_key)[:, :3] @ self._L  # (K, 3, 2): [a, u] in world
         a, u = E[:, :, 0], E[:, :, 1]
         mask = self._m  # (O, 1, 3)

@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from qpik.constraints import check_obstacles
+from qpik.constraints.damper import _RoundPairs
 from qpik.controllers.base import build_params
 from qpik.controllers.step_limit import StepLimit
 from qpik.distances import DistanceModel
@@ -104,14 +105,30 @@ def exact_projector(J: np.ndarray, rank_tol: float = 1e-10) -> tuple[np.ndarray,
     return np.eye(J.shape[1]) - Vr.T @ Vr, s, Vt
 
 
+def _solve_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+    """x with A x = b for the small symmetric A = J Jᵀ (closed form for 2×2), None when A is singular."""
+    if A.shape == (2, 2):
+        a, c, d = float(A[0, 0]), float(A[0, 1]), float(A[1, 1])
+        det = a * d - c * c
+        if det == 0.0 or not math.isfinite(det):
+            return None
+        b0, b1 = float(b[0]), float(b[1])
+        return np.array([(d * b0 - c * b1) / det, (a * b1 - c * b0) / det])
+    try:
+        with np.errstate(all="ignore"):
+            return np.linalg.solve(A, b)
+    except np.linalg.LinAlgError:
+        return None
+
+
 def _sigma_min(JJt: np.ndarray) -> float:
     """σ_min(J) from J Jᵀ (closed form for 2×2)."""
     if JJt.shape == (2, 2):
-        a, b, d = JJt[0, 0], JJt[0, 1], JJt[1, 1]
-        lam = 0.5 * (a + d - np.hypot(a - d, 2.0 * b))
+        a, b, d = (float(v) for v in JJt.ravel()[[0, 1, 3]])
+        lam = 0.5 * (a + d - math.hypot(a - d, 2.0 * b))
     else:
-        lam = np.linalg.eigvalsh(JJt)[0]
-    return float(np.sqrt(max(lam, 0.0)))
+        lam = float(np.linalg.eigvalsh(JJt)[0])
+    return math.sqrt(max(lam, 0.0))
 
 
 class GradientProjection:
@@ -148,6 +165,7 @@ class GradientProjection:
         self.points = select_control_points(robot, given, p.control_points)
         obstacles = check_obstacles(list(obstacles), "GradientProjection")
         self.distances = DistanceModel(self.points, obstacles)
+        self._round = _RoundPairs(self.distances, robot.model) if _RoundPairs.applicable(self.distances) else None
         self._eye = np.eye(n)
         self.limit = StepLimit(robot, p.limit_step)
         self._planar = select_planar(
@@ -164,6 +182,11 @@ class GradientProjection:
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
         """Obstacles moved."""
         self.distances.set_obstacles(check_obstacles(list(obstacles), "GradientProjection.set_obstacles"))
+        applicable = _RoundPairs.applicable(self.distances)
+        if self._round is not None and applicable:
+            self._round.set_obstacles(self.distances.obstacles)
+        else:
+            self._round = _RoundPairs(self.distances, self.robot.model) if applicable else None
         if self._planar is not None:
             try:
                 self._planar.set_obstacles(self.distances.obstacles)
@@ -171,8 +194,26 @@ class GradientProjection:
                 self._planar = None
 
     def null_space_vector(self, state: KinematicState) -> tuple[np.ndarray, float]:
-        """(z, ΣU) at ``state``: the sum of the repulsive forces (eq. 2.4) and the total potential."""
+        """(z, ΣU) at ``state``: the sum of the repulsive forces (eq. 2.4) and the total potential.
+
+        Round obstacles (spheres, circles) are measured by the dampers' vectorised pairs (compiled when
+        the distance kernel is built) and the field summed on floats; other shapes by the distance model.
+        """
         p = self.params
+        if self._round is not None:
+            d, _, rows = self._round.evaluate(state)
+            eta, rho0, floor = p.eta, p.rho0, p.rho_floor
+            inv0 = 1.0 / rho0
+            weights, U = [], 0.0
+            for di in d.tolist():
+                rho = di if di > floor else floor
+                if rho > rho0:
+                    weights.append(0.0)
+                    continue
+                k = 1.0 / rho - inv0
+                U += 0.5 * eta * k * k
+                weights.append(eta * k / (rho * rho))
+            return np.dot(weights, rows) if weights else np.zeros(self.robot.nv), U
         dset = self.distances.evaluate(state, with_rows=True)
         if len(dset) == 0:
             return np.zeros(self.robot.nv), 0.0
@@ -202,7 +243,7 @@ class GradientProjection:
         else:
             J = self.task.jacobian(state)
             dx = self.task.error(state)
-            if not np.all(np.isfinite(dx)):
+            if not math.isfinite(sum(dx.tolist())):
                 return StepResult(
                     np.zeros(self.robot.nv), "failed", message=f"task {self.task.name!r}: non-finite error"
                 )
@@ -226,15 +267,14 @@ class GradientProjection:
         z = z * scale
         if p.damping == 0.0:
             JJt = J @ J.T
-            try:
-                Jp = np.linalg.solve(JJt, J).T
-            except np.linalg.LinAlgError:
+            # J⁺ z is the task-space part of z; P z = z − J⁺(J z) without forming P: δθ = Jᵀ y + z, J Jᵀ y = δx − J z
+            y = _solve_spd(JJt, dx - J @ z)
+            if y is None:
                 return StepResult(
                     np.zeros(self.robot.nv), "singular", message="J Jᵀ is singular (set damping > 0)", info={"U": U}
                 )
-            # J⁺ z is the task-space part of z; P z = z − J⁺(J z) without forming P
-            dq = Jp @ (dx - J @ z) + z
-            if not np.all(np.isfinite(dq)):
+            dq = J.T @ y + z
+            if not math.isfinite(sum(dq.tolist())):
                 return StepResult(np.zeros(self.robot.nv), "singular", message="J Jᵀ is numerically singular")
             sigma = _sigma_min(JJt)
         else:
@@ -244,4 +284,4 @@ class GradientProjection:
             Jd = Vt[: s.size].T @ ((s / (s * s + p.damping**2))[:, None] * Uj.T)
             dq = Jd @ dx + (z - Vr.T @ (Vr @ z))
             sigma = float(s[-1]) if s.size else 0.0
-        return StepResult(dq, "ok", 1, info={"sigma_min_JE": sigma, "U": U, "z_norm": float(np.linalg.norm(z))})
+        return StepResult(dq, "ok", 1, info={"sigma_min_JE": sigma, "U": U, "z_norm": math.sqrt(float(z @ z))})

@@ -26,6 +26,7 @@ from qpik.planar import check_kinematics
 from qpik.presets.base import Controller
 from qpik.problem import Level, Problem
 from qpik.solvers import check_solver
+from qpik.state import KinematicState
 from qpik.tasks import DistancePotentialTask, FrameTask, PostureTask, Task
 from qpik.tasks.base import check_weight
 
@@ -135,6 +136,13 @@ def make_problem(levels: list[Level], scenario: Any, p: QPParams, solver: str) -
     problem = Problem(scenario.robot, levels, solver=solver, damping=p.damping, slack_weight=p.slack_weight)
     problem.fuse = p.kinematics != "pinocchio"
     problem.require_fused = p.kinematics == "planar"
+    if problem.require_fused:  # lay out at q0 now, so that a refused planar path is a construction error
+        start = scenario.task()
+        for level in levels:
+            for task in level.tasks:
+                if isinstance(task, FrameTask) and task.target_position is None:
+                    task.set_target(position=start.target_position, rotation=start.target_rotation)
+        problem.prepare(KinematicState(scenario.robot, scenario.q0), scenario.dt)
     return problem
 
 

@@ -114,9 +114,7 @@ class Problem:
     # ----------------------------------------------------------------- layout
     def _lay_out(self, state: KinematicState, dt: float) -> WeightedLevel | Cascade:
         self._check_terms()
-        fused = fused_evaluator(self, state, dt) if self.fuse else None
-        if fused is None and self.require_fused:
-            raise InputError("kinematics='planar' does not apply to this problem (see qpik.planar.PlanarFused)")
+        fused = fused_evaluator(self, state, dt, self.require_fused) if self.fuse else None
         sources = fused.sources if fused is not None else {}
         terms = [LevelTerms(level, k, self.robot.nv, state, dt, sources) for k, level in enumerate(self.levels)]
         self._counts = self._row_counts()
@@ -181,6 +179,14 @@ class Problem:
             ]
         return layout
 
+    def prepare(self, state: KinematicState, dt: float) -> None:
+        """Lay the problem out now, at ``state`` (otherwise the first solve does): sizes, buffers, solvers.
+
+        Raises:
+            InputError: a term that cannot be laid out (wrong shapes, no target, kinematics='planar' refused).
+        """
+        self._ready(state, dt)
+
     def reset(self, state: KinematicState | None = None) -> None:
         """Forget the warm starts (the next solve starts cold); ``state`` is not needed."""
         if self._layout is not None:
@@ -243,8 +249,9 @@ class Problem:
                        np.array(hi), t.row_names, self.robot.nv)  # fmt: skip
 
 
-def fused_evaluator(problem: Problem, state: KinematicState, dt: float):
-    """The planar chain's fused evaluator of the problem's terms, or None where it does not apply."""
+def fused_evaluator(problem: Problem, state: KinematicState, dt: float, required: bool = False):
+    """The planar chain's fused evaluator of the problem's terms, or None where it does not apply
+    (InputError saying why when ``required``)."""
     from qpik.planar import PlanarFused  # the planar kernel only when a problem may use it
 
-    return PlanarFused.build(problem, state, dt)
+    return PlanarFused.build(problem, state, dt, required)
