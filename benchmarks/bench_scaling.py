@@ -32,9 +32,9 @@ from pathlib import Path
 import numpy as np
 
 from qpik.collision import coal_distance_factory
-from qpik.controllers import make_controller
 from qpik.geometry import Circle, Sphere
 from qpik.paths import CirclePath
+from qpik.presets import make_controller
 from qpik.robot import Robot
 from qpik.scenarios import load_scenario
 from qpik.scenarios.base import Scenario

@@ -11,8 +11,8 @@ import time
 
 import numpy as np
 
-from qpik.controllers import make_controller
 from qpik.metrics import compute_metrics
+from qpik.presets import make_controller
 from qpik.scenarios import load_scenario
 from qpik.simulation import simulate
 

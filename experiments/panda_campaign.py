@@ -143,8 +143,8 @@ def draw(seed: int, index: int, max_draws: int = 50) -> Problem:
 
 def run_one(task: tuple[Problem, str]) -> dict[str, Any]:
     """Run one controller on one problem: the DESIGN §2 metrics plus the campaign's own figures."""
-    from qpik.controllers import controller_class
     from qpik.metrics import compute_metrics
+    from qpik.presets import controller_class
     from qpik.simulation import simulate
 
     problem, name = task
@@ -237,8 +237,9 @@ def markdown(summary: list[dict[str, Any]]) -> str:
 
 def builtin_figures(controllers: list[str]) -> str:
     """A table of panda-sphere and ur5-box runs: clearances, tracking away from the obstacle, step times."""
+    from qpik.presets.qp import QPParams
+
     from qpik.cli import prepare_run
-    from qpik.controllers.qp import QPParams
     from qpik.metrics import compute_metrics
     from qpik.simulation import simulate
 

@@ -25,7 +25,7 @@ import sys
 import time
 from pathlib import Path
 
-from qpik.controllers import CONTROLLERS
+from qpik.presets import CONTROLLERS
 from qpik.sweep import Sweep, comparable, format_table, parse_grid, run_sweep, write_outputs
 
 ROOT = Path(__file__).resolve().parent.parent

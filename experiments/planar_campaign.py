@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 from qpik.campaign import CampaignConfig, format_summary, run_campaign, write_outputs
-from qpik.controllers import CONTROLLERS
+from qpik.presets import CONTROLLERS
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT = "pinv,gpm,ejm-newton,qp,hqp"

@@ -23,10 +23,10 @@ import tracemalloc
 import numpy as np
 import pinocchio as pin
 
-from qpik.controllers import make_controller
 from qpik.distances import DistanceModel
 from qpik.geometry import Circle
 from qpik.paths import WaypointsPath
+from qpik.presets import make_controller
 from qpik.scenarios import load_scenario
 from qpik.state import KinematicState
 
