@@ -237,10 +237,9 @@ def markdown(summary: list[dict[str, Any]]) -> str:
 
 def builtin_figures(controllers: list[str]) -> str:
     """A table of panda-sphere and ur5-box runs: clearances, tracking away from the obstacle, step times."""
-    from qpik.presets.qp import QPParams
-
     from qpik.cli import prepare_run
     from qpik.metrics import compute_metrics
+    from qpik.presets.qp import QPParams
     from qpik.simulation import simulate
 
     lines = [

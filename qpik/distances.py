@@ -150,26 +150,41 @@ def distance_rows(state: KinematicState, joints: np.ndarray, points: np.ndarray,
 
 
 def link_segments(robot: Robot) -> list[Segment]:
-    """The robot's links as segments: each joint's origin to each child joint's origin, and a joint
-    without child joints to each leaf frame fixed to it (a frame no other frame hangs from).
+    """The robot's moving links as segments: from each joint's origin to the origin of every joint hanging
+    directly off its link (movable child joints, and fixed joints such as a tool flange or an end-effector
+    frame); a joint with neither gets segments to the leaf frames fixed to it.
 
-    Segments of zero length (coincident origins, as in a spherical wrist) are left out; each is named
-    after the link its joint moves (with the end frame's name where a joint has several segments).
+    Parts hanging further off through fixed joints (a tool body beyond its flange) are not modelled:
+    load the robot's collision geometry (:func:`qpik.collision.load_arm`) to include them. Segments of
+    zero length (coincident origins, as in a spherical wrist) are left out; each is named after the
+    link its joint moves (with the end frame's name where a joint has several segments).
     """
     model = robot.model
-    children: dict[int, list[int]] = {j: [] for j in range(model.njoints)}
-    for j in range(1, model.njoints):
-        children[model.parents[j]].append(j)
-    parents_of_frames = {int(f.parentFrame) for f in model.frames}
+    frames = model.frames
+    link_of: dict[int, int] = {}  # joint → the index of its link's BODY frame
+    for i, f in enumerate(frames):
+        if f.type == pin.FrameType.BODY and f.parentJoint > 0 and frames[f.parentFrame].type == pin.FrameType.JOINT:
+            link_of.setdefault(int(f.parentJoint), i)
+    parents_of_frames = {int(f.parentFrame) for f in frames}
     segments: list[Segment] = []
     for j in range(1, model.njoints):
-        ends: list[tuple[str, np.ndarray]] = [
-            (model.names[c], np.array(model.jointPlacements[c].translation)) for c in children[j]
+        ends = [(model.names[c], np.array(model.jointPlacements[c].translation)) for c in range(1, model.njoints)
+                if model.parents[c] == j]  # fmt: skip
+        link = link_of.get(j)
+        ends += [
+            (f.name, np.array(f.placement.translation))
+            for f in frames
+            if f.type == pin.FrameType.FIXED_JOINT
+            and int(f.parentJoint) == j
+            and link is not None
+            and f.parentFrame == link
         ]
         if not ends:
-            for i, f in enumerate(model.frames):
-                if int(f.parentJoint) == j and i not in parents_of_frames and f.type != pin.FrameType.JOINT:
-                    ends.append((f.name, np.array(f.placement.translation)))
+            ends = [
+                (f.name, np.array(f.placement.translation))
+                for i, f in enumerate(frames)
+                if int(f.parentJoint) == j and i not in parents_of_frames and f.type != pin.FrameType.JOINT
+            ]
         ends = [(name, b) for name, b in ends if float(np.linalg.norm(b)) > 1e-9]
         body = robot.body_name(j)
         for name, b in ends:

@@ -273,7 +273,11 @@ def test_the_presets_move_as_before(scene, controller):
     sc, ctrl = prepare_run(scene, controller, None, {})
     traj = simulate(ctrl, sc)
     np.testing.assert_allclose(traj.q, before[f"{scene}/{controller}/q"], rtol=0, atol=1e-9)
-    assert list(traj.status) == list(before[f"{scene}/{controller}/status"])
+    # a step is "relaxed" where a pair starts more than 1 mm inside d_s (before: any amount inside), so the
+    # relaxed steps now are among the relaxed steps then
+    old = np.asarray(before[f"{scene}/{controller}/status"])
+    assert set(np.flatnonzero(traj.status == "relaxed")) <= set(np.flatnonzero(old == "relaxed"))
+    assert set(traj.status) <= {"ok", "relaxed"}
 
 
 # ----------------------------------------------------------------------------- inspecting a level's QP

@@ -70,9 +70,10 @@ def test_every_inequality_holds_and_the_damper_invariant(q, center, radius):
     assert np.all(ineq.violation(dq) <= 1e-8)
     for c in ctrl.method.levels[0].constraints[1:]:  # the joint and velocity limits
         assert np.all(c.evaluate(state, scene.dt).violation(dq) <= 1e-9)
-    # one-step invariant: d(q ⊕ Δq) ≥ d_s − O(‖Δq‖²)
+    # one-step invariant: d(q ⊕ Δq) ≥ d_s − O(‖Δq‖²); the second-order term of a distance along the 8 m arm
+    # is at most ½ L²/r ‖Δq‖² ≈ 32 ‖Δq‖² for r ≥ 1 m (L: the lever arm, r: the circle's radius)
     d_next = _clearances(scene, pin.integrate(scene.robot.model, scene.q0, dq))
-    assert d_next.min() >= ctrl.params.d_s - 20.0 * float(dq @ dq)
+    assert d_next.min() >= ctrl.params.d_s - 0.5 * 64.0 / radius * float(dq @ dq)
 
 
 def test_backends_agree_per_sample():

@@ -44,6 +44,9 @@ log = logging.getLogger(__name__)
 _EPS = 1e-12
 #: default safety distance of self pairs [m] (convex hulls of neighbouring links often sit a few mm apart)
 SELF_SAFETY_DISTANCE = 0.005
+#: a pair closer than its safety distance by more than this counts as violated (a step from there is
+#: "relaxed": recovering) [m]; the damper holds d_s to first order, so sub-millimetre dips are expected
+VIOLATION_TOLERANCE = 1e-3
 
 
 def check_obstacles(obstacles: object, owner: str) -> list[Obstacle]:
@@ -303,6 +306,12 @@ class VelocityDamper(Constraint):
         if not self._warned_inside:
             self._warn_inside(d)
         return Inequality(-rows, h, self.names)
+
+    def violated(self) -> np.ndarray:
+        """Which rows were violated at the last evaluation: the pairs more than :data:`VIOLATION_TOLERANCE`
+        inside their safety distance (the damper holds d_s to first order, so a pair may sit a fraction of a
+        millimetre below it; a row that a moving obstacle tightens while the pair is outside is not violated)."""
+        return self.last_d < self._d_s_rows - VIOLATION_TOLERANCE
 
     def _warn_inside(self, d: np.ndarray) -> None:
         """Warn once, naming the pairs that start inside their safety distance (the first evaluation)."""

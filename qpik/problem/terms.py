@@ -349,10 +349,18 @@ class LevelTerms:
         return soft_lo, soft_hi, hard_lo, hard_hi
 
     def violated_rows(self, h: np.ndarray | None, outside: bool, state: KinematicState, dt: float) -> list[str]:
-        """Rows already violated at Δq = 0: inequalities with h < 0 and box sides that exclude 0."""
+        """Rows already violated at the state: inequalities with h < 0 at Δq = 0 (for a constraint that says
+        which of its rows are violated, ``violated()``, those: a damper's pairs inside their safety distance,
+        not the rows a moving obstacle tightens), and box sides that exclude 0."""
         out: list[str] = []
         if h is not None and self.n_in and min(h.tolist()) < 0.0:
-            out += [n for n, v in zip(self.row_names, h.tolist(), strict=True) if v < 0.0]
+            for slot in self.inequalities:
+                own = getattr(slot.constraint, "violated", None)
+                if own is not None:
+                    out += [n for n, v in zip(slot.constraint.names, own().tolist(), strict=True) if v]
+                else:
+                    hs = h[slot.rows].tolist()
+                    out += [n for n, v in zip(slot.constraint.names, hs, strict=True) if v < 0.0]
         if outside:
             lo, hi, _ = self.box(state, dt)
             names = self.box_names(state, dt)
