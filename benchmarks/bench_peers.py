@@ -10,9 +10,11 @@ The three libraries solve the same QP in Δq with the same backend (daqp by defa
 
     min ½‖J Δq − e‖² + ½ w_p‖Δq − k_p (q0 ⊖ q)‖² + ½ λ‖Δq‖²,  limits as boxes,  distances as rows
 
-- qpik: ``QPController`` (persistent native daqp workspace), stepped by :func:`qpik.simulation.simulate`,
-  whose step time is the whole control step (controller, integration, kinematics update). All of qpik's
-  side is :func:`qpik_pass` (and :func:`qpik_parameters`, the scene's controller parameters the peers copy).
+- qpik: the public API as a user writes it (:class:`QpikRunner`): a one-level ``Problem`` of a pose
+  ``FrameTask``, a ``PostureTask``, the ``VelocityDamper`` on the same 15 bodies and the limits, on a
+  persistent native daqp workspace, stepped in a plain loop; the step time is the whole control step
+  (``problem.solve``, integration, kinematics update), the targets set before the timer as for the peers.
+  :func:`qpik_parameters` gives the scene's controller parameters that all three copy.
 - Pink: ``FrameTask(position_cost=1, orientation_cost=1)``, ``PostureTask(cost=√w_p, gain=k_p)``,
   ``ConfigurationLimit(gain 1)`` and ``VelocityLimit``, ``solve_ik(..., damping=λ, solver=daqp)`` through
   qpsolvers, then ``Configuration.integrate_inplace`` (which updates the kinematics and, with a collision
@@ -57,7 +59,6 @@ import pinocchio as pin
 from qpik.cli import prepare_run
 from qpik.collision import obstacle_shape
 from qpik.scenarios import load_scenario
-from qpik.simulation import simulate
 
 
 def pin_to_core(core: int) -> int:
@@ -69,34 +70,57 @@ def pin_to_core(core: int) -> int:
 
 
 # --------------------------------------------------------------------------- qpik
-def qpik_pass(scenario, solver: str) -> dict:
-    """One pass of qpik's QP controller over the whole path (``simulate``); the whole of qpik's side."""
-    _, ctrl = prepare_run(scenario.name, "qp", solver, {})
-    traj = simulate(ctrl, scenario)
-    return {
-        "times": traj.step_time,
-        "tracking": traj.tracking_error[1:],
-        "clearance": traj.clearance_links[1:],
-        "statuses": {str(s) for s in traj.status},
-        "failures": 0,
-    }
-
-
 def qpik_parameters(scenario, solver: str):
     """The scene's controller parameters as `qpik run` takes them (damping, posture, d_s, d_infl, ξ)."""
     return prepare_run(scenario.name, "qp", solver, {})[1].params
 
 
 class QpikRunner:
-    """qpik's QP controller on the scene, one pass = :func:`qpik_pass`."""
+    """qpik's side as a user writes it: a Problem of one level (pose task, posture, dampers, limits) from the
+    public API, stepped in a plain loop (targets set before the timer, as for the peers)."""
 
     def __init__(self, scenario, solver: str):
-        self.scenario = scenario
-        self.solver = solver
-        self.label = f"qpik qp [{solver}]"
+        from qpik import KinematicState, Level, Problem
+        from qpik.constraints import JointPositionLimits, VelocityDamper, VelocityLimits
+        from qpik.tasks import FrameTask, PostureTask
+
+        self.scenario, self.solver, self.KinematicState = scenario, solver, KinematicState
+        robot = scenario.robot
+        p = qpik_parameters(scenario, solver)  # as `qpik run`: the scene's defaults
+        self.hand = FrameTask(robot, scenario.end_effector, rows="pose")
+        tasks = [self.hand]
+        if p.posture > 0:
+            tasks.append(PostureTask(robot, scenario.q0, weight=p.posture, gain=p.posture_gain))
+        constraints = [JointPositionLimits(robot), VelocityLimits(robot)]
+        if scenario.obstacles:
+            bodies = scenario.link_distances().body_names  # the peers' 15 bodies
+            damper = VelocityDamper(robot, list(scenario.obstacles), d_s=p.d_s, d_infl=p.d_infl, xi=p.xi, bodies=bodies)
+            constraints.insert(0, damper)
+        self.problem = Problem(robot, [Level(tasks=tasks, constraints=constraints)], solver=solver, damping=p.damping)
+        self.label = f"qpik Problem [{solver}]"
+        self.link_model = scenario.link_distances()
+        self.frame_id = robot.frame_id(scenario.end_effector)
+        self.rotation0 = np.array(_state(scenario, scenario.q0).frame_placement(self.frame_id).rotation)
 
     def run_pass(self) -> dict:
-        return qpik_pass(self.scenario, self.solver)
+        scenario, problem, hand = self.scenario, self.problem, self.hand
+        model, dt = scenario.robot.model, scenario.dt
+        state = self.KinematicState(scenario.robot, scenario.q0)
+        problem.reset()
+        times, configurations, statuses = [], [], set()
+        for k in range(1, scenario.samples + 1):
+            ref = scenario.path.reference(k)
+            hand.set_target(position=ref.position, rotation=ref.rotation @ self.rotation0)
+            t0 = time.perf_counter()
+            result = problem.solve(state, dt)
+            state.update(pin.integrate(model, state.q, result.dq))
+            t1 = time.perf_counter()
+            times.append(t1 - t0)
+            configurations.append(np.array(state.q))
+            statuses.add(result.status)
+        out = _pass_metrics(scenario, self.link_model, self.frame_id, configurations, times, 0)
+        out["statuses"] = statuses
+        return out
 
 
 # --------------------------------------------------------------------------- Pink

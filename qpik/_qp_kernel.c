@@ -14,6 +14,9 @@
  */
 #include "_kernel_buffers.h"
 #include <math.h>
+#ifndef M_PI
+#define M_PI 3.14159265358979323846
+#endif
 
 #define MAX_N 64
 
@@ -339,6 +342,73 @@ done:
     return result;
 }
 
+/*
+ * pose_error(p_target, R_target, p, R, e) -> None
+ *
+ * e = [p_target − p ; log₃(R_target Rᵀ)] (6,), the pose error of qpik.tasks.FrameTask in world axes. R_target
+ * is row-major (3, 3); R is Pinocchio's rotation, read in place, column-major (a live view's memory). log₃ of
+ * E = R_target Rᵀ: with v = (E₂₁ − E₁₂, E₀₂ − E₂₀, E₁₀ − E₀₁) = 2 sin θ a and cos θ = (tr E − 1)/2,
+ * θ = atan2(‖v‖/2, cos θ); ω = θ v/(2 sin θ) (= v/2 (1 + θ²/6) for θ < 1e-6), and near θ = π (π − θ < 1e-3)
+ * the axis from the symmetric part (E + Eᵀ)/2 − cos θ I = (1 − cos θ) a aᵀ, signed along v.
+ */
+static PyObject *pose_error(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (check_nargs(nargs, 5, "pose_error(p_target, R_target, p, R, e)") < 0) return NULL;
+    Buf bufs[4], *const bpt = bufs, *const bRt = bufs + 1, *const bp = bufs + 2, *const be = bufs + 3;
+    memset(bufs, 0, sizeof bufs);
+    PyObject *result = NULL;
+    Py_buffer rview;
+    int rheld = 0;
+    if (get_buf(args[0], bpt, 0, 0, 3, "p_target") < 0 || get_buf(args[1], bRt, 0, 0, 9, "R_target") < 0 ||
+        get_buf(args[2], bp, 0, 0, 3, "p") < 0 || get_buf(args[4], be, 1, 0, 6, "e") < 0)
+        goto done;
+    /* R: a column-major (Fortran-ordered) 3×3 float64 array */
+    if (PyObject_GetBuffer(args[3], &rview, PyBUF_F_CONTIGUOUS | PyBUF_FORMAT) < 0) goto done;
+    rheld = 1;
+    if (rview.itemsize != 8 || rview.format == NULL || strcmp(rview.format, "d") != 0 || rview.len != 72) {
+        PyErr_SetString(PyExc_TypeError, "R must be a 3×3 float64 array in column-major order");
+        goto done;
+    }
+    const double *Rt = bRt->p, *Rc = (const double *)rview.buf; /* R[i][j] = Rc[3j + i] */
+    double E[9]; /* E = R_target Rᵀ, row-major: E[i][k] = Σ_j Rt[i][j] R[k][j] */
+    for (int i = 0; i < 3; i++)
+        for (int k = 0; k < 3; k++) E[3 * i + k] = Rt[3 * i] * Rc[k] + Rt[3 * i + 1] * Rc[3 + k] + Rt[3 * i + 2] * Rc[6 + k];
+    double *e = be->p;
+    for (int i = 0; i < 3; i++) e[i] = bpt->p[i] - bp->p[i];
+    const double v[3] = {E[7] - E[5], E[2] - E[6], E[3] - E[1]};
+    const double c = 0.5 * (E[0] + E[4] + E[8] - 1.0);
+    const double s2 = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]); /* 2 sin θ */
+    const double theta = atan2(0.5 * s2, c);
+    if (theta < 1e-6) {
+        const double f = 0.5 * (1.0 + theta * theta / 6.0);
+        for (int i = 0; i < 3; i++) e[3 + i] = f * v[i];
+    } else if (M_PI - theta > 1e-3) {
+        const double f = theta / s2;
+        for (int i = 0; i < 3; i++) e[3 + i] = f * v[i];
+    } else {
+        const double oc = 1.0 - c;
+        double B[9];
+        for (int i = 0; i < 3; i++)
+            for (int k = 0; k < 3; k++) B[3 * i + k] = 0.5 * (E[3 * i + k] + E[3 * k + i]) - (i == k ? c : 0.0);
+        int m = 0;
+        if (B[4] > B[3 * m + m]) m = 1;
+        if (B[8] > B[3 * m + m]) m = 2;
+        double a[3];
+        const double am = sqrt(B[3 * m + m] / oc);
+        for (int i = 0; i < 3; i++) a[i] = (i == m) ? am : B[3 * m + i] / (oc * am);
+        const double dot = a[0] * v[0] + a[1] * v[1] + a[2] * v[2];
+        const double sign = dot < 0.0 ? -1.0 : 1.0;
+        const double n = sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]);
+        for (int i = 0; i < 3; i++) e[3 + i] = sign * theta * a[i] / n;
+    }
+    Py_INCREF(Py_None);
+    result = Py_None;
+done:
+    if (rheld) PyBuffer_Release(&rview);
+    release_all(bufs, 4);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"level_qp", (PyCFunction)(void (*)(void))level_qp, METH_FASTCALL,
      "level_qp(Et, bt, eps, E, f, G, up, active, lower, upper, x) -> 1 accepted, 0 rejected, -1 singular: a "
@@ -347,6 +417,8 @@ static PyMethodDef methods[] = {
      "ls_objective(J, e, w, reg, pc, p, H, g) -> None: H = JᵀWJ + reg I, g = −JᵀWe − pc p into H, g."},
     {"box", (PyCFunction)(void (*)(void))box, METH_FASTCALL,
      "box(qmin, qmax, vdt, q, lower, upper, tol) -> outside: the intersected limit box into lower, upper."},
+    {"pose_error", (PyCFunction)(void (*)(void))pose_error, METH_FASTCALL,
+     "pose_error(p_target, R_target, p, R, e) -> None: e = [p_target − p ; log3(R_target Rᵀ)] into e (6,)."},
     {"residual_sq", (PyCFunction)(void (*)(void))residual_sq, METH_FASTCALL,
      "residual_sq(x, G, h, lower, upper, E, b, w) -> squared violations of G x <= h, the box and E x = b."},
     {NULL, NULL, 0, NULL},
@@ -365,7 +437,7 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT,
 /* LAYOUT: the version of the functions above; qpik/controllers/hqp.py uses the kernel only when it knows it. */
 PyMODINIT_FUNC PyInit__qp_kernel(void) {
     PyObject *mod = PyModule_Create(&module);
-    if (mod != NULL && PyModule_AddIntConstant(mod, "LAYOUT", 2) < 0) {
+    if (mod != NULL && PyModule_AddIntConstant(mod, "LAYOUT", 3) < 0) {
         Py_DECREF(mod);
         return NULL;
     }

@@ -365,3 +365,24 @@ def test_a_damper_whose_obstacles_change_in_number_is_laid_out_again():
     assert res.status in ("ok", "relaxed") and len(problem.inspect(state, DT).row_names) == 2 * len(
         damper.distances.segments
     )
+
+
+def test_the_compiled_pose_error_equals_pinocchio(monkeypatch):
+    """FrameTask's pose error in one compiled call (qpik/_qp_kernel.c pose_error) equals p_t − p, log₃(R_t Rᵀ)."""
+    from qpik.tasks import frame as frame_module
+
+    robot = panda()
+    rng = np.random.default_rng(3)
+    task = FrameTask(robot, "panda_hand", rows="pose")
+    state = KinematicState(robot, PANDA_Q)
+    for i in range(50):
+        state.update(PANDA_Q + rng.uniform(-1, 1, 7))
+        angle = [1e-8, 0.5, 2.0, np.pi - 1e-4][i % 4]
+        axis = rng.normal(size=3)
+        R = pin.exp3(angle * axis / np.linalg.norm(axis)) @ state.frame_placement(task.frame_id).rotation
+        task.set_target(position=rng.normal(size=3), rotation=R)
+        compiled = task.error(state)
+        with monkeypatch.context() as m:
+            m.setattr(frame_module, "_qpk", None)
+            plain = task.error(state)
+        np.testing.assert_allclose(compiled, plain, rtol=0, atol=1e-9 if angle > 3 else 1e-12)

@@ -30,7 +30,7 @@ import pinocchio as pin
 
 from qpik.constraints.base import Constraint, Inequality
 from qpik.distances import DistanceModel, link_segments
-from qpik.exceptions import InputError
+from qpik.exceptions import InputError, UnknownNameError
 from qpik.geometry import Circle, Obstacle, Sphere
 from qpik.kernels import distance as _dk
 from qpik.vecmath import cross_rows
@@ -184,6 +184,8 @@ class VelocityDamper(Constraint):
         self_collision: add the robot's self pairs (needs collision geometry; ``srdf`` disables pairs).
         srdf: an SRDF whose ``disable_collisions`` entries are left out of the self pairs.
         d_s_self: safety distance of self pairs [m] (default :data:`SELF_SAFETY_DISTANCE`).
+        bodies: the robot bodies paired with the obstacles (link or geometry names; default every body that
+            moves).
         distances: a distance model to use instead (``evaluate(state) -> DistanceSet``, ``set_obstacles``,
             ``body_names`` or ``names``), e.g. a scenario's own link model.
         name: prefix of the row names.
@@ -206,6 +208,7 @@ class VelocityDamper(Constraint):
         self_collision: bool = False,
         srdf: str | None = None,
         d_s_self: float = SELF_SAFETY_DISTANCE,
+        bodies: Sequence[str] | None = None,
         distances: Any = None,
         name: str = "damper",
     ):
@@ -229,7 +232,9 @@ class VelocityDamper(Constraint):
         self.feed_forward = bool(feed_forward)
         self.prefix = name
         if distances is None:
-            distances = _distance_model(robot, check_obstacles(obstacles, "VelocityDamper"), self_collision, srdf)
+            distances = _distance_model(
+                robot, check_obstacles(obstacles, "VelocityDamper"), self_collision, srdf, bodies
+            )
         elif obstacles:
             distances.set_obstacles(check_obstacles(obstacles, "VelocityDamper"))
         self.distances = distances
@@ -339,18 +344,30 @@ class VelocityDamper(Constraint):
                 )
 
 
-def _distance_model(robot: Robot, obstacles: list[Obstacle], self_collision: bool, srdf: str | None) -> Any:
-    """The damper's distance model: coal on the robot's collision geometry, else its link segments."""
+def _distance_model(
+    robot: Robot, obstacles: list[Obstacle], self_collision: bool, srdf: str | None, bodies: Sequence[str] | None
+) -> Any:
+    """The damper's distance model: coal on the robot's collision geometry, else its link segments.
+
+    Raises:
+        UnknownNameError: a body name that names no link (geometry) of the robot.
+    """
     if robot.collision_model is not None and robot.collision_model.ngeoms:
         from qpik.collision import CoalDistanceModel  # coal's model only when the robot has geometry
 
-        return CoalDistanceModel(robot, obstacles, self_collision=self_collision, srdf=srdf)
+        return CoalDistanceModel(robot, obstacles, bodies=bodies, self_collision=self_collision, srdf=srdf)
     if self_collision:
         raise InputError(
             f"VelocityDamper: self_collision needs the robot's collision geometry; load {robot.name!r} with "
             "qpik.collision.load_arm(urdf, package_dirs)"
         )
     segments = link_segments(robot)
+    if bodies is not None:
+        known = {seg.name for seg in segments}
+        for b in bodies:
+            if b not in known:
+                raise UnknownNameError("link segment", b, known)
+        segments = [seg for seg in segments if seg.name in set(bodies)]
     if not segments:
         raise InputError(
             f"VelocityDamper: robot {robot.name!r} has neither collision geometry nor link segments to measure; "

@@ -14,6 +14,7 @@ import numpy as np
 import pinocchio as pin
 
 from qpik.exceptions import InputError, UnknownNameError
+from qpik.kernels import qp as _qpk
 from qpik.tasks.base import Task, check_gain, check_weight
 
 if TYPE_CHECKING:
@@ -74,7 +75,7 @@ def check_rotation(value: object, what: str) -> np.ndarray:
         InputError: wrong shape, a non-finite entry, or not a rotation.
     """
     try:
-        R = np.array(value, dtype=float)
+        R = np.array(value, dtype=float, order="C")
     except (TypeError, ValueError):
         raise InputError(f"{what} must be a 3×3 rotation matrix, got {value!r}") from None
     if R.shape != (3, 3):
@@ -180,6 +181,10 @@ class FrameTask(Task):
             return (self.target_position - p)[self._p_rows]
         if self.target_rotation is None or (self.position_rows.size and self.target_position is None):
             raise self._missing()
+        if self._full_pose and _qpk is not None:  # one compiled call (qpik/_qp_kernel.c pose_error)
+            e = np.empty(6)
+            _qpk.pose_error(self.target_position, self.target_rotation, p, R, e)
+            return e
         e_r = pin.log3(self.target_rotation @ R.T)
         if self._full_pose:
             e = np.empty(6)
