@@ -386,3 +386,25 @@ def test_the_compiled_pose_error_equals_pinocchio(monkeypatch):
             m.setattr(frame_module, "_qpk", None)
             plain = task.error(state)
         np.testing.assert_allclose(compiled, plain, rtol=0, atol=1e-9 if angle > 3 else 1e-12)
+
+
+def test_misuse_of_the_library_gets_clear_errors():
+    from qpik.paths import Reference
+    from qpik.presets import make_controller
+    from qpik.scenarios import load_scenario
+
+    paper = load_scenario("paper")
+    qp = make_controller("qp", paper)
+    with pytest.raises(InputError, match="KinematicState"):
+        qp.step(paper.q0, paper.path.reference(1))
+    with pytest.raises(InputError, match="Reference"):
+        qp.step(KinematicState(paper.robot, paper.q0), paper.path.reference(1).position)
+    twice = __import__("dataclasses").replace(paper, obstacles=(CIRCLE, Circle("c0", center=(0.0, 6.0), radius=0.3)))
+    with pytest.raises(InputError, match="distinct"):
+        make_controller("qp", twice)
+    far = Reference(k=1, t=0.01, position=np.array([np.nan, 0.0, 0.0]), angle=0.0)
+    for name in ("qp", "hqp", "gpm", "ejm-newton"):
+        res = make_controller(name, paper).step(KinematicState(paper.robot, paper.q0), far)
+        # hqp keeps the point of the levels above the failed tracking level (at rest here): "relaxed"
+        assert res.status == ("relaxed" if name == "hqp" else "failed") and np.abs(res.dq).max() < 1e-12, name
+        assert "non-finite" in res.message and "M_E" in res.message, (name, res.message)

@@ -718,6 +718,11 @@ class _EJMBase:
         if self._k == 0 and not hasattr(self, "_reset_done"):
             self.reset(state)
         self._k += 1
+        target = _target_rows(self.task)
+        if not math.isfinite(sum(target.tolist())):
+            return StepResult(
+                np.zeros(self.robot.nv), "failed", 0, message=f"task {self.task.name!r}: non-finite target"
+            )
         return self.limit.apply(self._iterate(state, self._k), dt)
 
     def reset(self, state: KinematicState) -> None:

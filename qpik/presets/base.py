@@ -83,7 +83,18 @@ class Controller(ABC):
         """The core object this preset steps."""
 
     def step(self, state: KinematicState, reference: Reference) -> StepResult:
-        """One control step from ``state`` (θ(k−1)) towards ``reference`` (sample k)."""
+        """One control step from ``state`` (θ(k−1)) towards ``reference`` (sample k).
+
+        Raises:
+            InputError: ``reference`` is not a :class:`qpik.paths.Reference` (or ``state`` not a KinematicState).
+        """
+        if not isinstance(reference, Reference):
+            raise InputError(
+                f"controller {self.name!r}: step(state, reference) needs a qpik.paths.Reference (e.g. "
+                f"scenario.path.reference(k)), got {type(reference).__name__}"
+            )
+        if not isinstance(state, KinematicState):
+            raise InputError(f"controller {self.name!r}: step needs a KinematicState, got {type(state).__name__}")
         self.target.set(reference)
         return self.method.solve(state, self.scenario.dt)
 

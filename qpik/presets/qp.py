@@ -19,7 +19,7 @@ import logging
 from dataclasses import dataclass
 from typing import Any
 
-from qpik.constraints import Constraint, JointPositionLimits, VelocityDamper, VelocityLimits
+from qpik.constraints import Constraint, JointPositionLimits, VelocityDamper, VelocityLimits, check_obstacles
 from qpik.constraints.damper import SELF_SAFETY_DISTANCE
 from qpik.exceptions import InputError
 from qpik.planar import check_kinematics
@@ -98,6 +98,7 @@ class QPParams:
 
 def scene_damper(scenario: Any, p: QPParams) -> VelocityDamper:
     """The dampers of every link × obstacle pair of the scenario (its own link model)."""
+    check_obstacles(list(scenario.obstacles), f"scenario {scenario.name!r}")  # distinct names: rows named by them
     return VelocityDamper(
         scenario.robot, d_s=p.d_s, d_infl=p.d_infl, xi=p.xi, feed_forward=p.feed_forward, d_s_self=p.d_s_self,
         distances=scenario.link_distances(),

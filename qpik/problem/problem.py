@@ -209,6 +209,11 @@ class Problem:
         dq = result.dq
         if not (math.isfinite(sum(dq.tolist())) or bool(np.all(np.isfinite(dq)))):
             return StepResult(np.zeros(self.robot.nv), "failed", result.iterations, message=self._nonfinite(state, dt))
+        if result.status == "failed" or any(c.startswith("level") for c in result.conflicts):
+            reason = self._nonfinite(state, dt)  # a non-finite input is named, not blamed on the solver
+            if not reason.startswith("the solver"):
+                return StepResult(result.dq, result.status, result.iterations, result.residuals, result.conflicts,
+                                  result.info, f"{reason} ({result.message})")  # fmt: skip
         return result
 
     def _nonfinite(self, state: KinematicState, dt: float) -> str:
@@ -216,13 +221,13 @@ class Problem:
         for level in self.levels:
             for t in level.tasks:
                 if not (np.all(np.isfinite(t.error(state))) and np.all(np.isfinite(t.jacobian(state)))):
-                    return f"task {t.name!r} gives a non-finite error or Jacobian; Δq = 0"
+                    return f"task {t.name!r} gives a non-finite error or Jacobian (its target?)"
             for c in level.constraints:
                 v = c.evaluate(state, dt)
                 arrays = (v.G, np.where(np.isinf(v.h), 0.0, v.h)) if hasattr(v, "G") else ()
                 if any(not np.all(np.isfinite(a)) for a in arrays):
-                    return f"constraint {c!r} gives non-finite rows; Δq = 0"
-        return "the solver returned a non-finite Δq; Δq = 0"
+                    return f"constraint {c!r} gives non-finite rows"
+        return "the solver returned no finite Δq; Δq = 0"
 
     def inspect(self, state: KinematicState, dt: float, level: int = 0) -> LevelQP:
         """What level ``level`` (0-based) hands the QP solver at ``state`` (the levels above solved first).
