@@ -41,7 +41,26 @@ class PrimitiveDistance:
     normal: np.ndarray
 
 
-def _finite_vector(value, size: int, what: str) -> np.ndarray:
+#: largest coordinate, extent (radius, length, side, offset) and angle an obstacle may have [m] or [rad]:
+#: beyond it coal's GJK and the squared distances lose every digit of a robot-sized clearance
+MAX_COORDINATE = 1e6
+#: largest obstacle speed [m/s] (per axis)
+MAX_SPEED = 1e6
+
+
+def _is_bool(value) -> bool:
+    return isinstance(value, (bool, np.bool_))
+
+
+def _finite_vector(value, size: int, what: str, bound: float = MAX_COORDINATE, unit: str = "m") -> np.ndarray:
+    """``value`` as a float array of ``size`` finite entries of magnitude at most ``bound``.
+
+    Raises:
+        InputError: not numbers (booleans included), the wrong size, a NaN/infinite or too large entry.
+    """
+    items = value if isinstance(value, (list, tuple, np.ndarray)) else [value]
+    if _is_bool(value) or any(_is_bool(v) for v in items) or getattr(value, "dtype", None) == np.bool_:
+        raise InputError(f"{what} must be {size} numbers, got {value!r} (booleans are not numbers)")
     try:
         arr = np.array(value, dtype=float).reshape(-1)
     except (TypeError, ValueError):
@@ -50,17 +69,33 @@ def _finite_vector(value, size: int, what: str) -> np.ndarray:
         raise InputError(f"{what} must have {size} entries, got {arr.size}")
     if not np.all(np.isfinite(arr)):
         raise InputError(f"{what} must be finite, got {arr.tolist()}")
+    if np.abs(arr).max() > bound:
+        raise InputError(f"{what} must be at most {bound:g} {unit} in magnitude, got {arr.tolist()}")
     return arr
 
 
-def _positive(value, what: str) -> float:
+def _positive(value, what: str, bound: float = MAX_COORDINATE) -> float:
+    """``value`` as a positive finite float of at most ``bound`` [m].
+
+    Raises:
+        InputError: not a number (a boolean included), not positive, not finite or beyond ``bound``.
+    """
+    if _is_bool(value):
+        raise InputError(f"{what} must be a number, got {value!r} (booleans are not numbers)")
     try:
         x = float(value)
     except (TypeError, ValueError):
         raise InputError(f"{what} must be a number, got {value!r}") from None
     if not np.isfinite(x) or x <= 0:
         raise InputError(f"{what} must be a positive finite number, got {value!r}")
+    if x > bound:
+        raise InputError(f"{what} must be at most {bound:g} m, got {value!r}")
     return x
+
+
+def _velocity(value, size: int, what: str) -> np.ndarray:
+    """A validated obstacle velocity (``size`` entries, each at most MAX_SPEED in magnitude) [m/s]."""
+    return _finite_vector(value, size, f"{what} velocity", MAX_SPEED, "m/s")
 
 
 def closest_on_segments(a: np.ndarray, b: np.ndarray, c: np.ndarray, axes: slice) -> np.ndarray:
@@ -125,7 +160,7 @@ class _RoundObstacle(Obstacle):
         velocity = np.zeros(dim) if self.velocity is None else self.velocity
         object.__setattr__(self, "center", _finite_vector(center, dim, f"{what} center"))
         object.__setattr__(self, "radius", _positive(self.radius, f"{what} radius"))
-        object.__setattr__(self, "velocity", _finite_vector(velocity, dim, f"{what} velocity"))
+        object.__setattr__(self, "velocity", _velocity(velocity, dim, what))
 
     @property
     def center3(self) -> np.ndarray:
@@ -278,8 +313,8 @@ class Box(Shape3D):
         for s in size:
             _positive(s, f"box {self.name!r} size entries")
         object.__setattr__(self, "size", size)
-        object.__setattr__(self, "rpy", _finite_vector(self.rpy, 3, f"box {self.name!r} rpy"))
-        object.__setattr__(self, "velocity", _finite_vector(self.velocity, 3, f"box {self.name!r} velocity"))
+        object.__setattr__(self, "rpy", _finite_vector(self.rpy, 3, f"box {self.name!r} rpy", unit="rad"))
+        object.__setattr__(self, "velocity", _velocity(self.velocity, 3, f"box {self.name!r}"))
 
     def coal_shape(self):
         return coal.Box(*self.size)
@@ -316,7 +351,7 @@ class Capsule(Shape3D):
         object.__setattr__(self, "axis", axis / np.linalg.norm(axis))
         object.__setattr__(self, "length", _positive(self.length, f"{kind} {self.name!r} length"))
         object.__setattr__(self, "radius", _positive(self.radius, f"{kind} {self.name!r} radius"))
-        object.__setattr__(self, "velocity", _finite_vector(self.velocity, 3, f"{kind} {self.name!r} velocity"))
+        object.__setattr__(self, "velocity", _velocity(self.velocity, 3, f"{kind} {self.name!r}"))
 
     def coal_shape(self):
         return coal.Capsule(self.radius, self.length)
@@ -364,10 +399,13 @@ class HalfSpace(Shape3D):
             offset = float(self.offset)
         except (TypeError, ValueError):
             raise InputError(f"half-space {self.name!r} offset must be a number, got {self.offset!r}") from None
-        if not np.isfinite(offset):
-            raise InputError(f"half-space {self.name!r} offset must be finite, got {self.offset!r}")
+        if _is_bool(self.offset) or not np.isfinite(offset) or abs(offset) > MAX_COORDINATE:
+            raise InputError(
+                f"half-space {self.name!r} offset must be a finite number of at most {MAX_COORDINATE:g} m "
+                f"in magnitude, got {self.offset!r}"
+            )
         object.__setattr__(self, "offset", offset)
-        object.__setattr__(self, "velocity", _finite_vector(self.velocity, 3, f"half-space {self.name!r} velocity"))
+        object.__setattr__(self, "velocity", _velocity(self.velocity, 3, f"half-space {self.name!r}"))
 
     def coal_shape(self):
         return coal.Halfspace(self.normal, 0.0)

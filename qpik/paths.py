@@ -34,9 +34,26 @@ class Reference:
     rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
 
 
+#: fewest samples of a path: one step would hold the start, so its arc is never tracked
+MIN_SAMPLES = 2
+#: most samples of a path (each sample costs its reference, its q and its metrics: bounded before allocating)
+MAX_SAMPLES = 1_000_000
+
+
 def _check_samples(samples, dt) -> tuple[int, float]:
+    """The validated (samples, dt): a whole number in [MIN_SAMPLES, MAX_SAMPLES], a positive finite dt [s].
+
+    Raises:
+        InputError: a boolean, a non-integer, too few or too many samples, or a bad dt.
+    """
     if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
         raise InputError(f"path samples must be a positive integer, got {samples!r}")
+    if samples < MIN_SAMPLES:
+        raise InputError(
+            f"path samples must be at least {MIN_SAMPLES} (one sample never leaves the start), got {samples!r}"
+        )
+    if samples > MAX_SAMPLES:
+        raise InputError(f"path samples must be at most {MAX_SAMPLES:,} (a documented bound), got {samples!r}")
     try:
         dt = float(dt)
     except (TypeError, ValueError):

@@ -56,6 +56,41 @@ def builtin_urdf(name: str) -> Path:
     return path
 
 
+#: slack on joint limits and on the unit norm of (cos, sin) pairs and quaternions in a configuration
+CONFIGURATION_TOLERANCE = 1e-6
+#: most joints (fixed ones included) of a URDF that qpik loads; checked on the XML before Pinocchio allocates
+MAX_JOINTS = 200
+
+
+def _check_urdf_structure(path: Path, locked_joints: Sequence[str]) -> None:
+    """Refuse, before the model is built, a URDF with more than MAX_JOINTS joints or with a mimic joint.
+
+    A ``<mimic>`` joint moves with the joint it mimics; Pinocchio's model drops that coupling, so the joint
+    would move on its own. Such a URDF loads only when every mimic joint is locked (e.g. a gripper's finger).
+    An unparsable file is left to Pinocchio's parser, whose message is more precise.
+
+    Raises:
+        RobotLoadError: too many joints, or an unlocked mimic joint (named with the joint it mimics).
+    """
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, OSError, UnicodeDecodeError):
+        return
+    joints = [j for j in root.iter("joint") if j.get("name") is not None and j.get("type") is not None]
+    if len(joints) > MAX_JOINTS:
+        raise RobotLoadError(f"URDF {path} has {len(joints)} joints; qpik loads models of at most {MAX_JOINTS} joints")
+    locked = set(locked_joints)
+    for joint in joints:
+        mimic = joint.find("mimic")
+        if mimic is not None and joint.get("name") not in locked:
+            raise RobotLoadError(
+                f"URDF {path}: joint {joint.get('name')!r} mimics {mimic.get('joint')!r} (<mimic>), which qpik does "
+                f"not model (the joint would move on its own); lock it (locked_joints) or remove the <mimic> tag"
+            )
+
+
 @dataclass(frozen=True)
 class BodyPoint:
     """A point fixed in the frame of joint ``joint`` (Pinocchio joint index), at ``local`` [m]."""
@@ -112,12 +147,14 @@ class Robot:
             q_reference: configuration at which locked joints are fixed.
 
         Raises:
-            RobotLoadError: missing or malformed file, or a model without movable joints.
+            RobotLoadError: missing or malformed file, a model without movable joints, more than
+                MAX_JOINTS joints, or a mimic joint that is not locked (qpik does not model mimic joints).
         """
         path = Path(urdf)
         if not path.is_file():
             raise RobotLoadError(f"URDF file not found: {path}")
         dirs = tuple(str(Path(d)) for d in package_dirs)
+        _check_urdf_structure(path, locked_joints)
         try:
             with captured_stderr() as parser_messages:
                 model = pin.buildModelFromUrdf(str(path))
@@ -148,6 +185,12 @@ class Robot:
         if model.nv == 0:
             raise RobotLoadError(f"URDF {path} has no movable joint")
         return cls(model=model, name=model.name, urdf=path, package_dirs=dirs, collision_model=collision)
+
+    def __repr__(self) -> str:
+        """A one-line summary (the Pinocchio model is not printed)."""
+        collision = "" if self.collision_model is None else f", {self.collision_model.ngeoms} collision bodies"
+        source = f", urdf={str(self.urdf)!r}" if self.urdf is not None else ""
+        return f"Robot({self.name!r}, nq={self.nq}, nv={self.nv}{collision}{source})"
 
     # ----------------------------------------------------------------- names
     @property
@@ -236,10 +279,17 @@ class Robot:
         return np.array(self.model.velocityLimit)
 
     def check_configuration(self, q: Sequence[float], what: str = "q") -> np.ndarray:
-        """A validated copy of ``q``: right size, finite values.
+        """A validated copy of ``q``: right size, finite values, a valid point of the configuration space
+        within the joint limits.
+
+        Limits are checked on the vector-space joints (revolute with limits, prismatic: nq = nv = 1) whose
+        limits are finite and not empty (lower < upper), with a slack of CONFIGURATION_TOLERANCE. A
+        continuous joint takes a (cos θ, sin θ) pair and a spherical or free joint a quaternion: they must
+        be unit to CONFIGURATION_TOLERANCE (a (0, 0) pair, a zero quaternion are refused).
 
         Raises:
-            InputError: wrong length or a NaN/infinite entry.
+            InputError: wrong length, a NaN/infinite entry, an entry beyond its joint's limits (naming the
+                joint and its limits), or a non-unit (cos, sin) pair or quaternion.
         """
         try:
             arr = np.array(q, dtype=float).reshape(-1)
@@ -249,7 +299,59 @@ class Robot:
             raise InputError(f"{what} must have {self.nq} entries for robot {self.name!r}, got {arr.size}")
         if not np.all(np.isfinite(arr)):
             raise InputError(f"{what} must be finite, got {arr.tolist()}")
+        for name, index, lower, upper in self._limited_entries:
+            if not lower - CONFIGURATION_TOLERANCE <= arr[index] <= upper + CONFIGURATION_TOLERANCE:
+                raise InputError(
+                    f"{what}: joint {name!r} is at {arr[index]:.6g}, outside its limits "
+                    f"[{lower:.6g}, {upper:.6g}] (entry {index} of q)"
+                )
+        for name, start, width, kind in self._unit_blocks:
+            block = arr[start : start + width]
+            norm = float(np.linalg.norm(block))
+            if abs(norm - 1.0) > CONFIGURATION_TOLERANCE:
+                shape = (
+                    "continuous joints take a (cos θ, sin θ) pair of norm 1"
+                    if kind == "continuous"
+                    else "it takes a unit quaternion"
+                )
+                raise InputError(
+                    f"{what}: joint {name!r} has {block.tolist()} at entries {start}..{start + width - 1} of q "
+                    f"(norm {norm:.6g}); {shape}"
+                )
         return arr
+
+    @cached_property
+    def _limited_entries(self) -> tuple[tuple[str, int, float, float], ...]:
+        """(joint, q index, lower, upper) of the vector-space joints with finite, non-empty limits."""
+        model, out = self.model, []
+        lo, hi = model.lowerPositionLimit, model.upperPositionLimit
+        for j in range(1, model.njoints):
+            joint = model.joints[j]
+            if joint.nq == joint.nv:
+                for i in range(joint.idx_q, joint.idx_q + joint.nq):
+                    if np.isfinite(lo[i]) and np.isfinite(hi[i]) and lo[i] < hi[i]:
+                        out.append((model.names[j], i, float(lo[i]), float(hi[i])))
+        return tuple(out)
+
+    @cached_property
+    def _unit_blocks(self) -> tuple[tuple[str, int, int, str], ...]:
+        """(joint, first q index, width, kind) of the entries that must have unit norm: a continuous joint's
+        (cos, sin) pair, a spherical joint's quaternion, a free joint's quaternion (after its position)."""
+        model, out = self.model, []
+        for j in range(1, model.njoints):
+            joint = model.joints[j]
+            if joint.nq == joint.nv:
+                continue
+            kind = joint.shortname()
+            if "RUB" in kind or "Unbounded" in kind:  # RUBX/Y/Z, RevoluteUnboundedUnaligned: (cos, sin)
+                out.append((model.names[j], joint.idx_q, 2, "continuous"))
+            elif "Spherical" in kind and joint.nq == 4:
+                out.append((model.names[j], joint.idx_q, 4, "spherical"))
+            elif "FreeFlyer" in kind:
+                out.append((model.names[j], joint.idx_q + 3, 4, "free"))
+            elif "Planar" in kind:
+                out.append((model.names[j], joint.idx_q + 2, 2, "continuous"))
+        return tuple(out)
 
     # ----------------------------------------------------------------- points on the robot
     def _anchors(self, frame: str) -> dict[int, pin.SE3]:

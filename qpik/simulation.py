@@ -212,6 +212,8 @@ def simulate(
         The recorded trajectory. A step whose Δq is not finite ends the run with ``stop_reason``.
     """
     scenario = scenario or controller.scenario
+    if steps is not None and (isinstance(steps, (bool, np.bool_)) or not isinstance(steps, (int, np.integer))):
+        raise InputError(f"steps must be a whole number of samples, got {steps!r}")
     total = scenario.samples if steps is None else int(steps)
     if total < 1:
         raise InputError(f"steps must be at least 1, got {steps}")

@@ -76,6 +76,8 @@ def _coerce(value: Any, annotation: Any, name: str) -> Any:
         items = value.split(",") if isinstance(value, str) else list(value)
         inner = args[0] if args else str
         return tuple(_coerce(v.strip() if isinstance(v, str) else v, inner, name) for v in items if v != "")
+    if annotation in (int, float) and isinstance(value, (bool, np.bool_)):
+        raise InputError(f"parameter {name!r} expects {annotation.__name__}, got the boolean {value!r}")
     try:
         if annotation is bool:
             if isinstance(value, str):
@@ -89,8 +91,6 @@ def _coerce(value: Any, annotation: Any, name: str) -> Any:
                 raise ValueError
             return int(value)
         if annotation is float:
-            if isinstance(value, bool):
-                raise ValueError
             x = float(value)
         if annotation is str:
             return str(value)

@@ -7,6 +7,7 @@ the same scenario and is judged by the same metrics (:mod:`qpik.metrics`).
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -15,8 +16,8 @@ import numpy as np
 
 from qpik.distances import DistanceModel
 from qpik.exceptions import InputError, UnknownNameError
-from qpik.geometry import Obstacle
-from qpik.paths import CirclePath, Path, WaypointsPath
+from qpik.geometry import MAX_COORDINATE, Obstacle
+from qpik.paths import MAX_SAMPLES, MIN_SAMPLES, CirclePath, Path, WaypointsPath
 from qpik.robot import BodyPoint, Robot, Segment
 from qpik.state import KinematicState
 from qpik.tasks import TASK_TYPES, FrameTask, make_frame_task
@@ -77,6 +78,30 @@ class Scenario:
         if not (np.isfinite(self.tolerance) and self.tolerance > 0):
             raise InputError(f"scenario tolerance must be a positive number of metres, got {self.tolerance}")
         self._check_reach()
+        self._check_obstacle_travel()
+
+    def _check_obstacle_travel(self) -> None:
+        """Refuse a moving obstacle that would leave the coordinate bound of :mod:`qpik.geometry` during the
+        path (its position plus its speed times the path's duration beyond MAX_COORDINATE)."""
+        duration = self.samples * self.dt
+        for o in self.obstacles:
+            velocity = np.asarray(getattr(o, "velocity", np.zeros(1)), dtype=float)
+            if not np.any(velocity):
+                continue
+            where = np.asarray(getattr(o, "center", getattr(o, "offset", 0.0)), dtype=float)
+            reach = float(np.abs(where).max() + np.abs(velocity).max() * duration)
+            if reach > MAX_COORDINATE:
+                raise InputError(
+                    f"scenario {self.name!r}: obstacle {o.name!r} moving at {velocity.tolist()} m/s would reach "
+                    f"{reach:.4g} m within the path's {duration:g} s, beyond the bound of {MAX_COORDINATE:g} m"
+                )
+
+    def __repr__(self) -> str:
+        """A one-line summary (the robot's model is not printed)."""
+        return (
+            f"Scenario({self.name!r}: robot {self.robot.name!r} nq={self.robot.nq}, {self.task_type} task on "
+            f"{self.end_effector!r}, {len(self.obstacles)} obstacle(s), {self.samples} samples of {self.dt:g} s)"
+        )
 
     def _check_reach(self) -> None:
         """Refuse a path that leaves the arm's reach: a sphere about the first joint of the chain whose
@@ -134,13 +159,19 @@ class Scenario:
         for key, value in settings.items():
             if key not in SCENARIO_PARAMS:
                 raise UnknownNameError("scenario setting", key, SCENARIO_PARAMS)
+            if isinstance(value, (bool, np.bool_)):
+                raise InputError(f"scenario setting {key!r} expects a number, got the boolean {value!r}")
             try:
                 number = float(value)
-            except (TypeError, ValueError):
+            except (TypeError, ValueError, OverflowError):
                 raise InputError(f"scenario setting {key!r} expects a number, got {value!r}") from None
+            if not math.isfinite(number):
+                raise InputError(f"scenario setting {key!r} must be a finite number, got {value!r}")
             if key == "samples":
                 if not number.is_integer():
                     raise InputError(f"samples must be a whole number, got {value!r}")
+                if not MIN_SAMPLES <= number <= MAX_SAMPLES:
+                    raise InputError(f"samples must be a whole number in {MIN_SAMPLES}..{MAX_SAMPLES:,}, got {value!r}")
                 path_changes["samples"] = int(number)
             elif key == "arc":
                 if not isinstance(self.path, CirclePath):

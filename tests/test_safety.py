@@ -1,0 +1,231 @@
+"""Safety and bad input (issue 14): sizes, booleans, huge obstacles, configurations, URDF structure.
+
+Each test names the case of the issue it covers. The command-line cases run the module's command
+(``python -m qpik.cli``) in a subprocess, as a user would, and check its exit status and its one line.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from helpers import PLANAR_URDF, paper_toml
+
+from qpik.controllers import make_controller
+from qpik.exceptions import InputError, RobotLoadError
+from qpik.geometry import MAX_COORDINATE, Box, Capsule, Circle, Cylinder, HalfSpace, Sphere
+from qpik.paths import MAX_SAMPLES, CirclePath
+from qpik.robot import MAX_JOINTS, Robot
+from qpik.scenarios import load_scenario
+from qpik.simulation import simulate
+
+PAPER = load_scenario("paper")
+
+
+def _cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "qpik.cli", *args], capture_output=True, text=True, cwd=cwd)
+
+
+def _one_line_error(proc, message):
+    assert proc.returncode == 2, (proc.returncode, proc.stderr)
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+# --------------------------------------------------------------------------- case 16: sizes; case 17: one sample
+@pytest.mark.parametrize(
+    ("value", "message"),
+    [("1e20", "in 2..1,000,000"), ("1e9", "in 2..1,000,000"), ("1", "in 2..1,000,000"), ("2.5", "whole number")],
+)
+def test_case16_17_samples_out_of_bounds_are_refused(value, message):
+    with pytest.raises(InputError, match=message):
+        PAPER.with_settings({"samples": value})
+
+
+def test_case16_17_path_samples_bounds():
+    for bad, message in ((MAX_SAMPLES + 1, "at most 1,000,000"), (9223372036854775807, "at most"), (1, "at least 2")):
+        with pytest.raises(InputError, match=message):
+            CirclePath(center=(0, 0, 0), radius=1.0, samples=bad)
+    assert CirclePath(center=(0, 0, 0), radius=1.0, samples=2).samples == 2
+
+
+def test_case16_toml_samples_beyond_int64_range_exit_2(tmp_path):
+    scene = paper_toml(tmp_path, {"samples = 360": "samples = 9223372036854775807"})
+    _one_line_error(_cli("run", str(scene), "-c", "pinv"), "path samples must be at most 1,000,000")
+
+
+def test_case16_17_cli_samples_exit_2():
+    _one_line_error(_cli("run", "paper", "-c", "pinv", "--set", "samples=1e20"), "samples must be a whole number in")
+    _one_line_error(_cli("run", "paper", "-c", "pinv", "--set", "samples=1"), "samples must be a whole number in")
+
+
+def _chain_urdf(path, joints: int) -> None:
+    links = "".join(f'<link name="l{i}"/>' for i in range(joints + 1))
+    chain = "".join(
+        f'<joint name="j{i}" type="revolute"><parent link="l{i}"/><child link="l{i + 1}"/>'
+        f'<axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>'
+        for i in range(joints)
+    )
+    path.write_text(f'<robot name="chain">{links}{chain}</robot>')
+
+
+def test_case16_urdf_beyond_the_joint_bound_is_refused_before_loading(tmp_path):
+    urdf = tmp_path / "chain.urdf"
+    _chain_urdf(urdf, MAX_JOINTS + 1)
+    with pytest.raises(RobotLoadError, match=f"201 joints; qpik loads models of at most {MAX_JOINTS}"):
+        Robot.from_urdf(urdf)
+    _chain_urdf(urdf, 20)
+    assert Robot.from_urdf(urdf).nq == 20
+
+
+# --------------------------------------------------------------------------- case 19: booleans are not numbers
+def test_case19_booleans_are_refused():
+    with pytest.raises(InputError, match="booleans are not numbers"):
+        Circle("c", center=(1.0, 2.0), radius=True)
+    with pytest.raises(InputError, match="booleans are not numbers"):
+        Sphere("s", center=(True, 0.0, 0.0), radius=0.1)
+    with pytest.raises(InputError, match="boolean True"):
+        PAPER.with_settings({"samples": True})
+    with pytest.raises(InputError, match="'max_iter' expects int, got the boolean True"):
+        make_controller("ejm", PAPER, {"max_iter": True})
+    with pytest.raises(InputError, match="'eta' expects float, got the boolean"):
+        make_controller("gpm", PAPER, {"eta": False})
+    controller = make_controller("pinv", PAPER)
+    for steps in (2.5, True, "3"):
+        with pytest.raises(InputError, match="steps must be a whole number"):
+            simulate(controller, PAPER, steps=steps)
+    assert simulate(controller, PAPER, steps=np.int64(3)).completed_steps == 3
+
+
+def test_case19_toml_radius_true_exit_2(tmp_path):
+    scene = paper_toml(tmp_path, {"radius = 1.0": "radius = true"})
+    _one_line_error(_cli("run", str(scene), "-c", "pinv"), "booleans are not numbers")
+
+
+# --------------------------------------------------------------------------- case 3: huge obstacles
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: Cylinder("c", center=(0.5, 0.0, 0.3), length=1e300, radius=0.05),
+        lambda: Capsule("c", center=(0.5, 0.0, 0.3), length=1.0, radius=2e6),
+        lambda: Circle("c", center=(1e150, 2.0), radius=1.0),
+        lambda: Circle("c", center=(1e200, 2.0), radius=1.0),
+        lambda: Box("b", center=(0.0, 0.0, 0.0), size=(1e300, 1e300, 1e300)),
+        lambda: Box("b", center=(0.0, 0.0, 0.0), size=(1.0, 1.0, 1.0), rpy=(1e7, 0.0, 0.0)),
+        lambda: Sphere("s", center=(0.0, 0.0, 0.0), radius=0.1, velocity=(0.0, 0.0, 1e7)),
+        lambda: HalfSpace("h", offset=-1e300),
+    ],
+)
+def test_case3_extents_coordinates_and_speeds_beyond_the_bound_are_refused(make):
+    with pytest.raises(InputError, match="at most 1e\\+06"):
+        make()
+
+
+def test_case3_large_obstacles_within_the_bound_are_measured_exactly():
+    """A box of side 1e6 m (the bound) whose top face lies 0.3 m under the UR5's box obstacle gives the same
+    clearance as a 100 m one, and a circle at the bound is far away (clearance ≈ 1e6 m, finite)."""
+    from qpik.collision import CoalDistanceModel
+    from qpik.state import KinematicState
+
+    ur5 = load_scenario("ur5-box")
+    state = KinematicState(ur5.robot, ur5.q0)
+    top = ur5.obstacles[0].center - np.array([0.0, 0.0, 0.3])
+    clearances = []
+    for side in (100.0, MAX_COORDINATE):
+        box = Box("floor", center=top - np.array([0.0, 0.0, side / 2]), size=(side, side, side))
+        clearances.append(CoalDistanceModel(ur5.robot, (box,)).evaluate(state, with_rows=False).d.min())
+    assert abs(clearances[0] - clearances[1]) < 1e-6
+    far = dataclasses.replace(PAPER, obstacles=(Circle("far", center=(MAX_COORDINATE, 2.0), radius=1.0),))
+    traj = simulate(make_controller("pinv", far), far, steps=2)
+    assert 0.99e6 < traj.clearance_links.min() < 1e6
+
+
+def test_case3_obstacle_that_would_move_beyond_the_bound_is_refused():
+    fast = Circle("fast", center=(1.0, 9.0), radius=0.3, velocity=(0.0, -1e6))
+    with pytest.raises(InputError, match="obstacle 'fast' moving at"):
+        dataclasses.replace(PAPER, obstacles=(fast,))
+
+
+# --------------------------------------------------------------------------- case 6: mimic joints
+def _mimic_urdf(tmp_path):
+    """planar4.urdf with J4 mimicking J3."""
+    text = PLANAR_URDF.read_text()
+    start = text.index('<joint name="J4"')
+    end = text.index("</joint>", start)
+    text = text[:end] + '<mimic joint="J3" multiplier="1"/>\n  ' + text[end:]
+    urdf = tmp_path / "mimic.urdf"
+    urdf.write_text(text)
+    return urdf
+
+
+def test_case6_mimic_joint_is_refused_unless_locked(tmp_path):
+    urdf = _mimic_urdf(tmp_path)
+    with pytest.raises(RobotLoadError, match="joint 'J4' mimics 'J3'"):
+        Robot.from_urdf(urdf)
+    assert Robot.from_urdf(urdf, locked_joints=["J4"]).nq == 3
+
+
+def test_case6_mimic_joint_from_the_command_exit_2(tmp_path):
+    scene = paper_toml(tmp_path, {str(PLANAR_URDF): str(_mimic_urdf(tmp_path))})
+    _one_line_error(_cli("run", str(scene), "-c", "pinv"), "joint 'J4' mimics 'J3' (<mimic>)")
+
+
+# --------------------------------------------------------------------------- case 7: configurations
+def test_case7_start_outside_the_joint_limits_is_refused():
+    with pytest.raises(InputError, match=r"joint 'J1' is at 13.09, outside its limits \[-6.28319, 6.28319\]"):
+        dataclasses.replace(PAPER, q0=np.array([13.09, 0.5, 1.0, 0.5]))
+    at_limit = dataclasses.replace(PAPER, q0=np.array([6.283185307179586, 0.5, 1.0, 0.5]))
+    assert at_limit.q0[0] == pytest.approx(2 * np.pi)
+
+
+def _continuous_robot(tmp_path):
+    text = PLANAR_URDF.read_text().replace('name="J1" type="revolute"', 'name="J1" type="continuous"')
+    urdf = tmp_path / "continuous.urdf"
+    urdf.write_text(text)
+    return Robot.from_urdf(urdf)
+
+
+@pytest.mark.parametrize("pair", [(0.0, 0.0), (0.5, 0.5), (2.0, 0.0)])
+def test_case7_continuous_joint_takes_a_unit_cos_sin_pair(tmp_path, pair):
+    robot = _continuous_robot(tmp_path)
+    assert robot.nq == 5
+    with pytest.raises(InputError, match=r"joint 'J1' .* continuous joints take a \(cos θ, sin θ\) pair"):
+        robot.check_configuration([*pair, 0.5, 1.0, 0.5])
+    ok = robot.check_configuration([np.cos(0.3), np.sin(0.3), 0.5, 1.0, 0.5])
+    assert ok.shape == (5,)
+
+
+def test_case7_zero_quaternion_is_refused():
+    import pinocchio as pin
+
+    model = pin.Model()
+    model.addJoint(0, pin.JointModelSpherical(), pin.SE3.Identity(), "ball")
+    robot = Robot(model=model, name="ball")
+    with pytest.raises(InputError, match=r"joint 'ball' .* unit quaternion"):
+        robot.check_configuration([0.0, 0.0, 0.0, 0.0])
+    assert robot.check_configuration([0.0, 0.0, 0.0, 1.0])[3] == 1.0
+
+
+def test_case7_toml_start_outside_the_limits_exit_2(tmp_path):
+    scene = paper_toml(tmp_path, {"q0 = [0.5235987755982988,": "q0 = [13.09,"})
+    _one_line_error(_cli("run", str(scene), "-c", "hqp"), "joint 'J1' is at 13.09, outside its limits")
+
+
+def test_existing_scenes_load_with_the_stricter_checks():
+    from qpik.scenarios import BUILTIN
+
+    for name in BUILTIN:
+        assert load_scenario(name).q0.size > 0
+
+
+# --------------------------------------------------------------------------- case 22: short representations
+def test_case22_scenario_and_robot_print_one_line():
+    text = repr(PAPER)
+    assert text.startswith("Scenario('paper'") and "\n" not in text and len(text) < 200
+    assert "nq=4" in repr(PAPER.robot) and "\n" not in repr(PAPER.robot)
+    assert json.dumps(str(PAPER))  # printable
