@@ -34,8 +34,10 @@ import functools
 import logging
 import math
 import time
+import warnings
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from operator import sub
 
 import numpy as np
 
@@ -76,6 +78,8 @@ INSTALL_HINTS: dict[str, str] = {
 
 #: solver settings for Δq-sized problems (entries ~1e-2 rad, errors ~1e-3 m) on the generic path
 GENERIC_SETTINGS: dict[str, dict[str, float | bool | int]] = {
+    # clarabel stops at AlmostSolved (its reduced tolerances, ~1e-8) on HQP's nearly degenerate slack levels
+    # (optima of cost ~1e-15): that x is kept as "inaccurate" (see _generic_status), and the guard checks it
     "clarabel": {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12, "tol_ktratio": 1e-10},
     "daqp": {"primal_tol": 1e-10},
     "osqp": {"eps_abs": 1e-8, "eps_rel": 0.0, "max_iter": 20000},
@@ -93,6 +97,11 @@ BIG = 1e30
 #: statuses of a Solution
 SOLUTION_STATUSES = ("optimal", "inaccurate", "infeasible", "max_iter", "failed")
 
+#: how far a usable x may leave its box and rows: |violation| ≤ FEASIBILITY_TOLERANCE · (1 + |value|), in the
+#: units of x [rad] and of the rows ([m] for distance rows); well above every backend's own tolerance
+#: (≤ 1e-8 with GENERIC_SETTINGS and the native paths), far below a step that matters (a Δq ~ 1e-3 rad)
+FEASIBILITY_TOLERANCE = 1e-6
+
 
 @dataclass(frozen=True)
 class Solution:
@@ -105,6 +114,7 @@ class Solution:
         solve_time: wall time of the solve call [s] (update and solve, conversions included).
         solver: the backend's name.
         path: "native" (persistent workspace) or "qpsolvers" (generic, rebuilt each call).
+        message: why a solve failed, when the guard (:func:`_guarded`) rejected the backend's answer.
     """
 
     x: np.ndarray
@@ -113,6 +123,7 @@ class Solution:
     solve_time: float
     solver: str
     path: str
+    message: str = ""
 
     @property
     def ok(self) -> bool:
@@ -132,6 +143,9 @@ class QPSolver(ABC):
     path: str = "native"
     #: the backend's solve checks its own x for finiteness (the guard then does not check again)
     checks_finite: bool = False
+    #: the backend's solve reports a usable x only when it meets the rows to its own primal tolerance (the
+    #: guard then checks the box alone, ≈1 µs, and not the rows, ≈2 µs more per solve)
+    checks_rows: bool = False
 
     def __init__(self, n: int, m: int):
         self.n = int(n)
@@ -164,8 +178,9 @@ class QPSolver(ABC):
         super().__init_subclass__(**kwargs)
         if "solve" in cls.__dict__:
             cls.solve = _guarded(cls.__dict__["solve"])
-            if "checks_finite" not in cls.__dict__:  # a solve of its own is checked unless it says it checks
-                cls.checks_finite = False
+            for flag in ("checks_finite", "checks_rows"):  # a solve of its own is checked unless it says it checks
+                if flag not in cls.__dict__:
+                    setattr(cls, flag, False)
 
     @abstractmethod
     def solve(
@@ -183,12 +198,20 @@ class QPSolver(ABC):
     def reset(self) -> None:  # noqa: B027 - optional hook
         """Forget the warm start (the next solve starts cold)."""
 
-    def _failed(self, status: str, iterations: int, t0: float) -> Solution:
-        return Solution(np.zeros(self.n), status, iterations, time.perf_counter() - t0, self.name, self.path)
+    def _failed(self, status: str, iterations: int, t0: float, message: str = "") -> Solution:
+        return Solution(np.zeros(self.n), status, iterations, time.perf_counter() - t0, self.name, self.path, message)
 
 
 def _guarded(solve):
-    """Wrap a backend's solve so that its faults become statuses (see QPSolver.__init_subclass__)."""
+    """Wrap a backend's solve so that its faults become statuses (see QPSolver.__init_subclass__).
+
+    A backend that raises, returns something other than a :class:`Solution` (None included), an unknown
+    status, or a usable status ("optimal", "inaccurate") with an x that is not a float array of shape (n,),
+    not finite, or outside its box or rows by more than FEASIBILITY_TOLERANCE yields a failed Solution
+    (x = 0) whose message says why; the reason is logged at WARNING. The box is always checked; the rows
+    unless the backend's own solve declares ``checks_rows`` (daqp's; a subclass with a solve of its own is
+    checked again). Cost: ≈1 µs per solve for the box, ≈3 µs with the rows (4 variables, 6 rows).
+    """
 
     @functools.wraps(solve)
     def guarded(self, H, g, A, lo, up, lb, ub) -> Solution:
@@ -196,14 +219,66 @@ def _guarded(solve):
         try:
             sol = solve(self, H, g, A, lo, up, lb, ub)
         except Exception as err:  # a backend error is a failed solve, never a crash
-            log.warning("QP backend %s raised %s: %s", self.name, type(err).__name__, err)
-            return self._failed("failed", 0, t0)
-        if sol.ok and not self.checks_finite and not _finite(sol.x):
-            log.warning("QP backend %s returned a non-finite solution with status %s", self.name, sol.status)
-            return self._failed("failed", sol.iterations, t0)
+            return _rejected(self, t0, 0, f"raised {type(err).__name__}: {err}")
+        if not isinstance(sol, Solution):
+            return _rejected(self, t0, 0, f"returned {type(sol).__name__}, not a Solution")
+        if sol.status not in SOLUTION_STATUSES:
+            return _rejected(self, t0, 0, f"returned the unknown status {sol.status!r}")
+        if not sol.ok:
+            return sol
+        problem = _unusable(self, sol.x, A, lo, up, lb, ub)
+        if problem:
+            return _rejected(self, t0, _int(sol.iterations), f"claimed {sol.status} with {problem}")
         return sol
 
     return guarded
+
+
+def _rejected(solver: QPSolver, t0: float, iterations: int, reason: str) -> Solution:
+    message = f"QP backend {solver.name} {reason}"
+    log.warning("%s", message)
+    return solver._failed("failed", iterations, t0, message)
+
+
+def _int(value) -> int:
+    return value if isinstance(value, int) else 0
+
+
+def _unusable(solver: QPSolver, x, A, lo, up, lb, ub) -> str:
+    """Why ``x`` is not a usable answer ('' when it is): its type, shape, finiteness, box or rows.
+
+    On Python floats: for the few entries of a Δq problem a loop that only looks closer at an entry outside
+    its bounds costs less than the numpy reductions (≈1 µs against ≈6 µs per solve).
+    """
+    n = solver.n
+    if type(x) is not np.ndarray or x.dtype.kind != "f":
+        return f"an x of type {type(x).__name__}{' ' + str(x.dtype) if isinstance(x, np.ndarray) else ''}"
+    if x.shape != (n,):
+        return f"an x of shape {x.shape}, expected ({n},)"
+    if not solver.checks_finite and not _finite(x):
+        return "a non-finite x"
+    values = x.tolist()
+    worst = _outside(values, lb.tolist(), ub.tolist())
+    if worst >= 0:
+        return f"x[{worst}] = {values[worst]:.6g} outside its box [{lb[worst]:.6g}, {ub[worst]:.6g}]"
+    if solver.m and not solver.checks_rows:
+        rows = (A @ x).tolist()
+        worst = _outside(rows, lo.tolist(), up.tolist())
+        if worst >= 0:
+            return f"row {worst} = {rows[worst]:.6g} outside [{lo[worst]:.6g}, {up[worst]:.6g}]"
+    return ""
+
+
+def _outside(values: list, lower: list, upper: list) -> int:
+    """Index of the first value beyond [lower − tol, upper + tol], tol = FEASIBILITY_TOLERANCE · (1 + |value|),
+    or −1. The common case (every value within its bounds) costs two ``max`` over ``map``."""
+    if max(map(sub, values, upper)) <= 0.0 and max(map(sub, lower, values)) <= 0.0:
+        return -1
+    tol = FEASIBILITY_TOLERANCE
+    for i, (v, lo, up) in enumerate(zip(values, lower, upper, strict=True)):
+        if lo - v > tol * (1.0 + abs(v)) or v - up > tol * (1.0 + abs(v)):
+            return i
+    return -1
 
 
 # --------------------------------------------------------------------------- daqp
@@ -212,6 +287,7 @@ class DaqpSolver(QPSolver):
 
     name = "daqp"
     checks_finite = True
+    checks_rows = True  # a dual active set: flag 1 means every row holds to primal_tol (1e-10)
 
     def __init__(self, n: int, m: int, primal_tol: float = 1e-10):
         super().__init__(n, m)
@@ -459,15 +535,39 @@ class QpsolversSolver(QPSolver):
             H, G, Aeq = csc(H), (csc(G) if G is not None else None), (csc(Aeq) if Aeq is not None else None)
         problem = qps.Problem(H, g, G, h, Aeq, beq, lbv, ubv)
         try:
-            sol = qps.solve_problem(problem, solver=self.name, **self._settings)
+            with warnings.catch_warnings():  # qpsolvers warns on every non-solved status: the status says it
+                warnings.simplefilter("ignore")
+                sol = qps.solve_problem(problem, solver=self.name, **self._settings)
         except Exception as err:  # a backend error is a failed solve, never a crash
             log.debug("%s failed: %s", self.name, err)
-            return self._failed("failed", 0, t0)
+            return self._failed("failed", 0, t0, f"QP backend {self.name} raised {type(err).__name__}: {err}")
         x = sol.x
-        if not sol.found or x is None or not np.all(np.isfinite(x)):
-            return self._failed("infeasible", 0, t0)
         iterations = _iterations(sol.extras)
-        return Solution(np.asarray(x, float), "optimal", iterations, time.perf_counter() - t0, self.name, self.path)
+        usable = x is not None and np.all(np.isfinite(x))
+        if sol.found and usable:
+            status = "optimal"
+        else:
+            status = _generic_status(sol.extras)
+            if status != "inaccurate" or not usable:
+                if status == "inaccurate":
+                    status = "failed"
+                backend_status = sol.extras.get("status")
+                return self._failed(status, iterations, t0, f"QP backend {self.name}: {backend_status}")
+        return Solution(np.asarray(x, float), status, iterations, time.perf_counter() - t0, self.name, self.path)
+
+
+def _generic_status(extras: dict) -> str:
+    """The Solution status of a solve qpsolvers reports as not found, from the backend's own status (in
+    ``extras["status"]``, e.g. clarabel's SolverStatus): "inaccurate" for an almost-solved or inaccurate
+    result (its x is then checked by the guard like any other), "infeasible", "max_iter", else "failed"."""
+    text = str(extras.get("status", "")).lower()
+    if "infeasible" in text:
+        return "infeasible"
+    if "almost" in text or "inaccurate" in text or "reduced" in text:
+        return "inaccurate"
+    if "iter" in text:
+        return "max_iter"
+    return "failed"
 
 
 def _iterations(extras: dict) -> int:

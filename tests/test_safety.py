@@ -22,6 +22,7 @@ from qpik.paths import MAX_SAMPLES, CirclePath
 from qpik.robot import MAX_JOINTS, Robot
 from qpik.scenarios import load_scenario
 from qpik.simulation import simulate
+from qpik.solvers import DaqpSolver, Solution
 
 PAPER = load_scenario("paper")
 
@@ -229,3 +230,82 @@ def test_case22_scenario_and_robot_print_one_line():
     assert text.startswith("Scenario('paper'") and "\n" not in text and len(text) < 200
     assert "nq=4" in repr(PAPER.robot) and "\n" not in repr(PAPER.robot)
     assert json.dumps(str(PAPER))  # printable
+
+
+# --------------------------------------------------------------------------- case 8: the QP backend guard
+class _Broken(DaqpSolver):
+    """A real daqp backend whose answer is replaced by ``answer(self, x)``, x being daqp's own solution."""
+
+    answer = staticmethod(lambda solver, x: x)
+
+    def solve(self, H, g, A, lo, up, lb, ub):
+        sol = DaqpSolver.solve.__wrapped__(self, H, g, A, lo, up, lb, ub)
+        out = type(self).answer(self, sol.x)
+        return out if not isinstance(out, np.ndarray | list) else dataclasses.replace(sol, x=out)
+
+
+BROKEN_ANSWERS = {
+    "None": (lambda s, x: None, "returned NoneType, not a Solution"),
+    "a list": (lambda s, x: x.tolist(), "an x of type list"),
+    "integers": (lambda s, x: np.zeros(s.n, dtype=int), "an x of type ndarray int64"),
+    "wrong shape": (lambda s, x: np.zeros(s.n + 1), "expected ("),
+    "1e300": (lambda s, x: np.full(s.n, 1e300), "outside its box"),
+    "5x the velocity limit": (lambda s, x: np.full(s.n, 5 * 10.0 * PAPER.dt), "outside its box"),
+    "a violated row": (lambda s, x: np.full(s.n, 0.05), "row 0 = 0.1 outside [-inf, 0.01]"),
+    "unknown status": (lambda s, x: Solution(x, "solved!", 1, 0.0, s.name, s.path), "unknown status 'solved!'"),
+}
+
+
+def _broken_backend(case):
+    answer, _ = BROKEN_ANSWERS[case]
+    return type(f"Broken{case.title().replace(' ', '')}", (_Broken,), {"answer": staticmethod(answer)})
+
+
+@pytest.mark.parametrize("case", sorted(BROKEN_ANSWERS))
+def test_case8_a_broken_backend_answer_is_a_failed_solution(case):
+    """A box |x| ≤ 0.1 and one row x₀ + x₁ ≤ 0.01 (x = (0.05, 0.05) keeps the box and breaks the row)."""
+    n, m = 2, 1
+    H, g = np.eye(n), -np.array([0.05, 0.05])
+    A, lo, up = np.array([[1.0, 1.0]]), np.array([-np.inf]), np.array([0.01])
+    lb, ub = np.full(n, -0.1), np.full(n, 0.1)
+    sol = _broken_backend(case)(n, m).solve(H, g, A, lo, up, lb, ub)
+    message = BROKEN_ANSWERS[case][1]
+    assert sol.status == "failed" and not sol.ok
+    assert np.array_equal(sol.x, np.zeros(n)) and sol.x.dtype == float
+    assert message in sol.message, sol.message
+
+
+def test_case8_daqp_itself_passes_the_guard():
+    sol = DaqpSolver(2, 1).solve(
+        np.eye(2), -np.array([0.05, 0.05]), np.array([[1.0, 1.0]]), np.array([-np.inf]), np.array([0.01]),
+        np.full(2, -0.1), np.full(2, 0.1),
+    )  # fmt: skip
+    assert sol.status == "optimal" and sol.message == ""
+    np.testing.assert_allclose(sol.x, [0.005, 0.005], atol=1e-9)
+
+
+@pytest.mark.parametrize("case", ["None", "5x the velocity limit", "1e300"])
+def test_case8_qp_step_with_a_broken_backend_fails_with_zero_step(monkeypatch, case):
+    from qpik.controllers import qp as qp_module
+    from qpik.state import KinematicState
+
+    backend = _broken_backend(case)
+    monkeypatch.setattr(qp_module, "make_solver", lambda name, n, m: backend(n, m))
+    controller = make_controller("qp", PAPER)
+    state = KinematicState(PAPER.robot, PAPER.q0)
+    controller.reset(state)
+    result = controller.step(state, PAPER.path.reference(1))
+    assert result.status == "failed" and result.message
+    np.testing.assert_array_equal(result.dq, 0.0)
+
+
+def test_case8_clarabel_agrees_with_daqp_on_hqp():
+    """hqp on paper (60 samples) with clarabel: the statuses of daqp, no false 'infeasible' failed steps
+    (clarabel's AlmostSolved on the nearly degenerate slack levels is kept as 'inaccurate' and checked)."""
+    pytest.importorskip("clarabel")
+    scene = PAPER.with_settings({"samples": 60})
+    runs = {s: simulate(make_controller("hqp", scene, solver=s), scene) for s in ("daqp", "clarabel")}
+    statuses = {s: dict(zip(*np.unique(t.status, return_counts=True), strict=True)) for s, t in runs.items()}
+    assert "failed" not in statuses["clarabel"], statuses
+    assert statuses["clarabel"] == statuses["daqp"]
+    np.testing.assert_allclose(runs["clarabel"].x, runs["daqp"].x, atol=1e-6)
