@@ -351,6 +351,14 @@ class CoalDistanceModel:
         self._pair_a.setflags(write=False)
         self._prepare_broadphase()
 
+    def joint_extents(self) -> dict[int, float]:
+        """Joint → largest distance from the joint's origin to the bounding spheres of its measured bodies [m]."""
+        out: dict[int, float] = {}
+        reach = np.linalg.norm(self._local_centers, axis=1) + self._radii
+        for joint, r in zip(self._body_joint.tolist(), reach.tolist(), strict=True):
+            out[joint] = max(out.get(joint, 0.0), r)
+        return out
+
     @property
     def pair_count(self) -> int:
         """Number of pairs (obstacle pairs first, then self pairs)."""

@@ -4,8 +4,20 @@ Per sample k: tracking error e_k = ‖x_ref(k) − x(θ_k)‖ [m]; link clearanc
 scenario's link segments and obstacles of the signed distance [m] (negative = penetration);
 control-point clearance (the points GPM and EJM act on); joint step Δθ_k [rad].
 
-A sample fails when c_k < 0, when e_k exceeds the scenario's tolerance, or when the controller's
-status is "failed", "max_iter" or "singular". ``success`` means every sample was done and none failed.
+Between samples (the swept check of :func:`qpik.simulation.swept_clearances`): the clearance of each link
+over the motion from sample k − 1 to k, sub-sampled (the arm along pin.interpolate, the obstacles
+linearly) to SWEPT_RESOLUTION; a step whose two samples are clear but whose motion is not is a *swept
+penetration* (a fast obstacle or a large joint step passing through a link).
+
+A sample fails when c_k < 0, when its motion is a swept penetration, when e_k exceeds the scenario's
+tolerance, or when the controller's status is "failed", "max_iter" or "singular". ``success`` means every
+sample was done and none failed.
+
+Reported without failing the run: the samples whose link clearance is below the safety distance d_s of the
+run's parameters by more than SAFETY_MARGIN (``below_safety_steps``, ``first_below_safety_step``; None for
+a controller without d_s), the steps beyond the URDF velocity limits (``over_velocity_steps``: some
+|Δq_v| > v_max,v · dt; None for a model without limits), and for pose tasks the orientation error
+(``orientation_error_max``, ``orientation_error_rms`` [rad]; None for position tasks).
 """
 
 from __future__ import annotations
@@ -16,9 +28,11 @@ from typing import Any
 
 import numpy as np
 
-from qpik.simulation import Trajectory
+from qpik.simulation import VELOCITY_TOLERANCE, Trajectory
 
 FAILING_STATUSES = ("failed", "max_iter", "singular")
+#: how far below d_s a sample's clearance must be to count in ``below_safety_steps`` [m]
+SAFETY_MARGIN = 1e-3
 
 
 @dataclass(frozen=True)
@@ -49,6 +63,14 @@ class Metrics:
     statuses: dict[str, int]
     closest_link: str
     indicators: dict[str, dict[str, float]] = field(default_factory=dict)
+    swept_penetration_steps: int = 0
+    min_clearance_swept: float = math.inf
+    below_safety_steps: int | None = None
+    first_below_safety_step: int | None = None
+    over_velocity_steps: int | None = None
+    max_velocity_ratio: float | None = None
+    orientation_error_max: float | None = None
+    orientation_error_rms: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dictionary (NaN and infinities become None)."""
@@ -84,12 +106,38 @@ def _indicator_summary(values: np.ndarray) -> dict[str, float]:
     }
 
 
+def swept_penetrations(traj: Trajectory) -> np.ndarray:
+    """Boolean mask over steps 1..completed: both samples clear, the motion between them not."""
+    swept = traj.swept_clearance_per_link
+    if swept.shape[0] != len(traj.clearance_links) or not swept.size:
+        return np.zeros(traj.completed_steps, dtype=bool)
+    clear = traj.clearance_links >= 0
+    return (swept.min(axis=1)[1:] < 0) & clear[1:] & clear[:-1]
+
+
 def failing_samples(traj: Trajectory) -> np.ndarray:
     """Boolean mask over steps 1..completed: the samples that fail (see module docstring)."""
     error = traj.tracking_error[1:]
     clearance = traj.clearance_links[1:]
     status_fail = np.isin(traj.status, FAILING_STATUSES)
-    return (clearance < 0) | (error > traj.tolerance) | status_fail
+    return (clearance < 0) | swept_penetrations(traj) | (error > traj.tolerance) | status_fail
+
+
+def _below_safety(traj: Trajectory) -> tuple[int | None, int | None]:
+    """(count, first sample) of the samples 1..completed whose link clearance is below d_s − SAFETY_MARGIN."""
+    d_s = traj.params.get("d_s")
+    if isinstance(d_s, bool) or not isinstance(d_s, (int, float)):
+        return None, None
+    below = np.flatnonzero(traj.clearance_links[1:] < d_s - SAFETY_MARGIN)
+    return int(below.size), (int(below[0]) + 1 if below.size else None)
+
+
+def _optional_stats(values: np.ndarray) -> tuple[float | None, float | None]:
+    """(max, rms) of the finite values, or (None, None)."""
+    v = values[np.isfinite(values)] if values.size else values
+    if not v.size:
+        return None, None
+    return float(v.max()), float(np.sqrt(np.mean(v**2)))
 
 
 def compute_metrics(traj: Trajectory) -> Metrics:
@@ -97,6 +145,7 @@ def compute_metrics(traj: Trajectory) -> Metrics:
     n = traj.completed_steps
     error = traj.tracking_error[1:] if n else np.zeros(0)
     fails = failing_samples(traj) if n else np.zeros(0, dtype=bool)
+    swept = swept_penetrations(traj) if n else np.zeros(0, dtype=bool)
     first = int(np.argmax(fails)) + 1 if fails.any() else None
     reason = ""
     if first is not None:
@@ -104,6 +153,13 @@ def compute_metrics(traj: Trajectory) -> Metrics:
         if traj.clearance_links[k] < 0:
             link = traj.link_names[int(np.argmin(traj.clearance_per_link[k]))] if traj.link_names else "a link"
             reason = f"sample {k}: {link} penetrates an obstacle (clearance {traj.clearance_links[k]:.4f} m)"
+        elif swept[k - 1]:
+            per_link = traj.swept_clearance_per_link[k]
+            link = traj.link_names[int(np.argmin(per_link))] if traj.link_names else "a link"
+            reason = (
+                f"sample {k}: {link} passes through an obstacle between samples {k - 1} and {k} "
+                f"(swept clearance {per_link.min():.4f} m; both samples are clear)"
+            )
         elif error[k - 1] > traj.tolerance:
             reason = f"sample {k}: tracking error {error[k - 1]:.4g} m exceeds the tolerance {traj.tolerance:g} m"
         else:
@@ -120,6 +176,11 @@ def compute_metrics(traj: Trajectory) -> Metrics:
         k, j = np.unravel_index(np.argmin(traj.clearance_per_link), traj.clearance_per_link.shape)
         closest = f"{traj.link_names[j]} at sample {k}"
     statuses, counts = np.unique(traj.status, return_counts=True)
+    below, first_below = _below_safety(traj)
+    ratio = traj.velocity_ratio
+    limited = ratio.size == n and n > 0 and bool(np.any(np.isfinite(ratio)))
+    swept_all = traj.swept_clearance_per_link if traj.swept_clearance_per_link.size else traj.clearance_per_link
+    orientation_max, orientation_rms = _optional_stats(traj.orientation_error[1:])
     return Metrics(
         scenario=traj.scenario,
         controller=traj.controller,
@@ -145,4 +206,12 @@ def compute_metrics(traj: Trajectory) -> Metrics:
         statuses={str(s): int(c) for s, c in zip(statuses, counts, strict=True)},
         closest_link=closest,
         indicators={name: _indicator_summary(v) for name, v in traj.info.items()},
+        swept_penetration_steps=int(np.count_nonzero(swept)),
+        min_clearance_swept=float(swept_all.min()) if swept_all.size else float(traj.clearance_links.min()),
+        below_safety_steps=below,
+        first_below_safety_step=first_below,
+        over_velocity_steps=int(np.count_nonzero(ratio > 1.0 + VELOCITY_TOLERANCE)) if limited else None,
+        max_velocity_ratio=float(np.nanmax(ratio)) if limited else None,
+        orientation_error_max=orientation_max,
+        orientation_error_rms=orientation_rms,
     )

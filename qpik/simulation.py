@@ -14,10 +14,12 @@ beside it (scenario, controller, parameters).
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
 import math
 import time
+from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -60,6 +62,13 @@ class Trajectory:
         clearance_per_link: clearance of each link per sample (completed + 1, links) [m].
         stop_reason: why the run ended before ``steps`` ('' when it did not).
         scenario_ref: what ``load_scenario`` needs to rebuild the scenario (built-in name or file path).
+        swept_clearance_per_link: clearance of each link over the motion into each sample (completed + 1,
+            links) [m]: the smallest of the sub-sampled clearances between samples k − 1 and k, both included
+            (:func:`swept_clearances`; row 0 is the start); empty for trajectories recorded without it.
+        velocity_ratio: per step, the largest |Δq_v| / (v_max,v · dt) over the joints with a finite positive
+            URDF velocity limit (completed,) (> 1: beyond the limits; nan without limits).
+        orientation_error: ‖log₃(R_ref R(q)ᵀ)‖ of the tracked rotation rows per sample (completed + 1,) [rad]
+            (pose: the full angle, pose2d: about z); empty for position tasks.
     """
 
     scenario: str
@@ -82,6 +91,9 @@ class Trajectory:
     clearance_per_link: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     stop_reason: str = ""
     scenario_ref: str = ""
+    swept_clearance_per_link: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    velocity_ratio: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    orientation_error: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def completed_steps(self) -> int:
@@ -104,6 +116,9 @@ class Trajectory:
         "iterations",
         "step_time",
         "clearance_per_link",
+        "swept_clearance_per_link",
+        "velocity_ratio",
+        "orientation_error",
     )
     _META = (
         "scenario",
@@ -163,6 +178,16 @@ def _jsonable(value: Any) -> Any:
     return str(value)
 
 
+#: spacing of the swept check [m]: sub-samples between two samples are refined until the motion bound of an
+#: interval (robot and obstacles) is at most this, so a pass through an obstacle deeper than half of it is found
+SWEPT_RESOLUTION = 5e-3
+#: most sub-samples of the swept check per step: a larger motion (a runaway step of many turns) is checked at
+#: this many points, refined breadth-first, so every part of it is looked at as finely as the budget allows
+SWEPT_MAX_SUBSAMPLES = 256
+#: a step whose velocity ratio exceeds 1 by more than this is beyond the velocity limits
+VELOCITY_TOLERANCE = 1e-6
+
+
 class _Measurer:
     """What the trajectory records of one sample: the end-effector position, the clearance of every link
     and the smallest control-point clearance, at q with the obstacles of that sample (on a state of its
@@ -171,20 +196,165 @@ class _Measurer:
     def __init__(self, scenario: Scenario, link_model, cp_model, frame: int):
         self.scenario, self.link_model, self.cp_model, self.frame = scenario, link_model, cp_model, frame
         self.state = KinematicState(scenario.robot, scenario.q0)
-        self.obstacles = tuple(scenario.obstacles)
+        self.link_obstacles = self.cp_obstacles = tuple(scenario.obstacles)
         self.with_points = bool(scenario.control_points and scenario.obstacles)
+
+    def links(self, q: np.ndarray, obstacles: tuple) -> np.ndarray:
+        """The clearance of every link [m] at q among ``obstacles`` (the state is updated to q)."""
+        if obstacles is not self.link_obstacles:
+            self.link_model.set_obstacles(obstacles)
+            self.link_obstacles = obstacles
+        self.state.update(q)
+        return self.link_model.evaluate(self.state, with_rows=False).per_body_min(len(self.link_model.body_names))
 
     def __call__(self, q: np.ndarray, obstacles: tuple) -> tuple[np.ndarray, np.ndarray, float]:
         """(x [m], per-link clearance [m], control-point clearance [m] or nan)."""
-        if obstacles is not self.obstacles:
-            self.link_model.set_obstacles(obstacles)
+        per_link = self.links(q, obstacles)
+        if obstacles is not self.cp_obstacles:
             self.cp_model.set_obstacles(obstacles)
-            self.obstacles = obstacles
-        state = self.state
+            self.cp_obstacles = obstacles
+        cp = self.cp_model.evaluate(self.state, with_rows=False).min() if self.with_points else np.nan
+        return self.state.frame_position(self.frame), per_link, cp
+
+
+_PRISMATIC = ("JointModelPX", "JointModelPY", "JointModelPZ")
+_REVOLUTE = ("JointModelRX", "JointModelRY", "JointModelRZ")
+
+
+def _joint_extents(link_model) -> dict[int, float]:
+    """Joint → largest distance from the joint's origin to the measured geometry fixed to it [m]."""
+    extents = getattr(link_model, "joint_extents", None)
+    if extents is not None:
+        return extents()
+    out: dict[int, float] = {}
+    for seg in link_model.segments:
+        out[seg.joint] = max(out.get(seg.joint, 0.0), float(np.linalg.norm(seg.a)), float(np.linalg.norm(seg.b)))
+    return out
+
+
+def motion_factors(model: pin.Model, extents: Mapping[int, float], qs: np.ndarray) -> np.ndarray:
+    """Per velocity index v, a bound of how far [m] any measured point moves per unit of Δq_v [rad or m].
+
+    For a revolute joint j: the largest distance from its origin to the geometry it moves, bounded without
+    the configuration by Σ ‖placement‖ along the chain from j to each moved joint (a prismatic joint on the
+    way adds the largest |q| it takes in ``qs``) plus that joint's geometry extent; for a prismatic joint 1;
+    for other joints (spherical, planar, free) the larger of 1 and the lever. Then a motion q ⊕ tΔq,
+    t ∈ [0, 1], moves every point by at most Σ_v |Δq_v| factor_v.
+    """
+    kinds = [model.joints[j].shortname() for j in range(model.njoints)]
+    prismatic = {
+        j: float(np.abs(qs[:, model.joints[j].idx_q]).max())
+        for j in range(1, model.njoints)
+        if (kinds[j] in _PRISMATIC or "Prismatic" in kinds[j]) and model.joints[j].nq == 1
+    }
+    factors = np.zeros(model.nv)
+    for j in range(1, model.njoints):
+        lever = 0.0
+        for i in model.subtrees[j]:
+            if i not in extents:
+                continue
+            reach, k = extents[i], i
+            while k != j:
+                reach += float(np.linalg.norm(model.jointPlacements[k].translation)) + prismatic.get(k, 0.0)
+                k = model.parents[k]
+            lever = max(lever, reach)
+        joint = model.joints[j]
+        if j in prismatic:
+            factor = 1.0
+        elif kinds[j] in _REVOLUTE or "Revolute" in kinds[j] or "RUB" in kinds[j]:
+            factor = lever
+        else:
+            factor = max(1.0, lever)
+        factors[joint.idx_v : joint.idx_v + joint.nv] = factor
+    return factors
+
+
+def swept_clearances(
+    measure_links: Callable[[np.ndarray, tuple], np.ndarray],
+    model: pin.Model,
+    q0: np.ndarray,
+    q1: np.ndarray,
+    scene0: tuple,
+    dt: float,
+    c0: np.ndarray,
+    c1: np.ndarray,
+    factors: np.ndarray,
+    relative: float = 1.0,
+    resolution: float = SWEPT_RESOLUTION,
+    max_subsamples: int = SWEPT_MAX_SUBSAMPLES,
+) -> np.ndarray:
+    """The clearance of each link over the motion from (q0, scene0) to (q1, scene0 moved by velocity · dt).
+
+    Along t ∈ [0, 1] the arm follows pin.interpolate(q0, q1, t) and each obstacle moves linearly. Every
+    point of the arm moves by at most δ_r = Σ |Δq_v| factor_v (:func:`motion_factors`), every obstacle by
+    δ_o = max ‖velocity‖ dt, so a clearance changes by at most δ = ``relative`` · δ_r + δ_o over the motion
+    (``relative`` = 2 when pairs of robot bodies are measured). An interval [a, b] whose clearances at its
+    ends satisfy c_a + c_b ≥ δ (b − a) for every link cannot reach below 0 nor below the smallest clearance
+    found so far; the others are halved, breadth-first, down to intervals of δ (b − a) ≤ ``resolution`` or
+    until ``max_subsamples`` sub-samples are measured.
+
+    Args:
+        measure_links: (q, obstacles) → clearance of each link [m].
+        model: the robot's model.
+        q0, q1: the configurations of the two samples.
+        scene0: the obstacles of the first sample.
+        dt: sample time [s].
+        c0, c1: the clearances of each link at the two samples [m].
+        factors: :func:`motion_factors`.
+        relative: multiplier of the arm's motion bound (2 when self pairs are measured).
+        resolution: finest interval of motion [m].
+        max_subsamples: most sub-samples measured.
+
+    Returns:
+        The smallest clearance of each link over the sub-samples, both samples included [m].
+    """
+    dq = pin.difference(model, q0, q1)
+    velocities = [np.asarray(getattr(o, "velocity", np.zeros(3)), dtype=float) for o in scene0]
+    delta_o = max((float(np.linalg.norm(v)) * dt for v in velocities), default=0.0)
+    delta = relative * float(np.abs(dq) @ factors) + delta_o
+    best = np.minimum(c0, c1)
+    if not np.any(np.isfinite(best)):  # no obstacle near any link
+        return best
+    queue = deque([(0.0, 1.0, c0, c1)])
+    budget = max_subsamples
+    while queue and budget:
+        a, b, ca, cb = queue.popleft()
+        span = delta * (b - a)
+        floor = np.minimum(best, 0.0)
+        if np.all(0.5 * (ca + cb - span) >= floor) or span <= resolution:
+            continue
+        t = 0.5 * (a + b)
+        scene = tuple(o.moved(v * dt * t) if np.any(v) else o for o, v in zip(scene0, velocities, strict=True))
+        cm = measure_links(pin.interpolate(model, q0, q1, t), scene)
+        budget -= 1
+        np.minimum(best, cm, out=best)
+        queue.append((a, t, ca, cm))
+        queue.append((t, b, cm, cb))
+    return best
+
+
+def _velocity_ratios(model: pin.Model, qs: np.ndarray, dt: float) -> np.ndarray:
+    """max_v |Δq_v| / (v_max,v dt) of each step over the joints with a finite positive limit (nan: none)."""
+    v_max = np.asarray(model.velocityLimit, dtype=float)
+    limited = np.isfinite(v_max) & (v_max > 0)
+    if not limited.any() or len(qs) < 2:
+        return np.full(max(len(qs) - 1, 0), np.nan)
+    steps = np.array([pin.difference(model, a, b) for a, b in itertools.pairwise(qs)])
+    return (np.abs(steps[:, limited]) / (v_max[limited] * dt)).max(axis=1)
+
+
+def _orientation_errors(scenario: Scenario, qs: np.ndarray, state: KinematicState) -> np.ndarray:
+    """The rotation part of the task error per sample [rad]: ‖log₃(R_ref R(q)ᵀ)‖ over the tracked rotation
+    rows (R_ref = the path's rotation composed with the start orientation); empty for position tasks."""
+    if scenario.task_type not in ("pose", "pose2d"):
+        return np.zeros(0)
+    task = scenario.task()
+    skip = len(task.position_rows)
+    out = np.empty(len(qs))
+    for k, q in enumerate(qs):
         state.update(q)
-        per_link = self.link_model.evaluate(state, with_rows=False).per_body_min(len(self.link_model.body_names))
-        cp = self.cp_model.evaluate(state, with_rows=False).min() if self.with_points else np.nan
-        return state.frame_position(self.frame), per_link, cp
+        out[k] = np.linalg.norm(task.error(state, scenario.path.reference(k))[skip:])
+    return out
 
 
 def simulate(
@@ -284,6 +454,16 @@ def simulate(
         links.append(per_link)
         cps.append(cp)
     per_link_arr = np.array(links)
+    q_arr = np.array(qs)
+    swept = per_link_arr.copy()
+    if per_link_arr.size and len(qs) > 1:
+        factors = motion_factors(model, _joint_extents(link_model), q_arr)
+        relative = 2.0 if len(getattr(link_model, "self_pairs", ())) else 1.0
+        for k in range(1, len(qs)):
+            swept[k] = swept_clearances(
+                measure.links, model, qs[k - 1], qs[k], scene_log[k - 1], scenario.dt,
+                per_link_arr[k - 1], per_link_arr[k], factors, relative,
+            )  # fmt: skip
     return Trajectory(
         scenario=scenario.name,
         controller=controller.name,
@@ -292,7 +472,7 @@ def simulate(
         steps=total,
         step_angle_deg=path.arc_deg(1),
         tolerance=scenario.tolerance,
-        q=np.array(qs),
+        q=q_arr,
         x=np.array(xs),
         x_ref=np.array(refs),
         clearance_links=per_link_arr.min(axis=1) if per_link_arr.size else np.full(len(qs), np.inf),
@@ -305,6 +485,9 @@ def simulate(
         scenario_ref=scenario.source or scenario.name,
         clearance_per_link=per_link_arr,
         stop_reason=stop_reason,
+        swept_clearance_per_link=swept,
+        velocity_ratio=_velocity_ratios(model, q_arr, scenario.dt),
+        orientation_error=_orientation_errors(scenario, q_arr, measure.state),
     )
 
 

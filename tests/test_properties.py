@@ -2,7 +2,8 @@
 
 Every controller is stepped from random configurations of the paper's arm, among random circles (some
 touching or containing links), towards random references; the step must be finite whatever its status,
-and a status other than "ok" must come with a message.
+and a status other than "ok" must come with a message. The swept check of the metrics finds every circle of a
+random set that passes through a link between two clear samples.
 """
 
 from __future__ import annotations
@@ -78,3 +79,51 @@ def test_fixed_point_when_the_task_is_met(q, name):
     np.testing.assert_allclose(J @ result.dq, 0.0, atol=1e-6)
     if name == "pinv":
         np.testing.assert_allclose(result.dq, 0.0, atol=1e-12)
+
+
+@st.composite
+def tunnelling(draw):
+    """A random configuration and a circle that passes through a random point of a random link between two
+    samples (its centre on the link half-way), clear of every link at both samples."""
+    q = np.array([draw(angles) for _ in range(4)])
+    link = draw(st.integers(0, len(PAPER.links) - 1))
+    s = draw(st.floats(0.05, 0.95))
+    heading = draw(st.floats(0.0, 2 * np.pi))
+    travel = draw(st.floats(2.0, 40.0))  # [m] between the two samples
+    radius = draw(st.floats(0.02, 0.5))
+    return q, link, s, heading, travel, radius
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+@given(tunnelling())
+def test_the_swept_check_finds_every_tunnelling_obstacle(scene):
+    """The sampled clearances miss the pass (both samples are clear); the swept check finds it, at least as
+    deep as the circle's radius less half the resolution, and never reports less than the true clearance."""
+    from hypothesis import assume
+
+    from qpik.distances import DistanceModel
+    from qpik.simulation import SWEPT_RESOLUTION, motion_factors, swept_clearances
+
+    q, link, s, heading, travel, radius = scene
+    state = KinematicState(PAPER.robot, q)
+    seg = PAPER.links[link]
+    placement = state.joint_placement(seg.joint)
+    point = placement.act(seg.a + s * (seg.b - seg.a))[:2]
+    u = np.array([np.cos(heading), np.sin(heading)])
+    velocity = u * travel / PAPER.dt
+    start = Circle("fast", center=tuple(point - 0.5 * travel * u), radius=radius, velocity=tuple(velocity))
+    model = DistanceModel(PAPER.links, (start,))
+
+    def measure(q_, obstacles):
+        model.set_obstacles(obstacles)
+        state.update(q_)
+        return model.evaluate(state, with_rows=False).per_body_min(len(model.body_names))
+
+    c0 = measure(q, (start,))
+    c1 = measure(q, (start.moved(velocity * PAPER.dt),))
+    assume(c0.min() > 0 and c1.min() > 0)
+    extents = {g.joint: max(np.linalg.norm(g.a), np.linalg.norm(g.b)) for g in model.segments}
+    factors = motion_factors(PAPER.robot.model, extents, q[None, :])
+    swept = swept_clearances(measure, PAPER.robot.model, q, q, (start,), PAPER.dt, c0, c1, factors)
+    assert swept.min() < -radius + SWEPT_RESOLUTION / 2 + 1e-9, (swept.min(), radius)
+    assert swept.min() >= -radius - 1e-9  # a sub-sample is a real measurement: never deeper than the truth

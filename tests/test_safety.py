@@ -309,3 +309,127 @@ def test_case8_clarabel_agrees_with_daqp_on_hqp():
     assert "failed" not in statuses["clarabel"], statuses
     assert statuses["clarabel"] == statuses["daqp"]
     np.testing.assert_allclose(runs["clarabel"].x, runs["daqp"].x, atol=1e-6)
+
+
+# --------------------------------------------------------------------------- case 2: the motion between samples
+INTRUDER = '\n[[obstacles]]\ntype = "circle"\nname = "i"\ncenter = [1.0, 9.0]\nradius = 0.3\nvelocity = [0.0, -200.0]\n'
+
+
+def _run_json(*args):
+    proc = _cli(*args, "--json", "-")
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout[proc.stdout.index("{") :])
+
+
+def test_case2_a_fast_obstacle_through_the_arm_between_samples_is_a_penetration(tmp_path):
+    """The issue's example: a circle falling at 200 m/s (2 m per sample) through the paper arm; the samples
+    are clear, the motion between samples 2 and 3 is 0.30 m deep: qp is no longer a success."""
+    scene = paper_toml(tmp_path, append=INTRUDER)
+    r = _run_json("run", str(scene), "-c", "qp", "--set", "samples=60", "--set", "tolerance=10")
+    assert r["penetration_steps"] == 0 and r["min_clearance_links"] > 0
+    assert r["swept_penetration_steps"] >= 1
+    assert r["min_clearance_swept"] < -0.25
+    assert r["success"] is False and r["first_failure_step"] == 3
+    assert "passes through an obstacle between samples 2 and 3" in r["failure_reason"]
+
+
+def _link_measure(scenario):
+    from qpik.distances import DistanceModel
+    from qpik.state import KinematicState
+
+    model = DistanceModel(scenario.links, scenario.obstacles)
+    state = KinematicState(scenario.robot, scenario.q0)
+
+    def measure(q, obstacles):
+        model.set_obstacles(obstacles)
+        state.update(q)
+        return model.evaluate(state, with_rows=False).per_body_min(len(model.body_names))
+
+    return model, measure
+
+
+def test_case2_a_large_joint_step_through_a_static_obstacle_is_found():
+    """J1 turns by 0.6 rad in one step; a small circle sits where link 2 is half-way: both samples are clear,
+    the sub-sampled motion is not. Without the circle the same step is clear."""
+    from qpik.simulation import motion_factors, swept_clearances
+
+    robot = PAPER.robot
+    q0, q1 = PAPER.q0, PAPER.q0 + np.array([0.6, 0.0, 0.0, 0.0])
+    probe = dataclasses.replace(PAPER, obstacles=())
+    from qpik.state import KinematicState
+
+    mid = KinematicState(robot, 0.5 * (q0 + q1))
+    a, b = mid.joint_placement(2).translation, mid.joint_placement(3).translation
+    blob = Circle("blob", center=tuple(0.5 * (a + b))[:2], radius=0.1)
+    scene = dataclasses.replace(probe, obstacles=(blob,))
+    model, measure = _link_measure(scene)
+    c0, c1 = measure(q0, (blob,)), measure(q1, (blob,))
+    assert c0.min() > 0 and c1.min() > 0
+    extents = {s.joint: max(np.linalg.norm(s.a), np.linalg.norm(s.b)) for s in model.segments}
+    factors = motion_factors(robot.model, extents, np.array([q0, q1]))
+    swept = swept_clearances(measure, robot.model, q0, q1, (blob,), PAPER.dt, c0, c1, factors)
+    assert swept.min() < -0.09
+    far = Circle("far", center=(50.0, 50.0), radius=0.1)
+    c0, c1 = measure(q0, (far,)), measure(q1, (far,))
+    assert np.array_equal(swept_clearances(measure, robot.model, q0, q1, (far,), PAPER.dt, c0, c1, factors),
+                          np.minimum(c0, c1))  # fmt: skip
+
+
+def test_case2_the_swept_check_costs_little_on_an_ordinary_run():
+    """On the paper's qp run the swept clearance equals the sampled one to within the motion of a step,
+    and no step is a swept penetration."""
+    traj = simulate(make_controller("qp", PAPER), PAPER, steps=120)
+    swept = traj.swept_clearance_per_link.min(axis=1)[1:]
+    ends = np.minimum(traj.clearance_links[:-1], traj.clearance_links[1:])
+    assert np.all(swept <= ends) and np.all(swept > ends - 0.01)
+    from qpik.metrics import compute_metrics
+
+    assert compute_metrics(traj).swept_penetration_steps == 0
+
+
+# --------------------------------------------------------------------------- cases 4, 5: below d_s, beyond v_max
+def test_case4_samples_below_the_safety_distance_are_reported():
+    r = _run_json("run", "paper", "-c", "qp", "--set", "samples=60", "--set", "tolerance=1")
+    d_s = r["params"]["d_s"]
+    assert r["min_clearance_links"] < d_s - 1e-3
+    assert r["below_safety_steps"] >= 1 and 1 <= r["first_below_safety_step"] <= 60
+    from qpik.metrics import compute_metrics
+
+    scene = PAPER.with_settings({"samples": 60, "tolerance": 1})
+    traj = simulate(make_controller("qp", scene), scene)
+    below = np.flatnonzero(traj.clearance_links[1:] < d_s - 1e-3) + 1
+    m = compute_metrics(traj)
+    assert (m.below_safety_steps, m.first_below_safety_step) == (below.size, below[0])
+    assert compute_metrics(simulate(make_controller("pinv", PAPER), PAPER, steps=5)).below_safety_steps is None
+
+
+def test_case5_steps_beyond_the_velocity_limits_are_counted():
+    r = _run_json("run", "paper", "-c", "gpm", "--set", "samples=10")
+    assert r["over_velocity_steps"] == 10 and r["max_velocity_ratio"] > 1e6
+    from qpik.metrics import compute_metrics
+
+    traj = simulate(make_controller("qp", PAPER), PAPER, steps=60)
+    v_max = PAPER.robot.v_max
+    ratio = (np.abs(np.diff(traj.q, axis=0)) / (v_max * PAPER.dt)).max(axis=1)
+    np.testing.assert_allclose(traj.velocity_ratio, ratio, rtol=1e-12)
+    m = compute_metrics(traj)
+    assert m.over_velocity_steps == np.count_nonzero(ratio > 1 + 1e-6) == 0
+    assert m.max_velocity_ratio == pytest.approx(ratio.max())
+
+
+# --------------------------------------------------------------------------- case 22: orientation error
+def test_case22_orientation_error_of_a_pose2d_task():
+    """paper-g3 tracks the tool's angle φ = π/2 − Σθ, whose reference is φ(θ0) + α_k: the metric is
+    |wrap(φ_ref − φ)| per sample, computed here from q alone."""
+    from qpik.metrics import compute_metrics
+
+    g3 = load_scenario("paper-g3")
+    traj = simulate(make_controller("qp", g3), g3, steps=80)
+    phi = np.pi / 2 - traj.q.sum(axis=1)
+    phi_ref = np.pi / 2 - g3.q0.sum() + np.array([g3.path.reference(k).angle for k in range(len(traj.q))])
+    expected = np.abs(np.angle(np.exp(1j * (phi_ref - phi))))
+    np.testing.assert_allclose(traj.orientation_error, expected, atol=1e-9)
+    m = compute_metrics(traj)
+    assert m.orientation_error_max == pytest.approx(expected[1:].max())
+    assert m.orientation_error_rms == pytest.approx(np.sqrt(np.mean(expected[1:] ** 2)))
+    assert compute_metrics(simulate(make_controller("qp", PAPER), PAPER, steps=5)).orientation_error_max is None
