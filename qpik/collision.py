@@ -142,22 +142,55 @@ def self_collision_pairs(
     """Pairs (i, j), i < j, of robot collision geometries that may collide.
 
     Left out: two geometries on one joint (one rigid body, fingers locked to the hand included), on
-    adjacent joints (parent and child), pairs of links the SRDF disables, and ``exclude`` (link names).
+    adjacent joints (parent and child), on joints between which no joint moves (every joint on the tree
+    path between them is frozen: no velocity, or equal lower and upper limits), so that their distance is
+    a constant; pairs of links the SRDF disables, and ``exclude`` (link names).
     """
     model, gmodel = robot.model, _collision(robot)
     disabled = srdf_disabled_pairs(srdf) if srdf is not None else set()
     disabled |= {frozenset(p) for p in exclude}
     objs = gmodel.geometryObjects
+    moving = _moving_joints(model)
     pairs = []
     for i in range(len(objs)):
         for j in range(i + 1, len(objs)):
             ji, jj = objs[i].parentJoint, objs[j].parentJoint
             if ji == jj or model.parents[ji] == jj or model.parents[jj] == ji:
                 continue
+            if not any(moving[k] for k in _tree_path(model, ji, jj)):
+                continue
             if frozenset((_link_name(model, objs[i]), _link_name(model, objs[j]))) in disabled:
                 continue
             pairs.append((i, j))
     return pairs
+
+
+def _moving_joints(model: pin.Model) -> list[bool]:
+    """Per joint: it can move (some velocity, and not every position entry pinned by equal limits)."""
+    lo, hi = np.asarray(model.lowerPositionLimit), np.asarray(model.upperPositionLimit)
+    out = [False]
+    for j in range(1, model.njoints):
+        joint = model.joints[j]
+        entries = slice(joint.idx_q, joint.idx_q + joint.nq)
+        pinned = joint.nq == joint.nv and bool(np.all(hi[entries] - lo[entries] <= 1e-12))
+        out.append(joint.nv > 0 and not pinned)
+    return out
+
+
+def _tree_path(model: pin.Model, a: int, b: int) -> list[int]:
+    """The joints whose motion changes the relative placement of joints a and b: those from each up to
+    (not including) their common ancestor."""
+
+    def chain(k: int) -> list[int]:
+        out = []
+        while k > 0:
+            out.append(k)
+            k = model.parents[k]
+        return out
+
+    up_a, up_b = chain(a), chain(b)
+    shared = set(up_a) & set(up_b)
+    return [k for k in up_a + up_b if k not in shared]
 
 
 def _collision(robot: Robot) -> pin.GeometryModel:
@@ -368,6 +401,20 @@ class CoalDistanceModel:
     def self_pairs(self) -> tuple[str, ...]:
         """Names of the self-collision pairs."""
         return self.names[self._n_obstacle_pairs :]
+
+    def pairs_within(self, state: KinematicState, distance: float) -> list[str]:
+        """Names of the self pairs closer than ``distance`` [m] at ``state`` (every self pair measured exactly):
+        e.g. the pairs that start inside a self-collision safety distance, to warn about once.
+
+        Raises:
+            InputError: a distance that is not a finite number.
+        """
+        if isinstance(distance, bool) or not isinstance(distance, (int, float)) or not np.isfinite(distance):
+            raise InputError(f"pairs_within: distance must be a finite number of metres, got {distance!r}")
+        if not len(self._self_a):
+            return []
+        d = self.evaluate(state, with_rows=False).d[self._n_obstacle_pairs :]
+        return [name for name, value in zip(self.self_pairs, d.tolist(), strict=True) if value < distance]
 
     # ----------------------------------------------------------------- evaluation
     def _prepare_broadphase(self) -> None:

@@ -433,3 +433,44 @@ def test_case22_orientation_error_of_a_pose2d_task():
     assert m.orientation_error_max == pytest.approx(expected[1:].max())
     assert m.orientation_error_rms == pytest.approx(np.sqrt(np.mean(expected[1:] ** 2)))
     assert compute_metrics(simulate(make_controller("qp", PAPER), PAPER, steps=5)).orientation_error_max is None
+
+
+# --------------------------------------------------------------------------- case 23: self pairs
+def _pair_links(robot, pairs):
+    objs = robot.collision_model.geometryObjects
+    return {frozenset((objs[i].name, objs[j].name)) for i, j in pairs}
+
+
+def test_case23_self_pairs_no_free_joint_can_change_are_dropped():
+    """On the UR5, pinning the shoulder-lift and elbow joints (equal lower and upper limits) makes the
+    shoulder link and the forearm one rigid body: their pair goes; pairs across a free joint stay."""
+    import pinocchio as pin
+
+    from qpik.collision import self_collision_pairs
+
+    robot = load_scenario("ur5-box").robot
+    free = _pair_links(robot, self_collision_pairs(robot))
+    model = pin.Model(robot.model)
+    for name in ("shoulder_lift_joint", "elbow_joint"):
+        i = model.joints[model.getJointId(name)].idx_q
+        model.lowerPositionLimit[i] = model.upperPositionLimit[i] = 0.0
+    pinned = _pair_links(robot, self_collision_pairs(dataclasses.replace(robot, model=model)))
+    gone = free - pinned
+    assert gone == {frozenset(("shoulder_link_0", "forearm_link_0"))}, gone
+    assert frozenset(("base_link_0", "forearm_link_0")) in pinned  # the pan joint still moves them
+
+
+def test_case23_pairs_within_names_the_self_pairs_closer_than_a_distance():
+    from qpik.state import KinematicState
+
+    ur5 = load_scenario("ur5-box")
+    model = ur5.link_distances()
+    state = KinematicState(ur5.robot, ur5.q0)
+    d = dict(zip(model.names, model.evaluate(state, with_rows=False).d, strict=True))
+    self_d = {name: d[name] for name in model.self_pairs}
+    closest = min(self_d, key=self_d.get)
+    assert model.pairs_within(state, self_d[closest] + 1e-9) == [closest]
+    assert model.pairs_within(state, -1.0) == []
+    assert sorted(model.pairs_within(state, 100.0)) == sorted(model.self_pairs)
+    with pytest.raises(InputError, match="finite number of metres"):
+        model.pairs_within(state, float("nan"))
