@@ -1,0 +1,64 @@
+"""The published campaign (docs/figures/campaign, docs/results.md §4) against today's code (issue 14, case 25).
+
+What is committed: ``scenes.json`` (every scene's circle, path, q0 and reachability verdict) and
+``summary.json`` (its settings and the success counts and medians per controller); the per-run
+``runs.json`` is not (git-ignored), so a scene's own published result is not known. The tests redraw every
+published scene from the published settings and compare it field by field, and rerun a few reachable
+scenes to check what the publication states of every run: qp and hqp never penetrate, all their failures
+are tracking failures.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from qpik.campaign import CampaignConfig, SceneTask, draw_scene, run_scene
+
+PUBLISHED = Path(__file__).resolve().parent.parent / "docs" / "figures" / "campaign"
+SCENES = json.loads((PUBLISHED / "scenes.json").read_text())
+SUMMARY = json.loads((PUBLISHED / "summary.json").read_text())
+CONFIG = CampaignConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in SUMMARY["config"].items()})
+
+
+def _same(published, today, path="") -> list[str]:
+    """The fields where two JSON values differ (floats to 1e-9 relative)."""
+    if isinstance(published, dict):
+        keys = set(published) | set(today)
+        return [d for k in sorted(keys) for d in _same(published.get(k), today.get(k), f"{path}.{k}")]
+    if isinstance(published, list):
+        if len(published) != len(today):
+            return [path]
+        return [d for i, (a, b) in enumerate(zip(published, today, strict=True)) for d in _same(a, b, f"{path}[{i}]")]
+    if isinstance(published, float) and isinstance(today, float):
+        return [] if math.isclose(published, today, rel_tol=1e-9, abs_tol=1e-12) else [path]
+    return [] if published == today else [path]
+
+
+def test_the_published_scenes_are_drawn_again():
+    assert len(SCENES) == CONFIG.scenes == SUMMARY["scenes"]
+    differences = {s["index"]: _same(s, draw_scene(CONFIG, s["index"]).to_dict()) for s in SCENES}
+    assert {i: d for i, d in differences.items() if d} == {}
+    assert sum(s["feasible"] for s in SCENES) == SUMMARY["feasible"]
+
+
+FEW = [s["index"] for s in SCENES if s["feasible"]][:4]
+
+
+@pytest.mark.parametrize("controller", ["qp", "hqp"])
+def test_a_few_published_scenes_rerun_as_published(controller):
+    """results.md §4: 'QP and HQP never penetrate in the campaign: all their failures are tracking failures'."""
+    published = next(c for c in SUMMARY["controllers"] if c["controller"] == controller)
+    assert published["errors"] == 0
+    for index in FEW:
+        row = run_scene(SceneTask(CONFIG, draw_scene(CONFIG, index), controller, {}, None, None))
+        assert row["completed_steps"] == CONFIG.samples
+        assert row["penetration_steps"] == 0 and row["swept_penetration_steps"] == 0, (index, row["failure_reason"])
+        assert row["min_clearance_links"] > 0
+        if not row["success"]:
+            assert "tracking error" in row["failure_reason"], (index, row["failure_reason"])
+        assert np.isfinite(row["tracking_error_max"])
