@@ -10,7 +10,7 @@ import re
 from pathlib import Path
 
 import pytest
-from helpers import PLANAR_URDF, ROOT, paper_toml
+from helpers import PLANAR_URDF, ROOT, chain_urdf, continuous_urdf, mimic_urdf, paper_toml
 
 from qpik import exceptions as ex
 from qpik.cli import build_parser, main
@@ -119,7 +119,38 @@ CATALOGUE = {
     "toml-wrong-type": (lambda t: _run(_scene(t, {'["J3", "J4"]': "3"}), "-c", "pinv"), ex.ScenarioError,
                         "control_points must be a list of strings"),
     "trajectory-missing": (lambda t: ["view", str(t / "none.npz")], ex.InputError, "trajectory files not found"),
+    # issue 14, second round: sizes, booleans, huge obstacles, configurations, URDF structure
+    "samples-out-of-range": (lambda t: _run("paper", "-c", "pinv", "--set", "samples=1e20"),
+                             ex.InputError, "samples must be a whole number in 2..1,000,000, got '1e20'"),
+    "path-samples-one": (lambda t: _run(_scene(t, {"samples = 360": "samples = 1"}), "-c", "pinv"),
+                         ex.InputError, "path samples must be at least 2"),
+    "path-samples-too-many": (lambda t: _run(_scene(t, {"samples = 360": "samples = 9223372036854775807"}),
+                                             "-c", "pinv"),
+                              ex.InputError, "path samples must be at most 1,000,000"),
+    "urdf-too-many-joints": (lambda t: _run(_urdf_scene(t, chain_urdf(201)), "-c", "pinv"),
+                             ex.RobotLoadError, "has 201 joints; qpik loads models of at most 200 joints"),
+    "urdf-mimic-joint": (lambda t: _run(_urdf_scene(t, mimic_urdf()), "-c", "pinv"),
+                         ex.RobotLoadError, "joint 'J4' mimics 'J3' \\(<mimic>\\)"),
+    "q0-beyond-limits": (lambda t: _run(_scene(t, {"q0 = [0.5235987755982988,": "q0 = [13.09,"}), "-c", "hqp"),
+                         ex.InputError, "joint 'J1' is at 13.09, outside its limits \\[-6.28319, 6.28319\\]"),
+    "q0-continuous-not-unit": (lambda t: _run(_continuous_scene(t), "-c", "pinv"), ex.InputError,
+                               "joint 'J1' has \\[0.0, 0.0\\].*continuous joints take a \\(cos θ, sin θ\\) pair"),
+    "obstacle-boolean": (lambda t: _run(_scene(t, {"radius = 1.0": "radius = true"}), "-c", "pinv"),
+                         ex.InputError, "circle 'circle0' radius must be a number, got True \\(booleans are not"),
+    "obstacle-too-large": (lambda t: _run(_scene(t, {"center = [3.4641016151377544, 2.0]": "center = [1e150, 2.0]"}),
+                                          "-c", "pinv"),
+                           ex.InputError, "circle 'circle0' center must be at most 1e\\+06 m in magnitude"),
+    "obstacle-leaves-bound": (lambda t: _run(_scene(t, append=_FAST), "-c", "pinv"),
+                              ex.InputError, "obstacle 'fast' moving at .* beyond the bound of 1e\\+06 m"),
 }  # fmt: skip
+
+_FAST = '\n[[obstacles]]\ntype = "circle"\nname = "fast"\ncenter = [1.0, 9.0]\nradius = 0.3\nvelocity = [0.0, -1e6]\n'
+
+
+def _continuous_scene(tmp: Path) -> str:
+    urdf = tmp / "continuous.urdf"
+    urdf.write_text(continuous_urdf())
+    return _scene(tmp, {str(PLANAR_URDF): str(urdf), "q0 = [0.5235987755982988,": "q0 = [0.0, 0.0,"})
 
 
 @pytest.mark.parametrize("case", sorted(CATALOGUE))

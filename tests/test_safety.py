@@ -13,7 +13,7 @@ import sys
 
 import numpy as np
 import pytest
-from helpers import PLANAR_URDF, paper_toml
+from helpers import PLANAR_URDF, chain_urdf, continuous_urdf, mimic_urdf, paper_toml
 
 from qpik.controllers import make_controller
 from qpik.exceptions import InputError, RobotLoadError
@@ -65,22 +65,12 @@ def test_case16_17_cli_samples_exit_2():
     _one_line_error(_cli("run", "paper", "-c", "pinv", "--set", "samples=1"), "samples must be a whole number in")
 
 
-def _chain_urdf(path, joints: int) -> None:
-    links = "".join(f'<link name="l{i}"/>' for i in range(joints + 1))
-    chain = "".join(
-        f'<joint name="j{i}" type="revolute"><parent link="l{i}"/><child link="l{i + 1}"/>'
-        f'<axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>'
-        for i in range(joints)
-    )
-    path.write_text(f'<robot name="chain">{links}{chain}</robot>')
-
-
 def test_case16_urdf_beyond_the_joint_bound_is_refused_before_loading(tmp_path):
     urdf = tmp_path / "chain.urdf"
-    _chain_urdf(urdf, MAX_JOINTS + 1)
+    urdf.write_text(chain_urdf(MAX_JOINTS + 1))
     with pytest.raises(RobotLoadError, match=f"201 joints; qpik loads models of at most {MAX_JOINTS}"):
         Robot.from_urdf(urdf)
-    _chain_urdf(urdf, 20)
+    urdf.write_text(chain_urdf(20))
     assert Robot.from_urdf(urdf).nq == 20
 
 
@@ -154,13 +144,8 @@ def test_case3_obstacle_that_would_move_beyond_the_bound_is_refused():
 
 # --------------------------------------------------------------------------- case 6: mimic joints
 def _mimic_urdf(tmp_path):
-    """planar4.urdf with J4 mimicking J3."""
-    text = PLANAR_URDF.read_text()
-    start = text.index('<joint name="J4"')
-    end = text.index("</joint>", start)
-    text = text[:end] + '<mimic joint="J3" multiplier="1"/>\n  ' + text[end:]
     urdf = tmp_path / "mimic.urdf"
-    urdf.write_text(text)
+    urdf.write_text(mimic_urdf())
     return urdf
 
 
@@ -185,9 +170,8 @@ def test_case7_start_outside_the_joint_limits_is_refused():
 
 
 def _continuous_robot(tmp_path):
-    text = PLANAR_URDF.read_text().replace('name="J1" type="revolute"', 'name="J1" type="continuous"')
     urdf = tmp_path / "continuous.urdf"
-    urdf.write_text(text)
+    urdf.write_text(continuous_urdf())
     return Robot.from_urdf(urdf)
 
 
