@@ -20,6 +20,7 @@ import numpy as np
 import pinocchio as pin
 
 from qpik.exceptions import InputError
+from qpik.validation import has_boolean
 
 _EPS = 1e-12
 
@@ -48,18 +49,13 @@ MAX_COORDINATE = 1e6
 MAX_SPEED = 1e6
 
 
-def _is_bool(value) -> bool:
-    return isinstance(value, (bool, np.bool_))
-
-
 def _finite_vector(value, size: int, what: str, bound: float = MAX_COORDINATE, unit: str = "m") -> np.ndarray:
     """``value`` as a float array of ``size`` finite entries of magnitude at most ``bound``.
 
     Raises:
         InputError: not numbers (booleans included), the wrong size, a NaN/infinite or too large entry.
     """
-    items = value if isinstance(value, (list, tuple, np.ndarray)) else [value]
-    if _is_bool(value) or any(_is_bool(v) for v in items) or getattr(value, "dtype", None) == np.bool_:
+    if has_boolean(value):
         raise InputError(f"{what} must be {size} numbers, got {value!r} (booleans are not numbers)")
     try:
         arr = np.array(value, dtype=float).reshape(-1)
@@ -80,7 +76,7 @@ def _positive(value, what: str, bound: float = MAX_COORDINATE) -> float:
     Raises:
         InputError: not a number (a boolean included), not positive, not finite or beyond ``bound``.
     """
-    if _is_bool(value):
+    if has_boolean(value):
         raise InputError(f"{what} must be a number, got {value!r} (booleans are not numbers)")
     try:
         x = float(value)
@@ -399,7 +395,7 @@ class HalfSpace(Shape3D):
             offset = float(self.offset)
         except (TypeError, ValueError):
             raise InputError(f"half-space {self.name!r} offset must be a number, got {self.offset!r}") from None
-        if _is_bool(self.offset) or not np.isfinite(offset) or abs(offset) > MAX_COORDINATE:
+        if has_boolean(self.offset) or not np.isfinite(offset) or abs(offset) > MAX_COORDINATE:
             raise InputError(
                 f"half-space {self.name!r} offset must be a finite number of at most {MAX_COORDINATE:g} m "
                 f"in magnitude, got {self.offset!r}"

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from qpik.exceptions import InputError
+from qpik.validation import has_boolean
 
 
 @dataclass(frozen=True)
@@ -54,6 +55,8 @@ def _check_samples(samples, dt) -> tuple[int, float]:
         )
     if samples > MAX_SAMPLES:
         raise InputError(f"path samples must be at most {MAX_SAMPLES:,} (a documented bound), got {samples!r}")
+    if has_boolean(dt):
+        raise InputError(f"path dt must be a number of seconds, got {dt!r} (booleans are not numbers)")
     try:
         dt = float(dt)
     except (TypeError, ValueError):
@@ -64,6 +67,8 @@ def _check_samples(samples, dt) -> tuple[int, float]:
 
 
 def _vector(value, size: int, what: str) -> np.ndarray:
+    if has_boolean(value):
+        raise InputError(f"{what} must be {size} numbers, got {value!r} (booleans are not numbers)")
     try:
         arr = np.array(value, dtype=float).reshape(-1)
     except (TypeError, ValueError):
@@ -119,6 +124,8 @@ class CirclePath:
         object.__setattr__(self, "normal", normal / np.linalg.norm(normal))
         for name in ("radius", "start_angle", "arc"):
             value = getattr(self, name)
+            if has_boolean(value):
+                raise InputError(f"circle path {name} must be a number, got {value!r} (booleans are not numbers)")
             try:
                 value = float(value)
             except (TypeError, ValueError):
@@ -180,6 +187,8 @@ class WaypointsPath:
     rotates: bool = False
 
     def __post_init__(self):
+        if has_boolean(self.points):
+            raise InputError(f"waypoints must be numbers, got {self.points!r} (booleans are not numbers)")
         try:
             pts = np.array(self.points, dtype=float)
         except (TypeError, ValueError):

@@ -26,6 +26,7 @@ import numpy as np
 import pinocchio as pin
 
 from qpik.exceptions import FrameNotFound, InputError, RobotLoadError, UnknownNameError
+from qpik.validation import has_boolean
 
 
 @contextmanager
@@ -291,6 +292,8 @@ class Robot:
             InputError: wrong length, a NaN/infinite entry, an entry beyond its joint's limits (naming the
                 joint and its limits), or a non-unit (cos, sin) pair or quaternion.
         """
+        if has_boolean(q):
+            raise InputError(f"{what} must be a list of {self.nq} numbers, got {q!r} (booleans are not numbers)")
         try:
             arr = np.array(q, dtype=float).reshape(-1)
         except (TypeError, ValueError):

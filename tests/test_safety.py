@@ -86,6 +86,16 @@ def test_case19_booleans_are_refused():
         make_controller("ejm", PAPER, {"max_iter": True})
     with pytest.raises(InputError, match="'eta' expects float, got the boolean"):
         make_controller("gpm", PAPER, {"eta": False})
+    with pytest.raises(InputError, match="path dt must be a number of seconds, got True"):
+        CirclePath(center=(0, 0, 0), radius=1.0, dt=True)
+    with pytest.raises(InputError, match="circle path center must be 3 numbers"):
+        CirclePath(center=(True, 0, 0), radius=1.0)
+    with pytest.raises(InputError, match="circle path arc must be a number, got True"):
+        CirclePath(center=(0, 0, 0), radius=1.0, arc=True)
+    with pytest.raises(InputError, match="q0 must be a list of 4 numbers, got"):
+        dataclasses.replace(PAPER, q0=[True, 0.5, 1.0, 0.5])
+    with pytest.raises(InputError, match="tolerance must be a positive number"):
+        dataclasses.replace(PAPER, tolerance=True)
     controller = make_controller("pinv", PAPER)
     for steps in (2.5, True, "3"):
         with pytest.raises(InputError, match="steps must be a whole number"):

@@ -21,6 +21,7 @@ from qpik.paths import MAX_SAMPLES, MIN_SAMPLES, CirclePath, Path, WaypointsPath
 from qpik.robot import BodyPoint, Robot, Segment
 from qpik.state import KinematicState
 from qpik.tasks import TASK_TYPES, FrameTask, make_frame_task
+from qpik.validation import has_boolean
 
 #: scenario settings that ``--set`` may change, with their meaning
 SCENARIO_PARAMS = {
@@ -75,7 +76,7 @@ class Scenario:
         self.robot.frame_id(self.end_effector)
         if self.task_type not in TASK_TYPES:
             raise UnknownNameError("task type", self.task_type, TASK_TYPES)
-        if not (np.isfinite(self.tolerance) and self.tolerance > 0):
+        if has_boolean(self.tolerance) or not (np.isfinite(self.tolerance) and self.tolerance > 0):
             raise InputError(f"scenario tolerance must be a positive number of metres, got {self.tolerance}")
         self._check_reach()
         self._check_obstacle_travel()
@@ -159,7 +160,7 @@ class Scenario:
         for key, value in settings.items():
             if key not in SCENARIO_PARAMS:
                 raise UnknownNameError("scenario setting", key, SCENARIO_PARAMS)
-            if isinstance(value, (bool, np.bool_)):
+            if has_boolean(value):
                 raise InputError(f"scenario setting {key!r} expects a number, got the boolean {value!r}")
             try:
                 number = float(value)
