@@ -144,6 +144,13 @@ def test_case3_large_obstacles_within_the_bound_are_measured_exactly():
     far = dataclasses.replace(PAPER, obstacles=(Circle("far", center=(MAX_COORDINATE, 2.0), radius=1.0),))
     traj = simulate(make_controller("pinv", far), far, steps=2)
     assert 0.99e6 < traj.clearance_links.min() < 1e6
+    # a circle of radius ~1e6 m whose surface is the line x = 8 m: the clearance of the arm's farthest point
+    radius = MAX_COORDINATE - 10.0
+    wall = dataclasses.replace(PAPER, obstacles=(Circle("wall", center=(8.0 + radius, 2.0), radius=radius),))
+    traj = simulate(make_controller("qp", wall), wall, steps=1)
+    state = KinematicState(PAPER.robot, PAPER.q0)
+    x_max = max(state.joint_placement(s.joint).act(s.b)[0] for s in PAPER.links)
+    assert traj.clearance_links[0] == pytest.approx(8.0 - x_max, abs=1e-6)
 
 
 def test_case3_obstacle_that_would_move_beyond_the_bound_is_refused():
