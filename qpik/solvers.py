@@ -241,7 +241,8 @@ def _rejected(solver: QPSolver, t0: float, iterations: int, reason: str) -> Solu
 
 
 def _int(value) -> int:
-    return value if isinstance(value, int) else 0
+    """A backend's iteration count as an int (0 when it is not an integer)."""
+    return int(value) if isinstance(value, (int, np.integer)) and not isinstance(value, bool) else 0
 
 
 def _unusable(solver: QPSolver, x, A, lo, up, lb, ub) -> str:
@@ -272,7 +273,7 @@ def _unusable(solver: QPSolver, x, A, lo, up, lb, ub) -> str:
 def _outside(values: list, lower: list, upper: list) -> int:
     """Index of the first value beyond [lower − tol, upper + tol], tol = FEASIBILITY_TOLERANCE · (1 + |value|),
     or −1. The common case (every value within its bounds) costs two ``max`` over ``map``."""
-    if max(map(sub, values, upper)) <= 0.0 and max(map(sub, lower, values)) <= 0.0:
+    if not values or (max(map(sub, values, upper)) <= 0.0 and max(map(sub, lower, values)) <= 0.0):
         return -1
     tol = FEASIBILITY_TOLERANCE
     for i, (v, lo, up) in enumerate(zip(values, lower, upper, strict=True)):
@@ -543,16 +544,11 @@ class QpsolversSolver(QPSolver):
             return self._failed("failed", 0, t0, f"QP backend {self.name} raised {type(err).__name__}: {err}")
         x = sol.x
         iterations = _iterations(sol.extras)
-        usable = x is not None and np.all(np.isfinite(x))
-        if sol.found and usable:
-            status = "optimal"
-        else:
-            status = _generic_status(sol.extras)
-            if status != "inaccurate" or not usable:
-                if status == "inaccurate":
-                    status = "failed"
-                backend_status = sol.extras.get("status")
-                return self._failed(status, iterations, t0, f"QP backend {self.name}: {backend_status}")
+        usable = x is not None and bool(np.all(np.isfinite(x)))
+        status = "optimal" if sol.found else _generic_status(sol.extras)
+        if status not in ("optimal", "inaccurate") or not usable:
+            status = "failed" if status in ("optimal", "inaccurate") else status
+            return self._failed(status, iterations, t0, f"QP backend {self.name}: {sol.extras.get('status')}")
         return Solution(np.asarray(x, float), status, iterations, time.perf_counter() - t0, self.name, self.path)
 
 
