@@ -376,7 +376,7 @@ def test_case2_a_large_joint_step_through_a_static_obstacle_is_found():
                           np.minimum(c0, c1))  # fmt: skip
 
 
-def test_case2_the_swept_check_costs_little_on_an_ordinary_run():
+def test_case2_an_ordinary_run_has_no_swept_penetration():
     """On the paper's qp run the swept clearance equals the sampled one to within the motion of a step,
     and no step is a swept penetration."""
     traj = simulate(make_controller("qp", PAPER), PAPER, steps=120)
