@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from qpik.exceptions import InputError
+from qpik.validation import has_boolean
 
 
 @dataclass(frozen=True)
@@ -34,9 +35,28 @@ class Reference:
     rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
 
 
+#: fewest samples of a path: one step would hold the start, so its arc is never tracked
+MIN_SAMPLES = 2
+#: most samples of a path (each sample costs its reference, its q and its metrics: bounded before allocating)
+MAX_SAMPLES = 1_000_000
+
+
 def _check_samples(samples, dt) -> tuple[int, float]:
+    """The validated (samples, dt): a whole number in [MIN_SAMPLES, MAX_SAMPLES], a positive finite dt [s].
+
+    Raises:
+        InputError: a boolean, a non-integer, too few or too many samples, or a bad dt.
+    """
     if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
         raise InputError(f"path samples must be a positive integer, got {samples!r}")
+    if samples < MIN_SAMPLES:
+        raise InputError(
+            f"path samples must be at least {MIN_SAMPLES} (one sample never leaves the start), got {samples!r}"
+        )
+    if samples > MAX_SAMPLES:
+        raise InputError(f"path samples must be at most {MAX_SAMPLES:,} (a documented bound), got {samples!r}")
+    if has_boolean(dt):
+        raise InputError(f"path dt must be a number of seconds, got {dt!r} (booleans are not numbers)")
     try:
         dt = float(dt)
     except (TypeError, ValueError):
@@ -47,6 +67,8 @@ def _check_samples(samples, dt) -> tuple[int, float]:
 
 
 def _vector(value, size: int, what: str) -> np.ndarray:
+    if has_boolean(value):
+        raise InputError(f"{what} must be {size} numbers, got {value!r} (booleans are not numbers)")
     try:
         arr = np.array(value, dtype=float).reshape(-1)
     except (TypeError, ValueError):
@@ -102,6 +124,8 @@ class CirclePath:
         object.__setattr__(self, "normal", normal / np.linalg.norm(normal))
         for name in ("radius", "start_angle", "arc"):
             value = getattr(self, name)
+            if has_boolean(value):
+                raise InputError(f"circle path {name} must be a number, got {value!r} (booleans are not numbers)")
             try:
                 value = float(value)
             except (TypeError, ValueError):
@@ -163,6 +187,8 @@ class WaypointsPath:
     rotates: bool = False
 
     def __post_init__(self):
+        if has_boolean(self.points):
+            raise InputError(f"waypoints must be numbers, got {self.points!r} (booleans are not numbers)")
         try:
             pts = np.array(self.points, dtype=float)
         except (TypeError, ValueError):
