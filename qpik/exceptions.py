@@ -62,11 +62,3 @@ class SolverNotAvailable(QpikError):
         self.solver = solver
         self.install = install
         super().__init__(f"QP solver {solver!r} is not installed; install it with: pip install {install}")
-
-
-class NoSolutionFound(QpikError):
-    """A QP could not be solved; keeps the problem for inspection."""
-
-    def __init__(self, message: str, problem: object = None):
-        self.problem = problem
-        super().__init__(message)
