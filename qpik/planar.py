@@ -196,9 +196,9 @@ class PlanarTerms:
 
 
 class PlanarQP:
-    """H, g, the box and the damper rows of the QP controller for a planar chain (same values as QPTerms).
+    """H, g, the box and the damper rows of a one-level problem on a planar chain (the terms' own values).
 
-    Per sample (qpik.controllers.qp): H = JᵀJ + (λ + w_p) I, g = −Jᵀe − w_p k_p (q_ref − q) with J
+    Per sample (qpik.problem.weighted): H = JᵀJ + (λ + w_p) I, g = −Jᵀe − w_p k_p (q_ref − q) with J
     the xy Jacobian of the task point and e = x_ref − x; the box max(q_min − q, −q̇_max dt) ≤ Δq ≤
     min(q_max − q, q̇_max dt); for every circle × link segment pair the closest point p = a + s u,
     s = clip(−(a − c)·u/‖u‖², 0, 1), d = ‖p − c‖ − r, n = (p − c)/‖p − c‖ and the damper row
@@ -210,11 +210,13 @@ class PlanarQP:
     on the supporting joints.
 
     Args:
-        scenario: the scenario (robot, task, links, obstacles, q0).
-        terms: the controller's QPTerms (limits, damper parameters, weights).
-        params: the controller's QPParams.
-
-    Args:
+        robot: the planar chain.
+        frame: the xy frame task (unit weight and gain); its target is read at each evaluation.
+        damper: the dampers (link segments × circles), or None.
+        joint_limits, velocity_limits: the limit terms, or None.
+        damping: λ of the level [per rad²].
+        posture: a posture task folded into H and g (scalar weight), or None.
+        dt: the sample time [s] (followed by :meth:`refresh`).
         native: run the compiled kernel (None: when it is built; see the module doc).
 
     Raises:
