@@ -158,7 +158,7 @@ class KinematicState:
         J = self.data.J
         return (J[:3] - skew(p_world) @ J[3:]) * self.robot.support_mask[joint]
 
-    def joint_transforms(self, joints: np.ndarray) -> np.ndarray:
+    def joint_transforms(self, joints: np.ndarray | tuple[int, ...]) -> np.ndarray:
         """World placements of ``joints`` as homogeneous matrices (K, 4, 4) (a new array)."""
         key = tuple(int(j) for j in joints) if not isinstance(joints, tuple) else joints
         if self._stale:
@@ -202,7 +202,8 @@ def _placements_view(placements) -> np.ndarray | None:
                 or not M.rotation.flags.f_contiguous
             ):
                 return None
-        view = np.frombuffer((ctypes.c_double * (12 * n)).from_address(addr), dtype=float).reshape(n, 12)
+        memory = memoryview((ctypes.c_double * (12 * n)).from_address(addr)).cast("B")
+        view = np.frombuffer(memory, dtype=np.float64).reshape(n, 12)
     except (AttributeError, KeyError, TypeError, ValueError):
         return None
     for i in range(n):

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import logging
 import math
+from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -266,7 +267,7 @@ class PinocchioExtended:
                 p = dset.p_robot[j]
                 J_p = st.point_jacobian(joint, p)
                 dJ_p = point_jacobian_derivative(st, joint, p, joint_kinematic_hessian(st, joint))
-                H_p = distance_curvature(self.distances.obstacles[j // n_seg], dset.normal[j], dset.d[j])
+                H_p: Any = distance_curvature(self.distances.obstacles[j // n_seg], dset.normal[j], dset.d[j])
                 d_hess[j] = point_distance_hessian(J_p, dJ_p, dset.normal[j], H_p)
             obj = inverse_distance(dset.d, dset.rows, d_hess)
             dN = adjugate_nullspace_derivative(JE, dJE)
@@ -662,7 +663,7 @@ class EJMNewtonParams:
             raise InputError(f"step_limit must be > 0 [rad], got {self.step_limit}")
 
 
-class _EJMBase:
+class _EJMBase(ABC):
     """Shared set-up: task, evaluator, Seraji ramp and the per-sample indicators.
 
     Args:
@@ -677,6 +678,10 @@ class _EJMBase:
 
     name: str
     Params: type
+
+    @abstractmethod
+    def _iterate(self, state: KinematicState, k: int) -> StepResult:
+        """One sample's iteration (transpose or Newton)."""
 
     def __init__(
         self,

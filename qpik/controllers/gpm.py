@@ -47,7 +47,7 @@ from qpik.potentials import repulsive_field, select_control_points
 from qpik.result import StepResult
 from qpik.robot import BodyPoint, Robot
 from qpik.state import KinematicState
-from qpik.tasks.base import Task
+from qpik.tasks.frame import FrameTask
 
 
 @dataclass(frozen=True)
@@ -151,7 +151,7 @@ class GradientProjection:
     def __init__(
         self,
         robot: Robot,
-        task: Task,
+        task: FrameTask,
         obstacles: Sequence[Obstacle] = (),
         points: Sequence[BodyPoint | str] = (),
         **params: Any,

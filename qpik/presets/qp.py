@@ -169,7 +169,10 @@ class QPController(Controller):
 
     def set_obstacles(self, obstacles) -> None:
         """Obstacles moved: the dampers (and a potential task) follow."""
-        for level in self.method.levels:
+        problem = self.method
+        if not isinstance(problem, Problem):  # pragma: no cover - build returns a Problem
+            raise TypeError("the qp preset steps a Problem")
+        for level in problem.levels:
             for term in (*level.tasks, *level.constraints):
                 setter = getattr(term, "set_obstacles", None)
                 if setter is not None:

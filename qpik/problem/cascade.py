@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -59,7 +60,8 @@ except ImportError:  # pragma: no cover - scipy is installed with qpsolvers
         except np.linalg.LinAlgError:
             return b, 1
 
-    _solve = _spd_solve
+    def _solve(K: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, int]:
+        return _spd_solve(K, b)
 
 
 def _within(x: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> bool:
@@ -115,13 +117,13 @@ class _Plan:
     up: np.ndarray
     lb: np.ndarray
     ub: np.ndarray
-    K: np.ndarray | None
-    rhs: np.ndarray | None
+    K: Any
+    rhs: Any
     closed_form: bool
     identity_only: bool
     solver: QPSolver | None = None
-    Ec: np.ndarray | None = None
-    bc: np.ndarray | None = None
+    Ec: Any = None
+    bc: Any = None
     #: a single identity task (J = I, e.g. a posture): its frozen rows E = I are written once
     single_identity: bool = False
 
@@ -313,8 +315,22 @@ class Cascade:
         np.matmul(lp.Ec, x, out=self._frozen_f[rows])
 
     # ----------------------------------------------------------------- the cascade
-    def solve(self, state: KinematicState, dt: float, inspect: int | None = None) -> StepResult | LevelQP:
-        """One sample of the cascade (module doc); with ``inspect`` = k, level k's QP instead of a step."""
+    def solve(self, state: KinematicState, dt: float) -> StepResult:
+        """One sample of the cascade (module doc)."""
+        out = self._run(state, dt, None)
+        if not isinstance(out, StepResult):  # pragma: no cover - _run stops early only when asked to
+            raise TypeError("the cascade stopped before its last level")
+        return out
+
+    def inspect(self, state: KinematicState, dt: float, level: int) -> LevelQP:
+        """Level ``level``'s QP at ``state``, the levels above solved first."""
+        out = self._run(state, dt, level)
+        if not isinstance(out, LevelQP):  # pragma: no cover - _run returns the inspected level's QP
+            raise TypeError("the cascade did not stop at the inspected level")
+        return out
+
+    def _run(self, state: KinematicState, dt: float, inspect: int | None) -> StepResult | LevelQP:
+        """The cascade (module doc); with ``inspect`` = k, it returns level k's QP instead of a step."""
         nv = self.nv
         plans = self.plans
         box_lo, box_hi = self._box_lo, self._box_hi
@@ -329,7 +345,10 @@ class Cascade:
         for lp in plans:
             t = lp.terms
             mi = lp.mi
-            G = h = lower = upper = None
+            G: Any = None
+            h: Any = None
+            lower: Any = None
+            upper: Any = None
             outside = False
             if lp.n_in:
                 G, h = t.inequality_rows(state, dt)

@@ -14,15 +14,15 @@ def _check_task(task: object, where: str) -> None:
     for attr in ("dim", "name", "error", "jacobian"):
         if not hasattr(task, attr):
             raise InputError(f"{where}: {task!r} is not a task (it needs dim, name, error(state) and jacobian(state))")
-    dim = task.dim  # type: ignore[attr-defined]
+    dim = getattr(task, "dim", None)
     if isinstance(dim, bool) or not isinstance(dim, int) or dim < 1:
-        raise InputError(f"{where}: task {task.name!r} has dim {dim!r}; expected a positive integer")  # type: ignore[attr-defined]
+        raise InputError(f"{where}: task {getattr(task, 'name', '?')!r} has dim {dim!r}; expected a positive integer")
 
 
 def _check_constraint(constraint: object, where: str) -> None:
     if not hasattr(constraint, "names") or not hasattr(constraint, "evaluate"):
         raise InputError(f"{where}: {constraint!r} is not a constraint (it needs names and evaluate(state, dt))")
-    names = constraint.names  # type: ignore[attr-defined]
+    names = constraint.names
     if not isinstance(names, (tuple, list)) or not all(isinstance(n, str) for n in names):
         raise InputError(
             f"{where}: constraint {constraint!r} must name its rows with a tuple of strings, got {names!r}"

@@ -118,10 +118,12 @@ class Problem:
         sources = fused.sources if fused is not None else {}
         terms = [LevelTerms(level, k, self.robot.nv, state, dt, sources) for k, level in enumerate(self.levels)]
         self._counts = self._row_counts()
+        layout: WeightedLevel | Cascade
         if len(terms) == 1:
-            layout: WeightedLevel | Cascade = WeightedLevel(terms[0], self.solver_name, self.damping, self.slack_weight)
+            weighted = WeightedLevel(terms[0], self.solver_name, self.damping, self.slack_weight)
             if fused is not None:
-                layout.fused = fused.weighted(terms[0], self.damping)
+                weighted.fused = fused.weighted(terms[0], self.damping)
+            layout = weighted
         else:
             layout = Cascade(terms, self.solver_name, self.damping)
         self.fused = fused
@@ -244,10 +246,7 @@ class Problem:
         if isinstance(layout, Cascade):
             if self.fused is not None:
                 self.fused.evaluate(state, dt)
-            out = layout.solve(state, dt, inspect=level)
-            if not isinstance(out, LevelQP):  # pragma: no cover - the cascade returns the level's QP when asked
-                raise TypeError("the cascade did not stop at the inspected level")
-            return out
+            return layout.inspect(state, dt, level)
         H, g, G, h, lo, hi, _ = layout.rows(state, dt)
         t = layout.terms
         return LevelQP(0, H.copy(), g.copy(), np.array(G), np.full(len(h), -np.inf), np.array(h), np.array(lo),

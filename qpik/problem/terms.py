@@ -175,7 +175,7 @@ class LevelTerms:
         nv: int,
         state: KinematicState,
         dt: float,
-        sources: dict[int, Callable[..., Any]] | None = None,
+        sources: dict[Any, Callable[..., Any]] | None = None,
     ):
         sources = sources or {}
         self.level, self.index, self.nv = level, index, nv
@@ -237,7 +237,7 @@ class LevelTerms:
         self.row_counts = tuple(len(c.names) for c in level.constraints)
 
     # ----------------------------------------------------------------- layout helpers
-    def _fused_box(self, sources: dict[int, Callable[..., Any]]) -> Callable[[KinematicState, float], Any] | None:
+    def _fused_box(self, sources: dict[Any, Callable[..., Any]]) -> Callable[[KinematicState, float], Any] | None:
         """One call for the box of a level whose bounds are a JointPositionLimits of vector joints and/or a
         VelocityLimits (compiled), or a fused evaluator's box; None: the generic intersection."""
         kinds = {type(s.constraint) for s in self.bounds}
@@ -323,9 +323,10 @@ class LevelTerms:
     def box_names(self, state: KinematicState, dt: float) -> tuple[str, ...]:
         """Per coordinate, the name of the Bounds row that bounds it (the tightest side of the box)."""
         names: list[str] = []
-        lower = upper = None
+        lower: Any = None
+        upper: Any = None
         for slot in self.bounds:
-            value = slot.constraint.evaluate(state, dt)
+            value: Any = slot.constraint.evaluate(state, dt)
             if lower is None:
                 names, lower, upper = list(value.names), value.lower, value.upper
                 continue
@@ -342,7 +343,7 @@ class LevelTerms:
         soft_lo, soft_hi = np.full(nv, -np.inf), np.full(nv, np.inf)
         hard_lo, hard_hi = np.full(nv, -np.inf), np.full(nv, np.inf)
         for slot in self.bounds:
-            value = slot.constraint.evaluate(state, dt)
+            value: Any = slot.constraint.evaluate(state, dt)
             lo, hi = (hard_lo, hard_hi) if getattr(slot.constraint, "hard", False) else (soft_lo, soft_hi)
             np.maximum(lo, value.lower, out=lo)
             np.minimum(hi, value.upper, out=hi)

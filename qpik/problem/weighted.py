@@ -19,6 +19,8 @@ a recovering motion. When no solve succeeds the step is Δq = 0 with status "fai
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from qpik.kernels import qp as _qpk
@@ -88,7 +90,7 @@ class WeightedLevel:
         self._p = np.zeros(nv)
         self._eye = np.eye(nv)
         #: a fused evaluator of (H, g, G, h, lower, upper, outside), or None (qpik.planar)
-        self.fused = None
+        self.fused: Any = None
 
     def reset(self) -> None:
         """Forget the warm starts."""
@@ -100,28 +102,30 @@ class WeightedLevel:
         """(H, g) of the level at ``state`` (the workspace's buffers, valid until the next call)."""
         t = self.terms
         reg = self.damping
-        pc, p = 0.0, None
+        pc: float = 0.0
+        p: Any = None
         if t.identity_tasks:
             if len(t.identity_tasks) == 1:
                 slot = t.identity_tasks[0]
-                w = float(slot.task.weight)
-                reg += w
-                pc = w * slot.task.gain
+                wi = float(slot.task.weight)
+                reg += wi
+                pc = wi * slot.task.gain
                 p = slot.values(state)[1]
             else:
                 p = self._p
                 p.fill(0.0)
                 for slot in t.identity_tasks:
-                    w = float(slot.task.weight)
-                    reg += w
-                    p += (w * slot.task.gain) * slot.values(state)[1]
+                    wi = float(slot.task.weight)
+                    reg += wi
+                    p += (wi * slot.task.gain) * slot.values(state)[1]
                 pc = 1.0
         H, g = self._H, self._g
+        J: Any = None
+        e: Any = None
+        w: Any = None
         if t.row_tasks:
             J, e = t.unfolded.evaluate(state)
             w = None if t.unfolded.unit_weights else t.unfolded.w
-        else:
-            J = e = w = None
         if _qpk is not None and J is not None:
             _qpk.ls_objective(J, e, w, reg, pc, p, H, g)
             return H, g
@@ -174,7 +178,7 @@ class WeightedLevel:
         iterations = first.iterations
         H, g = H.copy(), g.copy()  # the buffers may be refilled by the box evaluation below
         G, h, lo, hi = np.array(G), np.array(h), np.array(lo), np.array(hi)
-        split = t.split_box(state, dt) if t.bounds else None
+        split: Any = t.split_box(state, dt) if t.bounds else None
         violated = t.violated_rows(h if m else None, outside, state, dt)
         for soft_box in (False, True):
             if soft_box and (split is None or not np.any(np.isfinite(split[0]) | np.isfinite(split[1]))):

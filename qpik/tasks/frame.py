@@ -188,7 +188,7 @@ class FrameTask(Task):
         e_r = pin.log3(self.target_rotation @ R.T)
         if self._full_pose:
             e = np.empty(6)
-            np.subtract(self.target_position, p, out=e[:3])
+            np.subtract(np.asarray(self.target_position), p, out=e[:3])
             e[3:] = e_r
             return e
         if not self.position_rows.size:

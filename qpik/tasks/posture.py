@@ -54,7 +54,9 @@ class PostureTask(Task):
 
     def set_target(self, q_ref: Sequence[float] | np.ndarray) -> None:
         """The reference configuration (nq) [rad], copied and validated."""
-        self.q_ref = self.robot.check_configuration(q_ref, f"target of task {self.name!r}")
+        self.q_ref = self.robot.check_configuration(
+            list(np.asarray(q_ref, dtype=float).reshape(-1)), f"target of task {self.name!r}"
+        )
 
     def error(self, state: KinematicState) -> np.ndarray:
         """q_ref ⊖ q [rad] (q_ref − q for vector-space joints)."""
