@@ -100,7 +100,11 @@ class PlanarArm:
         self.t = [complex(x, y) for x, y in chain.offsets.tolist()]
 
     def frames(self, q: Sequence[float]) -> tuple[list[complex], list[complex]]:
-        """(o_k, e^{iφ_k}) per joint (lists of n complex numbers) at configuration ``q`` [rad]."""
+        """(o_k, e^{iφ_k}) per joint (lists of n complex numbers) at configuration ``q`` [rad].
+
+        The one Python copy of the planar forward kinematics (qpik/_planar_kernel.c ``frames`` is its compiled
+        twin): the QP terms, the GPM step and EJM's closed forms all start from it.
+        """
         o, w = [], []
         x = 0j
         e = 1.0 + 0j
@@ -113,6 +117,16 @@ class PlanarArm:
             o.append(x)
             w.append(e)
         return o, w
+
+    def frames_batch(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(cos/sin (B, n, 2), origins (B, n, 2)) of :meth:`frames` for a batch of configurations Q (B, n)."""
+        B = len(Q)
+        cs, origins = np.empty((B, self.n, 2)), np.empty((B, self.n, 2))
+        for b, q in enumerate(np.asarray(Q, dtype=float).tolist()):
+            o, w = self.frames(q)
+            cs[b] = [(x.real, x.imag) for x in w]
+            origins[b] = [(x.real, x.imag) for x in o]
+        return cs, origins
 
 
 def _chain_joint(robot: Robot, joint: int, what: str) -> int:
@@ -354,19 +368,9 @@ class PlanarQP:
         n, m = self.n, self.m
         q = q_arr.tolist()
         arm = self.arm
-        o, w, ox, oy = [], [], [], []  # PlanarArm.frames, inlined, with the origins' x and y
-        x = 0j
-        e = 1.0 + 0j
-        phi = 0.0
-        rect = cmath.rect
-        for bk, sg, tk, qk in zip(arm.beta, arm.sign, arm.t, q, strict=False):
-            x += e * tk
-            phi += bk + sg * qk
-            e = rect(1.0, phi)
-            o.append(x)
-            w.append(e)
-            ox.append(x.real)
-            oy.append(x.imag)
+        o, w = arm.frames(q)
+        ox = [x.real for x in o]
+        oy = [x.imag for x in o]
         j, lE = self.ee
         p = o[j] + w[j] * lE if j >= 0 else lE
         # coefficients against [1, o_x, o_y]: task rows J_x, J_y, then −nᵀJ_p per pair
@@ -578,17 +582,7 @@ class PlanarGPM:
             return (self._dq.copy() if det != 0.0 else None), det, lam, U, zn, finite
         n = self.n
         arm = self.arm
-        o, w = [], []  # PlanarArm.frames, inlined
-        x = 0j
-        e = 1.0 + 0j
-        phi = 0.0
-        rect = cmath.rect
-        for bk, sg, tk, qk in zip(arm.beta, arm.sign, arm.t, q_arr.tolist(), strict=False):
-            x += e * tk
-            phi += bk + sg * qk
-            e = rect(1.0, phi)
-            o.append(x)
-            w.append(e)
+        o, w = arm.frames(q_arr.tolist())
         j, lE = self.ee
         p = o[j] + w[j] * lE if j >= 0 else lE
         # per joint: A0 = Σ w_j n̄_j and A1 = Σ w_j n̄_j p_j over the points fixed to it, so that

@@ -223,8 +223,9 @@ class PlanarChain:
 
         ∂p/∂θ_k = s_k ẑ × (p − o_k),    ∂²p/∂θ_k∂θ_l = −s_k s_l (p − o_max(k,l))     (xy only)
 
-    and 0 otherwise (THEORY §3's planar point Hessian). Every method takes a batch of
-    configurations q (B, n) so that finite differences cost one vectorised call.
+    and 0 otherwise (THEORY §3's planar point Hessian). The frames come from the one Python copy of the
+    planar kinematics, :meth:`qpik.planar.PlanarArm.frames` (``frames_batch``); these methods take the batch
+    it gives, so that finite differences cost one vectorised call.
     """
 
     def __init__(self, beta: np.ndarray, sign: np.ndarray, offsets: np.ndarray):
@@ -268,17 +269,6 @@ class PlanarChain:
                 raise InputError(f"joint {model.names[i]!r} is not a revolute joint about ±z")
             sign[i - 1] = np.sign(w[2])
         return cls(beta, sign, offsets)
-
-    def frames(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """World angles φ (B, n), cos/sin stacked (B, n, 2) and joint origins o (B, n, 2)."""
-        phi = np.cumsum(self.beta + self.sign * q, axis=1)
-        cs = np.stack([np.cos(phi), np.sin(phi)], axis=2)
-        prev = np.empty_like(cs)
-        prev[:, 0] = (1.0, 0.0)
-        prev[:, 1:] = cs[:, :-1]
-        tx, ty = self.offsets[:, 0], self.offsets[:, 1]
-        step = np.stack([prev[..., 0] * tx - prev[..., 1] * ty, prev[..., 1] * tx + prev[..., 0] * ty], axis=2)
-        return phi, cs, np.cumsum(step, axis=1)
 
     @staticmethod
     def points(cs: np.ndarray, o: np.ndarray, joints: np.ndarray, local: np.ndarray) -> np.ndarray:

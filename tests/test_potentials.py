@@ -9,6 +9,7 @@ import pytest
 from qpik.distances import DistanceModel
 from qpik.exceptions import InputError
 from qpik.geometry import Circle, Sphere
+from qpik.planar import PlanarArm
 from qpik.potentials import (
     PlanarChain,
     distance_curvature,
@@ -238,7 +239,7 @@ def test_planar_chain_equals_pinocchio(name):
     Q = rng.uniform(-3, 3, (5, robot.nv))
     joints = np.array([p.joint - 1 for p in scenario.control_points] + [3])
     local = np.array([[0.0, 0.0], [0.0, 0.0], [0.3, 1.7]])
-    _, cs, o = chain.frames(Q)
+    cs, o = PlanarArm(robot).frames_batch(Q)
     P = chain.points(cs, o, joints, local)
     mask, mask2 = chain.masks(joints, robot.nv)
     J, D = chain.jacobians(P, o, mask)

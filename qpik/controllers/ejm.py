@@ -50,6 +50,7 @@ from qpik.controllers.step_limit import StepLimit
 from qpik.distances import DistanceModel, link_segments
 from qpik.exceptions import InputError, UnknownNameError
 from qpik.geometry import Circle, Obstacle
+from qpik.planar import PlanarArm
 from qpik.potentials import (
     PlanarChain,
     distance_curvature,
@@ -306,6 +307,7 @@ class PlanarExtended:
     def __init__(self, robot, obstacles, links, task: FrameTask, points, objective: str, hessian: str, fd_step: float):
         self.model = robot.model
         self.chain = PlanarChain.from_robot(robot)
+        self.arm = PlanarArm(robot)
         if task.rotation_rows.size or list(task.position_rows) != [0, 1]:
             raise InputError("the planar EJM path needs an xy position task (task type position2d)")
         if not obstacles or not all(isinstance(o, Circle) for o in obstacles):
@@ -334,7 +336,7 @@ class PlanarExtended:
         self._fd_dirs = np.vstack([np.zeros(n), fd_step * np.eye(n), -fd_step * np.eye(n)])
         self._eye_r = np.eye(n - 2)
         c = self.chain
-        self._beta_l, self._sign_l, self._off_l = c.beta.tolist(), c.sign.tolist(), c.offsets.tolist()
+        self._sign_l = c.sign.tolist()
         self._pj_l, self._pl_l = self.p_joint.tolist(), self.p_local.tolist()
         self._mask3 = self.mask[:, :, None]
         self._S = np.outer(c.sign, c.sign)
@@ -382,7 +384,7 @@ class PlanarExtended:
 
     def _batch_fc(self, Q: np.ndarray):
         """e-less batched first-order pieces: JE (B, 2, n), p_E (B, 2), N, det, g (B,), grad (B, n), fc (B, r)."""
-        _, cs, o = self.chain.frames(Q)
+        cs, o = self.arm.frames_batch(Q)
         p = PlanarChain.points(cs, o, self.p_joint, self.p_local)
         J, D = self.chain.jacobians(p, o, self.mask)
         JE = J[:, 0]
@@ -442,19 +444,10 @@ class PlanarExtended:
         """
         n = self.n
         rng = range(n)
-        beta, sign, off = self._beta_l, self._sign_l, self._off_l
-        ox = oy = phi = 0.0
-        cp, sp = 1.0, 0.0
-        origins = []
-        CS = []
-        for k in rng:
-            tx, ty = off[k]
-            ox += cp * tx - sp * ty
-            oy += sp * tx + cp * ty
-            phi += beta[k] + sign[k] * qs[k]
-            cp, sp = math.cos(phi), math.sin(phi)
-            origins.append((ox, oy))
-            CS.append((cp, sp))
+        sign = self._sign_l
+        o, w = self.arm.frames(qs)  # qpik.planar.PlanarArm: the one Python copy of the planar kinematics
+        origins = [(x.real, x.imag) for x in o]
+        CS = [(x.real, x.imag) for x in w]
         Ds = []  # per point: list of (Dx, Dy) for k ≤ j
         for j, (lx, ly) in zip(self._pj_l, self._pl_l, strict=True):
             c, s = CS[j]
