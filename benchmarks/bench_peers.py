@@ -42,8 +42,8 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from qpik.cli import prepare_run
 from qpik.collision import obstacle_shape
+from qpik.runs import prepare_run
 from qpik.scenarios import load_scenario
 from qpik.simulation import simulate
 

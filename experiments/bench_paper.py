@@ -20,8 +20,8 @@ import logging
 
 import numpy as np
 
-from qpik.cli import prepare_run
 from qpik.controllers import CONTROLLERS, controller_class
+from qpik.runs import prepare_run
 from qpik.scenarios import load_scenario
 from qpik.simulation import simulate
 from qpik.solvers import DEFAULT_SOLVER, NATIVE_SOLVERS, installed_solvers

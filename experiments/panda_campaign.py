@@ -1,5 +1,7 @@
 """Randomised benchmark on the Panda: seeded circle targets with a sphere near the path, per controller.
 
+The problems are drawn by :mod:`qpik.studies.campaign.panda`.
+
 Run:  python experiments/panda_campaign.py --problems 200 --seed 7 --workers 2 [--out DIR]
       python experiments/panda_campaign.py --builtin     (the figures of panda-sphere and ur5-box)
 
@@ -18,7 +20,7 @@ done, no body penetrates, no step fails and the tracking error stays within 0.12
 cross the sphere, so the hand must leave it). Also counted: "safe", every body at least d_s − 1e-3 m
 from the sphere and from the other links at every sample, and the tracking error where the path is
 farther than d_infl from the sphere ("far tracking"). Rates come with 95% Wilson intervals
-(:func:`qpik.campaign.wilson_interval`), metrics with medians over all runs of a controller.
+(:func:`qpik.studies.campaign.statistics.wilson_interval`), metrics with medians over all runs of a controller.
 """
 
 from __future__ import annotations
@@ -28,28 +30,20 @@ import dataclasses
 import json
 import logging
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from qpik.campaign import wilson_interval
-from qpik.collision import CoalDistanceModel, coal_distance_factory
-from qpik.exceptions import InputError
-from qpik.geometry import Sphere
-from qpik.paths import CirclePath
-from qpik.scenarios.arms import PANDA_Q0, panda, panda_srdf
-from qpik.scenarios.base import Scenario
+from qpik.collision import CoalDistanceModel
+from qpik.runs import PreparedRun, build_controller, execute, parameter_names, prepare_run
 from qpik.state import KinematicState
-from qpik.sweep import Progress, run_parallel
+from qpik.studies.campaign.panda import SETTINGS, Problem, draw, problem_scenario
+from qpik.studies.campaign.statistics import median, wilson_interval
+from qpik.studies.parallel import run_tasks
 
 log = logging.getLogger("panda_campaign")
 
-SETTINGS = {"d_s": 0.02, "d_infl": 0.10, "xi": 0.04}
-TOLERANCE = 0.12  # [m]
-SAMPLES = 300
-START_CLEARANCE = 0.05  # [m]
 MEDIAN_KEYS = (
     "tracking_error_max",
     "far_tracking_error_max",
@@ -60,104 +54,12 @@ MEDIAN_KEYS = (
 )
 
 
-@dataclass(frozen=True)
-class Problem:
-    """One seeded problem: the circle and the sphere (metres, radians)."""
-
-    index: int
-    center: tuple[float, float, float]
-    radius: float
-    start_angle: float
-    arc: float
-    sphere_center: tuple[float, float, float]
-    sphere_radius: float
-    draws: int
-
-
-def hand_start() -> np.ndarray:
-    robot = panda()
-    return KinematicState(robot, np.array(PANDA_Q0)).frame_position(robot.frame_id("panda_hand"))
-
-
-def scenario(problem: Problem) -> Scenario:
-    """The problem as a scenario (raises InputError when the path leaves the arm's reach)."""
-    robot = panda()
-    path = CirclePath(
-        center=problem.center,
-        radius=problem.radius,
-        start_angle=problem.start_angle,
-        arc=problem.arc,
-        samples=SAMPLES,
-        dt=0.01,
-    )
-    return Scenario(
-        name=f"panda-random-{problem.index}",
-        description="random Panda problem",
-        robot=robot,
-        q0=np.array(PANDA_Q0),
-        end_effector="panda_hand",
-        task_type="pose",
-        path=path,
-        obstacles=(Sphere("sphere", center=problem.sphere_center, radius=problem.sphere_radius),),
-        links=tuple(robot.chain_segments("panda_hand")),
-        control_points=(
-            robot.body_point("panda_link4"),
-            robot.body_point("panda_link6"),
-            robot.body_point("panda_hand"),
-        ),
-        tolerance=TOLERANCE,
-        controller={"type": "qp", **SETTINGS},
-        distance_model=coal_distance_factory(self_collision=True, srdf=panda_srdf()),
-    )
-
-
-def draw(seed: int, index: int, max_draws: int = 50) -> Problem:
-    """Problem ``index`` of campaign ``seed`` (redrawn until the start is clear and the path reachable)."""
-    rng = np.random.default_rng([seed, index])
-    h0 = hand_start()
-    robot = panda()
-    state = KinematicState(robot, np.array(PANDA_Q0))
-    for attempt in range(1, max_draws + 1):
-        r = rng.uniform(0.05, 0.12)
-        a0 = rng.uniform(0.0, 2 * np.pi)
-        arc = 2 * np.pi * rng.choice([-1.0, 1.0])
-        center = h0 - r * np.array([np.cos(a0), np.sin(a0), 0.0])
-        k = rng.integers(60, 241)
-        angle = a0 + arc * k / SAMPLES
-        point = center + r * np.array([np.cos(angle), np.sin(angle), 0.0])
-        rho = float(rng.uniform(0.03, 0.06))
-        gap = rng.uniform(-0.02, 0.04)
-        u = rng.normal(size=3)
-        u /= np.linalg.norm(u)
-        sphere = Sphere("sphere", center=point + (rho + gap) * u, radius=rho)
-        if CoalDistanceModel(robot, [sphere]).evaluate(state, with_rows=False).d.min() < START_CLEARANCE:
-            continue
-        problem = Problem(index, tuple(center), float(r), float(a0), float(arc), tuple(sphere.center), rho, attempt)
-        try:
-            scenario(problem)
-        except InputError:
-            continue
-        return problem
-    raise InputError(f"problem {index}: no valid draw in {max_draws} attempts")
-
-
 def run_one(task: tuple[Problem, str]) -> dict[str, Any]:
     """Run one controller on one problem: the DESIGN §2 metrics plus the campaign's own figures."""
-    from qpik.controllers import controller_class
-    from qpik.metrics import compute_metrics
-    from qpik.simulation import simulate
-
     problem, name = task
-    scene = scenario(problem)
-    cls = controller_class(name)
-    fields = {f.name for f in dataclasses.fields(cls.Params)}
-    params = {k: v for k, v in SETTINGS.items() if k in fields}
-    try:
-        traj = simulate(cls(scene, params, None), scene)
-    except Exception as err:  # one problem must not lose the campaign
-        log.warning("problem %d / %s: %s", problem.index, name, err)
-        return {"problem": problem.index, "controller": name, "error": f"{type(err).__name__}: {err}"}
-    row = compute_metrics(traj).to_dict()
+    scene = problem_scenario(problem)
+    params = {k: v for k, v in SETTINGS.items() if k in parameter_names(name)}
+    traj, row = execute(PreparedRun(scene, build_controller(scene, name, params, None)))
     sphere = scene.obstacles[0]
     model = CoalDistanceModel(scene.robot, scene.obstacles)
     state = KinematicState(scene.robot, scene.q0)
@@ -177,10 +79,10 @@ def run_one(task: tuple[Problem, str]) -> dict[str, Any]:
     return row
 
 
-def _median(values) -> float | None:
-    v = np.array([x for x in values if x is not None], dtype=float)
-    v = v[np.isfinite(v)]
-    return float(np.median(v)) if v.size else None
+def failed(task: tuple[Problem, str], message: str) -> dict[str, Any]:
+    """The row of a run that raised (one problem must not lose the campaign)."""
+    problem, name = task
+    return {"problem": problem.index, "controller": name, "error": message}
 
 
 def summarise(rows: list[dict[str, Any]], controllers: list[str]) -> list[dict[str, Any]]:
@@ -205,7 +107,7 @@ def summarise(rows: list[dict[str, Any]], controllers: list[str]) -> list[dict[s
                 "far_runs": len(far),
                 "far_within_2mm": far_ok,
                 "far_wilson_95": wilson_interval(far_ok, len(far)),
-                "medians": {k: _median(r.get(k) for r in mine) for k in MEDIAN_KEYS},
+                "medians": {k: median(r.get(k) for r in mine) for k in MEDIAN_KEYS},
             }
         )
     return out
@@ -237,7 +139,6 @@ def markdown(summary: list[dict[str, Any]]) -> str:
 
 def builtin_figures(controllers: list[str]) -> str:
     """A table of panda-sphere and ur5-box runs: clearances, tracking away from the obstacle, step times."""
-    from qpik.cli import prepare_run
     from qpik.controllers.qp import QPParams
     from qpik.metrics import compute_metrics
     from qpik.simulation import simulate
@@ -290,7 +191,8 @@ def main() -> None:
     t0 = time.perf_counter()
     problems = [draw(args.seed, i) for i in range(args.problems)]
     tasks = [(p, c) for p in problems for c in controllers]
-    rows = run_parallel(run_one, tasks, workers=args.workers, progress=Progress(len(tasks), "panda campaign"))
+    batch = run_tasks(run_one, tasks, failure=failed, workers=args.workers, progress=True, label="panda campaign")
+    rows = [r for r in batch.results if r is not None]
     summary = summarise(rows, controllers)
     wall = time.perf_counter() - t0
     table = markdown(summary)

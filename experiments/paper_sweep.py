@@ -26,7 +26,9 @@ import time
 from pathlib import Path
 
 from qpik.controllers import CONTROLLERS
-from qpik.sweep import Sweep, comparable, format_table, parse_grid, run_sweep, write_outputs
+from qpik.runs import comparable
+from qpik.studies.grid import parse_grid
+from qpik.studies.sweep import Sweep, format_table, run_sweep, write_outputs
 
 ROOT = Path(__file__).resolve().parent.parent
 

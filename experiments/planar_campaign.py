@@ -19,8 +19,8 @@ import sys
 import time
 from pathlib import Path
 
-from qpik.campaign import CampaignConfig, format_summary, run_campaign, write_outputs
 from qpik.controllers import CONTROLLERS
+from qpik.studies.campaign import CampaignConfig, format_summary, run_campaign, write_outputs
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT = "pinv,gpm,ejm-newton,qp,hqp"

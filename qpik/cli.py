@@ -1,13 +1,16 @@
-"""The ``qpik`` command.
+"""The ``qpik`` command: it parses the arguments, calls the library and prints.
 
 Exit status: 0 when a run reached its end or a reported failure (the JSON's ``success`` says which),
-2 for bad input (one line on stderr, no traceback), 1 for an internal error.
+2 for bad input (one line on stderr, no traceback), 1 for an internal error, 130 when Ctrl-C stopped
+the command (a sweep or campaign writes what finished, marked partial, first).
+
+Only this module prints; the library logs. Python warnings are routed into logging and shown with
+``--verbose`` only, so that an error stays one line.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import logging
 import sys
@@ -15,9 +18,15 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from qpik.exceptions import InputError, QpikError
+from qpik.exceptions import QpikError
+from qpik.outputs import FIGURE_SUFFIXES, check_distinct, check_output_file, check_output_folder
 
 log = logging.getLogger("qpik")
+
+#: controllers a campaign runs by default: all but the transpose EJM (tens of seconds per scene)
+CAMPAIGN_CONTROLLERS = ("pinv", "gpm", "ejm-newton", "qp", "hqp")
+#: exit status when Ctrl-C stopped a command
+INTERRUPTED = 130
 
 
 class _Parser(argparse.ArgumentParser):
@@ -25,51 +34,6 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str):  # type: ignore[override]
         self.exit(2, f"qpik: error: {message} (see 'qpik {self.prog.split()[-1]} --help')\n")
-
-
-def _split_settings(pairs: Sequence[str]) -> dict[str, str]:
-    settings: dict[str, str] = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        if not sep or not key.strip():
-            raise InputError(f"--set expects key=value, got {pair!r}")
-        settings[key.strip()] = value.strip()
-    return settings
-
-
-def prepare_run(
-    scenario_name: str, controller: str | None, solver: str | None, settings: dict[str, Any]
-) -> tuple[Any, Any]:
-    """Load the scenario, apply ``--set`` settings and build the controller; returns (scenario, controller)."""
-    from qpik.controllers import controller_class
-    from qpik.exceptions import UnknownNameError
-    from qpik.scenarios import SCENARIO_PARAMS, load_scenario
-
-    scenario = load_scenario(scenario_name)
-    defaults = dict(scenario.controller)
-    default_type = defaults.pop("type", None)
-    default_solver = defaults.pop("solver", None)
-    name = controller or default_type or "pinv"
-    cls = controller_class(name)
-    fields = {f.name for f in dataclasses.fields(cls.Params)}
-    if name != default_type:
-        # the scene's parameters (e.g. its safety distance d_s) apply to every controller that has them
-        defaults = {k: v for k, v in defaults.items() if k in fields}
-    if solver is None and cls.uses_solver and name == default_type:
-        solver = default_solver
-    scenario_settings = {k: v for k, v in settings.items() if k in SCENARIO_PARAMS and k not in fields}
-    controller_settings = {k: v for k, v in settings.items() if k not in scenario_settings}
-    for key in controller_settings:
-        if key not in fields:
-            raise UnknownNameError(
-                f"parameter of controller {name!r} or scenario setting",
-                key,
-                sorted(fields | set(SCENARIO_PARAMS)),
-            )
-    if scenario_settings:
-        scenario = scenario.with_settings(scenario_settings)
-    controller_obj = cls(scenario, {**defaults, **controller_settings}, solver)
-    return scenario, controller_obj
 
 
 def _write_json(obj: Any, target: str) -> None:
@@ -80,61 +44,98 @@ def _write_json(obj: Any, target: str) -> None:
         Path(target).write_text(text + "\n")
 
 
-def cmd_run(args: argparse.Namespace) -> int:
-    from qpik.controllers.base import params_dict
-    from qpik.metrics import compute_metrics
-    from qpik.simulation import simulate
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Every output path of the command checked before it runs (exit 2, nothing written)."""
+    from qpik.trajectory import npz_path, sidecar_path
 
-    scenario, controller = prepare_run(args.scenario, args.controller, args.solver, _split_settings(args.set))
+    files: list[tuple[str, Path]] = []
+    if getattr(args, "json", None) and args.json != "-":
+        files.append(("--json", check_output_file(args.json, "--json")))
+    if getattr(args, "save", None):
+        npz = npz_path(args.save)
+        files.append(("--save", check_output_file(npz, "--save")))
+        files.append(("--save (its sidecar)", check_output_file(sidecar_path(npz), "--save")))
+    if getattr(args, "plot", None):
+        files.append(("--plot", check_output_file(args.plot, "--plot", FIGURE_SUFFIXES)))
+    if getattr(args, "html", None):
+        files.append(("--html", check_output_file(args.html, "--html")))
+    if getattr(args, "out", None):
+        check_output_folder(args.out, "--out")
+    check_distinct(files)
+
+
+def _interrupted(done: int, total: int, what: str) -> int:
+    print(f"qpik: interrupted: {done} of {total} {what} finished; the results written are partial", file=sys.stderr)
+    return INTERRUPTED
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """``qpik run``: one controller on one scene."""
+    from qpik.controllers.base import params_dict
+    from qpik.runs import execute, prepare_run, split_settings
+
+    _check_outputs(args)
+    run = prepare_run(args.scenario, args.controller, args.solver, split_settings(args.set))
     viewer = None
     if args.view:
         from qpik.viewer import LiveViewer
 
-        viewer = LiveViewer(scenario, params=params_dict(controller.params))
+        viewer = LiveViewer(run.scenario, params=params_dict(run.controller.params))
         print(f"meshcat viewer at {viewer.url}", file=sys.stderr)
-    traj = simulate(controller, scenario, steps=args.steps, progress=True, callback=viewer.update if viewer else None)
-    metrics = compute_metrics(traj).to_dict()
+    callback = viewer.update if viewer else None
+    traj, metrics = execute(run, steps=args.steps, progress=not args.no_progress, callback=callback)
     if args.json:
         _write_json(metrics, args.json)
     if args.json != "-":
-        _print_summary(metrics)
+        print(run_summary(metrics))
     if args.save:
-        saved = traj.save(args.save)
-        log.info("trajectory saved to %s", saved)
+        log.info("trajectory saved to %s", traj.save(args.save))
     if args.plot:
-        from qpik.plots import plot_run
+        from qpik.plots.run import plot_run
 
-        plot_run(scenario, traj, args.plot)
+        plot_run(run.scenario, traj, args.plot)
     if args.html:
         from qpik.viewer import export_html
 
-        export_html(scenario, [traj], args.html)
+        export_html(run.scenario, [traj], args.html)
     if viewer is not None:
         viewer.wait_for_interrupt()
     return 0
 
 
-def _print_summary(m: dict[str, Any]) -> None:
+def run_summary(m: dict[str, Any]) -> str:
+    """The human summary of a run object (metrics a scene lacks, e.g. clearances without obstacles, as –)."""
+    from qpik.runs import format_value as v
+
     verdict = "success" if m["success"] else f"FAILED ({m['failure_reason']})"
     cp = m["min_clearance_control_points"]
-    print(
+    return (
         f"{m['scenario']} / {m['controller']}: {m['completed_steps']}/{m['steps']} samples, {verdict}\n"
-        f"  arc {m['arc_deg']:.1f} deg, tracking error max {m['tracking_error_max']:.3e} m "
-        f"rms {m['tracking_error_rms']:.3e} m\n"
-        f"  min clearance links {m['min_clearance_links']:.4f} m"
-        + (f", control points {cp:.4f} m" if cp is not None else "")
+        f"  arc {v(m['arc_deg'], '.1f')} deg, tracking error max {v(m['tracking_error_max'], '.3e')} m "
+        f"rms {v(m['tracking_error_rms'], '.3e')} m\n"
+        f"  min clearance links {v(m['min_clearance_links'], '.4f', 'none (no obstacle)')}"
+        + (
+            f" m, control points {cp:.4f} m"
+            if cp is not None
+            else (" m" if m["min_clearance_links"] is not None else "")
+        )
         + f", penetration samples {m['penetration_steps']}\n"
-        f"  joint path {m['joint_path_length']:.3f} rad, max step {m['max_joint_step']:.4f} rad, "
-        f"step time median {m['step_time_median_us']:.1f} us p95 {m['step_time_p95_us']:.1f} us, "
-        f"iterations mean {m['iterations_mean']:.1f} max {m['iterations_max']}"
+        f"  joint path {v(m['joint_path_length'], '.3f')} rad, max step {v(m['max_joint_step'], '.4f')} rad, "
+        f"step time median {v(m['step_time_median_us'], '.1f')} us p95 {v(m['step_time_p95_us'], '.1f')} us, "
+        f"iterations mean {v(m['iterations_mean'], '.1f')} max {m['iterations_max']}"
     )
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from qpik.compare import compare, summary_table, write_report
+    """``qpik compare``: several controllers on one scene."""
+    from qpik.runs import controller_names, split_settings
+    from qpik.studies.compare import compare, summary_table, write_report
 
-    names = [c.strip() for c in args.controllers.split(",") if c.strip()]
-    scenario, runs = compare(args.scenario, names, _split_settings(args.set), args.solver, args.steps)
+    names = controller_names(args.controllers)
+    _check_outputs(args)
+    scenario, runs = compare(
+        args.scenario, names, split_settings(args.set), args.solver, args.steps, progress=not args.no_progress
+    )
     print(summary_table(runs), end="")
     if args.out:
         written = write_report(scenario, runs, args.out, html=True)
@@ -149,8 +150,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_view(args: argparse.Namespace) -> int:
+    """``qpik view``: replay saved trajectories (meshcat, or a standalone HTML page)."""
     from qpik.viewer import LiveViewer, export_html, load_replay
 
+    _check_outputs(args)
     scenario, trajectories = load_replay(args.trajectory)
     if args.html:
         export_html(scenario, trajectories, args.html)
@@ -163,6 +166,7 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
+    """``qpik scenarios``: the built-in scenes."""
     from qpik.scenarios import BUILTIN
 
     for name, factory in BUILTIN.items():
@@ -172,6 +176,7 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def cmd_solvers(args: argparse.Namespace) -> int:
+    """``qpik solvers``: the QP backends found."""
     from qpik.solvers import solver_table
 
     for row in solver_table():
@@ -180,10 +185,13 @@ def cmd_solvers(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from qpik.sweep import Sweep, format_table, parse_grids, run_sweep, write_json
-    from qpik.sweep import write_outputs as write_sweep
+    """``qpik sweep``: one controller over a parameter grid."""
+    from qpik.runs import split_settings
+    from qpik.studies.grid import parse_grids
+    from qpik.studies.sweep import Sweep, format_table, run_sweep, write_outputs
 
-    settings = _split_settings(args.set)
+    _check_outputs(args)
+    settings = split_settings(args.set)
     axes = parse_grids(args.grid, settings)
     sweep = Sweep(args.scenario, args.controller, axes, dict(settings), args.solver, args.steps)
     rows = run_sweep(
@@ -194,10 +202,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         skip_invalid=args.skip_invalid,
     )
     if args.out:
-        files = write_sweep(rows, sweep, args.out, figures=not args.no_figures)
+        files = write_outputs(rows, sweep, args.out, figures=not args.no_figures)
         log.info("sweep: wrote %s", ", ".join(str(f) for f in files))
     if args.json:
-        write_json(rows, args.json)
+        _write_json(rows, args.json)
     if args.json != "-":
         print(format_table(rows, axes))
         ok = sum(bool(r.get("success")) for r in rows)
@@ -207,18 +215,21 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             + (f" ({skipped} skipped as invalid)" if skipped else "")
             + (f"; results in {args.out}" if args.out else "")
         )
-    return 0
+    cancelled = sum(bool(r.get("cancelled")) for r in rows)
+    return _interrupted(len(rows) - cancelled, len(rows), "grid points") if cancelled else 0
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
-    from qpik.campaign import CampaignConfig, format_summary, run_campaign
-    from qpik.campaign import write_outputs as write_campaign
+    """``qpik campaign``: every controller on many random planar scenes."""
+    from qpik.runs import controller_names, split_settings
+    from qpik.studies.campaign import CampaignConfig, format_summary, run_campaign, write_outputs
 
-    controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
+    controllers = controller_names(args.controllers)
+    _check_outputs(args)
     result = run_campaign(
         CampaignConfig(scenes=args.scenes, seed=args.seed, base=args.scenario),
         controllers,
-        settings=_split_settings(args.set),
+        settings=split_settings(args.set),
         solver=args.solver,
         steps=args.steps,
         run_infeasible=args.run_infeasible,
@@ -227,13 +238,13 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
     )
     if args.out:
-        files = write_campaign(result, args.out)
+        files = write_outputs(result, args.out)
         log.info("campaign: wrote %s", ", ".join(str(f) for f in files))
     if args.json:
         _write_json(result.summary_dict(), args.json)
     if args.json != "-":
         print(format_summary(result))
-    return 0
+    return _interrupted(len(result.rows), len(result.rows), "runs") if result.partial else 0
 
 
 def _add_run_options(parser: argparse.ArgumentParser, set_help: str) -> None:
@@ -246,36 +257,51 @@ def _add_run_options(parser: argparse.ArgumentParser, set_help: str) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``qpik`` command's parser: run, compare, view, scenarios, solvers, sweep, campaign."""
     parser = _Parser(prog="qpik", description="Redundant-arm control around obstacles: GPM, EJM and QP controllers.")
-    parser.add_argument("-v", "--verbose", action="store_true", help="log progress")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log progress (and Python warnings)")
     parser.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
+    _add_run_parser(sub)
+    _add_compare_parser(sub)
+    _add_view_parser(sub)
+    sub.add_parser("scenarios", help="list the built-in scenarios").set_defaults(func=cmd_scenarios)
+    sub.add_parser("solvers", help="list the QP backends found").set_defaults(func=cmd_solvers)
+    _add_sweep_parser(sub)
+    _add_campaign_parser(sub)
+    return parser
 
+
+def _add_run_parser(sub: Any) -> None:
     run = sub.add_parser("run", help="run one controller on a scenario")
     run.add_argument("scenario", help="built-in scenario name (see 'qpik scenarios') or a .toml file")
     run.add_argument("--controller", "-c", help="pinv, gpm, ejm, ejm-newton, qp, hqp")
     _add_run_options(run, "set a controller parameter or scenario setting (repeatable)")
-    run.add_argument("--save", metavar="TRAJ.npz", help="save the trajectory (.npz + .json)")
+    run.add_argument("--save", metavar="TRAJ.npz", help="save the trajectory (TRAJ.npz + TRAJ.traj.json)")
     run.add_argument("--plot", metavar="FILE.png", help="draw the arm around the path and the clearance")
     run.add_argument("--view", action="store_true", help="show the run live in meshcat")
+    run.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     run.set_defaults(func=cmd_run)
 
+
+def _add_compare_parser(sub: Any) -> None:
     cmp = sub.add_parser("compare", help="run several controllers on one scenario and compare them")
     cmp.add_argument("scenario", nargs="?", default="paper", help="built-in scenario or .toml file (default: paper)")
     cmp.add_argument("--controllers", default="pinv,gpm,ejm,ejm-newton,qp,hqp", help="comma-separated names")
     _add_run_options(cmp, "set a parameter for every controller that has it (repeatable)")
     cmp.add_argument("--out", metavar="DIR", help="write summary.json, summary.md, figures and animation.html")
+    cmp.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     cmp.set_defaults(func=cmd_compare)
 
+
+def _add_view_parser(sub: Any) -> None:
     view = sub.add_parser("view", help="replay saved trajectories in meshcat (several: one arm each)")
-    view.add_argument("trajectory", nargs="+", help="TRAJ.npz written by 'qpik run --save' (its .json beside it)")
+    view.add_argument("trajectory", nargs="+", help="TRAJ.npz written by 'qpik run --save' (TRAJ.traj.json beside it)")
     view.add_argument("--html", metavar="FILE.html", help="write a standalone HTML animation instead of serving")
     view.set_defaults(func=cmd_view)
 
-    sc = sub.add_parser("scenarios", help="list the built-in scenarios")
-    sc.set_defaults(func=cmd_scenarios)
-    so = sub.add_parser("solvers", help="list the QP backends found")
-    so.set_defaults(func=cmd_solvers)
+
+def _add_sweep_parser(sub: Any) -> None:
     swp = sub.add_parser(
         "sweep",
         help="run one controller over a grid of parameters (heatmaps, CSV, JSON)",
@@ -314,6 +340,8 @@ def build_parser() -> argparse.ArgumentParser:
     swp.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     swp.set_defaults(func=cmd_sweep)
 
+
+def _add_campaign_parser(sub: Any) -> None:
     cpg = sub.add_parser(
         "campaign",
         help="randomised scenes on the planar arm: success rates with Wilson intervals",
@@ -325,7 +353,12 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="example:\n  qpik campaign --controllers pinv,gpm --scenes 200 --seed 1 --workers 2 --out campaign",
     )
     cpg.add_argument("scenario", nargs="?", default="paper", help="planar base scene (default: paper)")
-    cpg.add_argument("--controllers", default="pinv,gpm,ejm,ejm-newton,qp,hqp", help="comma-separated names")
+    cpg.add_argument(
+        "--controllers",
+        default=",".join(CAMPAIGN_CONTROLLERS),
+        help="comma-separated names (default: %(default)s; the transpose EJM 'ejm' is left out: "
+        "tens of seconds per scene, most of an hour for 200 scenes on two cores)",
+    )
     cpg.add_argument("--scenes", type=int, default=200, help="number of random scenes (default 200)")
     cpg.add_argument("--seed", type=int, default=2026, help="random seed (default 2026)")
     cpg.add_argument("--solver", help="QP backend for the QP controllers")
@@ -340,7 +373,15 @@ def build_parser() -> argparse.ArgumentParser:
     cpg.add_argument("--json", metavar="PATH", help="write the summary as JSON ('-' for stdout)")
     cpg.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     cpg.set_defaults(func=cmd_campaign)
-    return parser
+
+
+def _configure_logging(verbose: bool) -> None:
+    """Log lines on stderr; Python warnings go into logging, shown with ``--verbose`` only."""
+    logging.basicConfig(
+        level=logging.INFO if verbose else logging.WARNING, format="qpik: %(message)s", stream=sys.stderr
+    )
+    logging.captureWarnings(True)
+    logging.getLogger("py.warnings").setLevel(logging.INFO if verbose else logging.CRITICAL)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -350,20 +391,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:
         return int(exc.code or 0)
-    logging.basicConfig(
-        level=logging.INFO if args.verbose else logging.WARNING, format="qpik: %(message)s", stream=sys.stderr
-    )
+    _configure_logging(args.verbose)
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
     try:
-        return args.func(args)
+        return int(args.func(args))
     except QpikError as err:
         print(f"qpik: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("qpik: interrupted", file=sys.stderr)
-        return 130
+        return INTERRUPTED
     except Exception as err:
         if args.debug:
             raise

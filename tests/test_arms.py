@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qpik.cli import prepare_run
 from qpik.collision import CoalDistanceModel
 from qpik.metrics import compute_metrics
+from qpik.runs import prepare_run
 from qpik.scenarios import load_scenario
 from qpik.scenarios.arms import example_robot_data_dir, example_robot_package_dirs, panda, resolve_example_robot, ur5
 from qpik.simulation import simulate

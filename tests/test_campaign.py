@@ -9,7 +9,13 @@ import math
 import numpy as np
 import pytest
 
-from qpik.campaign import (
+from qpik.cli import main
+from qpik.exceptions import InputError
+from qpik.paths import CirclePath
+from qpik.runs import comparable
+from qpik.scenarios import load_scenario
+from qpik.state import KinematicState
+from qpik.studies.campaign import (
     CampaignConfig,
     Scene,
     arm_geometry,
@@ -23,12 +29,6 @@ from qpik.campaign import (
     scene_scenario,
     wilson_interval,
 )
-from qpik.cli import main
-from qpik.exceptions import InputError
-from qpik.paths import CirclePath
-from qpik.scenarios import load_scenario
-from qpik.state import KinematicState
-from qpik.sweep import comparable
 
 Z = 1.959963984540054
 

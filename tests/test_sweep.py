@@ -6,26 +6,18 @@ import csv
 import importlib.util
 import io
 import json
+import os
 
 import numpy as np
 import pytest
 
 from qpik.cli import main
 from qpik.exceptions import InputError
-from qpik.sweep import (
-    RUN_KEYS,
-    TIMING_KEYS,
-    GridAxis,
-    Progress,
-    RunTask,
-    Sweep,
-    comparable,
-    dask_client,
-    failed_row,
-    parse_grid,
-    parse_grids,
-    run_sweep,
-)
+from qpik.progress import progress_bar
+from qpik.runs import RUN_KEYS, TIMING_KEYS, comparable
+from qpik.studies.grid import GridAxis, parse_grid, parse_grids
+from qpik.studies.parallel import dask_client
+from qpik.studies.sweep import RunTask, Sweep, failed_row, run_sweep
 
 HAS_GPM = importlib.util.find_spec("qpik.controllers.gpm") is not None
 STEPS = 40
@@ -133,18 +125,27 @@ def test_failed_row_has_every_key():
     assert set(RUN_KEYS) <= set(row) and row["success"] is False and row["error"] == "boom"
 
 
-def test_progress_bar_on_a_pipe_prints_tenths():
-    stream = io.StringIO()
-    bar = Progress(25, "sweep", stream=stream)
+def test_progress_bar_shows_on_a_terminal_only():
+    pipe = io.StringIO()
+    bar = progress_bar(25, "sweep", stream=pipe)
     for _ in range(25):
-        bar.update(1, "eta=1")
+        bar.update(1)
     bar.close()
-    lines = stream.getvalue().splitlines()
-    assert 1 < len(lines) <= 11
-    assert "25/25" in lines[-1] and "[" + "#" * 30 + "]" in lines[-1]
-    silent = io.StringIO()
-    Progress(3, stream=silent, enabled=False).update()
-    assert silent.getvalue() == ""
+    assert pipe.getvalue() == ""  # not a terminal: quiet
+    leader, follower = os.openpty()
+    with os.fdopen(follower, "w") as tty:
+        bar = progress_bar(25, "sweep", stream=tty)
+        for _ in range(25):
+            bar.update(1)
+        bar.close()
+        off = progress_bar(3, "sweep", stream=tty, enabled=False)  # --no-progress
+        off.update(3)
+        off.close()
+        tty.flush()
+        os.set_blocking(leader, False)
+        shown = os.read(leader, 65536).decode()
+    os.close(leader)
+    assert "sweep" in shown and "/25" in shown and "/3 " not in shown
 
 
 def test_one_axis_writes_curves(tmp_path, capsys):

@@ -52,6 +52,7 @@ class Scenario:
             :class:`qpik.distances.DistanceModel`) used by ``link_distances``, e.g. the coal model of
             :func:`qpik.collision.coal_distance_factory` for a URDF arm's collision geometry; ``None``
             keeps the analytic link segments.
+        settings: the SCENARIO_PARAMS applied by :meth:`with_settings` (a replay applies them again).
     """
 
     name: str
@@ -68,6 +69,7 @@ class Scenario:
     controller: Mapping[str, Any] = field(default_factory=dict)
     source: str | None = None
     distance_model: Callable[[Scenario], Any] | None = None
+    settings: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self):
         object.__setattr__(self, "q0", self.robot.check_configuration(self.q0, f"scenario {self.name!r} q0"))
@@ -152,4 +154,5 @@ class Scenario:
                 changes["tolerance"] = number
         if path_changes and isinstance(self.path, (CirclePath, WaypointsPath)):
             changes["path"] = dataclasses.replace(self.path, **path_changes)
+        changes["settings"] = {**self.settings, **{k: str(v) for k, v in settings.items()}}
         return dataclasses.replace(self, **changes)

@@ -13,11 +13,14 @@ import logging
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
-from qpik.exceptions import QpikError
-from qpik.metrics import compute_metrics
-from qpik.simulation import Trajectory, simulate
+from qpik import runs
+from qpik.exceptions import InputError, QpikError
+from qpik.runs import format_value
+from qpik.scenarios import SCENARIO_PARAMS
+from qpik.scenarios.base import Scenario
+from qpik.simulation import Trajectory
 
 log = logging.getLogger(__name__)
 
@@ -39,31 +42,55 @@ def compare(
     settings: Mapping[str, str] | None = None,
     solver: str | None = None,
     steps: int | None = None,
-) -> tuple[Any, list[ComparisonRun]]:
+    progress: bool = False,
+) -> Comparison:
     """Run ``controllers`` on the scenario; ``settings`` apply to each where the name exists.
 
-    Returns:
-        (scenario, runs) in the order of ``controllers``.
-    """
-    from qpik.cli import prepare_run
-    from qpik.controllers import controller_class
-    from qpik.scenarios import SCENARIO_PARAMS
+    Every controller is built (and its settings checked) before the first one runs.
 
+    Args:
+        scenario_name: a built-in scene or a scenario file.
+        controllers: controller names, each once.
+        settings: ``--set`` values, each given to the controllers that have that parameter.
+        solver: QP backend for the controllers that use one.
+        steps: samples per run (None: the whole path).
+        progress: a progress bar per run that lasts (on a terminal).
+
+    Raises:
+        InputError: no controller, a controller given twice, or a setting none of them has.
+    """
+    names = list(controllers)
+    if not names:
+        raise InputError("compare needs at least one controller")
+    if len(set(names)) != len(names):
+        raise InputError(f"compare: every controller once, got {', '.join(names)}")
     settings = dict(settings or {})
-    runs = []
-    scenario = None
-    for name in controllers:
-        cls = controller_class(name)
-        own = {f for f in cls.Params.__dataclass_fields__}
-        chosen = {k: v for k, v in settings.items() if k in own or k in SCENARIO_PARAMS}
-        scenario, controller = prepare_run(scenario_name, name, solver if cls.uses_solver else None, chosen)
-        log.info("compare: running %s", name)
-        traj = simulate(controller, scenario, steps=steps)
-        runs.append(ComparisonRun(name, traj, compute_metrics(traj).to_dict()))
-    unknown = [k for k in settings if not any(k in r.metrics["params"] for r in runs) and k not in SCENARIO_PARAMS]
+    unknown = [k for k in settings if k not in SCENARIO_PARAMS and not any(k in runs.parameter_names(n) for n in names)]
     if unknown:
         raise QpikError(f"--set {unknown[0]!r} is a parameter of none of the compared controllers")
-    return scenario, runs
+    prepared = []
+    for name in names:
+        own = runs.parameter_names(name)
+        chosen = {k: v for k, v in settings.items() if k in own or k in SCENARIO_PARAMS}
+        prepared.append(runs.prepare_run(scenario_name, name, solver if runs.uses_solver(name) else None, chosen))
+    done = []
+    for name, run in zip(names, prepared, strict=True):
+        log.info("compare: running %s", name)
+        result = runs.execute(run, steps=steps, progress=progress)
+        done.append(ComparisonRun(name, result.trajectory, result.metrics))
+    return Comparison(prepared[-1].scenario, done)
+
+
+class Comparison(NamedTuple):
+    """The runs of a comparison and the scene they ran on.
+
+    Attributes:
+        scenario: the scene (settings applied).
+        runs: one run per controller, in the order asked.
+    """
+
+    scenario: Scenario
+    runs: list[ComparisonRun]
 
 
 def summary_table(runs: Sequence[ComparisonRun]) -> str:
@@ -76,20 +103,21 @@ def summary_table(runs: Sequence[ComparisonRun]) -> str:
     rows = []
     for r in runs:
         m = r.metrics
-        cp = m["min_clearance_control_points"]
         rows.append(
             f"| {m['controller']} | {'yes' if m['success'] else 'no'} | {m['arc_deg']:.0f} "
-            f"| {m['tracking_error_max']:.2e} | {m['tracking_error_rms']:.2e} | {m['min_clearance_links']:.4f} "
-            f"| {'' if cp is None else f'{cp:.4f}'} | {m['penetration_steps']} | {m['joint_path_length']:.3f} "
+            f"| {m['tracking_error_max']:.2e} | {m['tracking_error_rms']:.2e} "
+            f"| {format_value(m['min_clearance_links'], '.4f')} "
+            f"| {format_value(m['min_clearance_control_points'], '.4f', '')} | {m['penetration_steps']} "
+            f"| {m['joint_path_length']:.3f} "
             f"| {m['max_joint_step']:.4f} | {m['step_time_median_us']:.1f} | {m['step_time_p95_us']:.1f} "
             f"| {m['iterations_mean']:.1f} |"
         )
     return head + "\n".join(rows) + "\n"
 
 
-def write_report(scenario, runs: Sequence[ComparisonRun], out: str | Path, html: bool = True) -> list[Path]:
+def write_report(scenario: Scenario, runs: Sequence[ComparisonRun], out: str | Path, html: bool = True) -> list[Path]:
     """Write summary.json, summary.md, the figures and (if possible) animation.html into ``out``."""
-    from qpik import plots
+    from qpik.plots.compare import comparison_figures
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -106,7 +134,7 @@ def write_report(scenario, runs: Sequence[ComparisonRun], out: str | Path, html:
     )
     written.append(md)
     trajs = [r.trajectory for r in runs]
-    written += plots.comparison_figures(scenario, trajs, out)
+    written += comparison_figures(scenario, trajs, out)
     if html:
         try:
             from qpik.viewer import export_html
