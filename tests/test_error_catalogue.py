@@ -40,6 +40,36 @@ def _run(*args):
     return ["run", *args]
 
 
+def _damaged(tmp: Path, damage: str) -> list[str]:
+    """``view`` of a saved 3-sample run with one kind of damage (its files written here)."""
+    import json
+
+    import numpy as np
+
+    from qpik.runs import execute, prepare_run
+    from qpik.trajectory import sidecar_path
+
+    npz = tmp / "run.npz"
+    execute(prepare_run("paper", "pinv", None, {}), steps=3).trajectory.save(npz)
+    meta_path = sidecar_path(npz)
+    meta = json.loads(meta_path.read_text())
+    if damage == "truncated":
+        npz.write_bytes(npz.read_bytes()[:500])
+    elif damage == "text":
+        npz.write_text("q = 1, 2, 3\n")
+    elif damage == "nan":
+        with np.load(npz) as data:
+            arrays = {k: data[k] for k in data.files}
+        arrays["q"][1, 0] = np.nan
+        np.savez_compressed(npz, **arrays)
+    else:
+        damaged = {"list": [meta], "extra": {**meta, "colour": "red"}, "steps": dict(meta, steps=None)}[damage]
+        if damage == "steps":
+            del damaged["steps"]
+        meta_path.write_text(json.dumps(damaged))
+    return ["view", str(npz), "--html", str(tmp / "replay.html")]
+
+
 #: id → (arguments builder, expected exception class, message excerpt (regex))
 CATALOGUE = {
     "urdf-missing": (lambda t: _run(_scene(t, {str(PLANAR_URDF): "/nowhere/arm.urdf"}), "-c", "pinv"),
@@ -119,6 +149,33 @@ CATALOGUE = {
     "toml-wrong-type": (lambda t: _run(_scene(t, {'["J3", "J4"]': "3"}), "-c", "pinv"), ex.ScenarioError,
                         "control_points must be a list of strings"),
     "trajectory-missing": (lambda t: ["view", str(t / "none.npz")], ex.InputError, "trajectory files not found"),
+    "trajectory-truncated": (lambda t: _damaged(t, "truncated"), ex.InputError, "cannot read trajectory .*run.npz"),
+    "trajectory-not-npz": (lambda t: _damaged(t, "text"), ex.InputError, "not an .npz archive"),
+    "trajectory-nan": (lambda t: _damaged(t, "nan"), ex.InputError, "q holds a non-finite value at sample 1"),
+    "sidecar-not-object": (lambda t: _damaged(t, "list"), ex.InputError, "must be a JSON object, got a list"),
+    "sidecar-key-unknown": (lambda t: _damaged(t, "extra"), ex.InputError, "unknown key 'colour'"),
+    "sidecar-key-missing": (lambda t: _damaged(t, "steps"), ex.InputError, "lacks the key 'steps'"),
+    "output-folder-missing": (lambda t: _run("paper", "--save", str(t / "no" / "t.npz")), ex.InputError,
+                              "--save .*folder .* does not exist"),
+    "output-is-folder": (lambda t: _run("paper", "--json", str(t)), ex.InputError, "--json .* is a folder"),
+    "output-unknown-figure": (lambda t: _run("paper", "--plot", str(t / "x.unknownext")), ex.InputError,
+                              "unknown file type '.unknownext'"),
+    "output-not-writable": (lambda t: _run("paper", "--html", "/sys/x.html"), ex.InputError,
+                            "cannot write in folder '/sys'"),
+    "output-twice": (lambda t: _run("paper", "--json", str(t / "r.traj.json"), "--save", str(t / "r.npz")),
+                     ex.InputError, "both name"),
+    "out-is-file": (lambda t: ["compare", "--controllers", "pinv", "--out", _scene(t)], ex.InputError,
+                    "--out .* is a file; expected a folder"),
+    "controllers-empty": (lambda t: ["compare", "--controllers", ","], ex.InputError,
+                          "--controllers expects a comma-separated list of controllers, got ','"),
+    "controllers-twice": (lambda t: ["compare", "--controllers", "gpm,gpm"], ex.InputError,
+                          "controller 'gpm' is given twice"),
+    "campaign-seed-negative": (lambda t: ["campaign", "--controllers", "pinv", "--seed", "-1"], ex.InputError,
+                               "seed must be a whole number ≥ 0, got -1"),
+    "campaign-parameter-refused": (lambda t: ["campaign", "--controllers", "gpm", "--set", "eta=-1"], ex.InputError,
+                                   "eta .* must be > 0"),
+    "grid-point-twice": (lambda t: ["sweep", "-c", "gpm", "--grid", "eta=1,1.0"], ex.InputError,
+                         "value 1.0 is the same point as 1"),
 }  # fmt: skip
 
 

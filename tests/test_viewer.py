@@ -426,3 +426,106 @@ def test_view_subcommand_replays_a_saved_run_as_html(tmp_path):
 def test_view_subcommand_rejects_missing_files(tmp_path, capsys):
     assert main(["view", str(tmp_path / "none.npz")]) == 2
     assert "not found" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------- the server ends with its parent
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
+def test_meshcat_server_ends_with_qpik(sig):
+    """Issue 14 case 15: however qpik ends, its meshcat server's port closes within a few seconds."""
+    cmd = [sys.executable, "-m", "qpik.cli", "run", "paper", "-c", "qp", "--view"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        match = re.search(r"http://127\.0\.0\.1:(\d+)/static/", proc.stderr.readline())
+        assert match
+        port = int(match.group(1))
+        assert _listening_addresses(port)
+        proc.send_signal(sig)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert _wait_for(lambda: not _listening_addresses(port), 5)
+
+
+# ----------------------------------------------------------------------------- damaged and moved replays
+def _saved_run(tmp_path: Path, *settings: str) -> Path:
+    npz = tmp_path / "run.npz"
+    sets = [a for s in settings for a in ("--set", s)]
+    assert main(["run", "paper", "-c", "pinv", "--steps", "6", *sets, "--save", str(npz), "--no-progress"]) == 0
+    return npz
+
+
+def _view_refused(npz: Path, tmp_path: Path) -> str:
+    proc = subprocess.run(
+        [sys.executable, "-m", "qpik.cli", "view", str(npz), "--html", str(tmp_path / "v.html")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert not (tmp_path / "v.html").exists()
+    return lines[0]
+
+
+def test_view_refuses_a_truncated_npz(tmp_path):
+    """Issue 14 case 12: a truncated .npz is exit 2 with one line."""
+    npz = _saved_run(tmp_path)
+    npz.write_bytes(npz.read_bytes()[:1000])
+    assert "cannot read trajectory" in _view_refused(npz, tmp_path)
+
+
+def test_view_refuses_a_text_file_named_npz(tmp_path):
+    npz = _saved_run(tmp_path)
+    npz.write_text("not an archive\n")
+    line = _view_refused(npz, tmp_path)
+    assert "not an .npz archive" in line and "allow_pickle" not in line
+
+
+@pytest.mark.parametrize(
+    ("damage", "words"),
+    [
+        (lambda meta: [meta], "must be a JSON object"),
+        (lambda meta: {**meta, "extra": 1}, "unknown key 'extra'"),
+        (lambda meta: {k: v for k, v in meta.items() if k != "steps"}, "lacks the key 'steps'"),
+        (lambda meta: {**meta, "steps": "ten"}, "'steps' must be int"),
+    ],
+)
+def test_view_refuses_a_damaged_sidecar(tmp_path, damage, words):
+    import json
+
+    from qpik.trajectory import sidecar_path
+
+    npz = _saved_run(tmp_path)
+    meta_path = sidecar_path(npz)
+    meta_path.write_text(json.dumps(damage(json.loads(meta_path.read_text()))))
+    assert words in _view_refused(npz, tmp_path)
+
+
+def test_view_refuses_nan_in_q(tmp_path):
+    npz = _saved_run(tmp_path)
+    with np.load(npz) as data:
+        arrays = {k: data[k] for k in data.files}
+    arrays["q"][3, 1] = np.nan
+    np.savez_compressed(npz, **arrays)
+    assert "non-finite value at sample 3" in _view_refused(npz, tmp_path)
+
+
+def test_replay_rebuilds_the_same_scene_from_another_folder(tmp_path, monkeypatch):
+    """Issue 14 case 13: the scene file is stored absolute and the --set settings with it."""
+    from helpers import paper_toml
+
+    from qpik.viewer import load_replay
+
+    scene = paper_toml(tmp_path)
+    npz = tmp_path / "run.npz"
+    monkeypatch.chdir(tmp_path)
+    argv = ["run", "scene.toml", "-c", "pinv", "--set", "samples=30", "--set", "tolerance=0.02", "--save", "run.npz"]
+    assert main([*argv, "--no-progress"]) == 0
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    scenario, (traj,) = load_replay(npz)
+    assert traj.scenario_ref == str(scene.resolve())
+    assert scenario.samples == 30 and scenario.tolerance == 0.02 and len(traj.q) == 31

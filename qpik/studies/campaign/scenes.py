@@ -74,7 +74,9 @@ class CampaignConfig:
     arc: float = 2 * math.pi
     samples: int = 360
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise InputError(f"a campaign's seed must be a whole number ≥ 0, got {self.seed!r}")
         if self.scenes < 1:
             raise InputError(f"a campaign needs at least one scene, got {self.scenes}")
         for name in ("radius", "gap", "self_motion"):
