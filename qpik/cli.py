@@ -16,7 +16,7 @@ import logging
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from qpik.exceptions import QpikError
 from qpik.outputs import FIGURE_SUFFIXES, check_distinct, check_output_file, check_output_folder
@@ -32,7 +32,7 @@ INTERRUPTED = 130
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors (exit 2) instead of a usage dump."""
 
-    def error(self, message: str):  # type: ignore[override]
+    def error(self, message: str) -> NoReturn:
         self.exit(2, f"qpik: error: {message} (see 'qpik {self.prog.split()[-1]} --help')\n")
 
 

@@ -117,8 +117,8 @@ def compute_metrics(traj: Trajectory) -> Metrics:
     cp_min = float(np.nanmin(cp)) if cp.size and np.any(np.isfinite(cp)) else None
     closest = ""
     if traj.clearance_per_link.size and traj.link_names:
-        k, j = np.unravel_index(np.argmin(traj.clearance_per_link), traj.clearance_per_link.shape)
-        closest = f"{traj.link_names[j]} at sample {k}"
+        worst_sample, worst_link = np.unravel_index(np.argmin(traj.clearance_per_link), traj.clearance_per_link.shape)
+        closest = f"{traj.link_names[int(worst_link)]} at sample {int(worst_sample)}"
     statuses, counts = np.unique(traj.status, return_counts=True)
     return Metrics(
         scenario=traj.scenario,

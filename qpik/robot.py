@@ -235,7 +235,7 @@ class Robot:
         """Joint velocity limits (nv) [rad/s or m/s]."""
         return np.array(self.model.velocityLimit)
 
-    def check_configuration(self, q: Sequence[float], what: str = "q") -> np.ndarray:
+    def check_configuration(self, q: Sequence[float] | np.ndarray, what: str = "q") -> np.ndarray:
         """A validated copy of ``q``: right size, finite values.
 
         Raises:

@@ -233,7 +233,7 @@ def load_trajectory(path: str | Path) -> Trajectory:
     arrays = _read_arrays(path)
     _check_arrays(path, arrays)
     info = {k[len("info__") :]: v for k, v in arrays.items() if k.startswith("info__")}
-    kwargs = {k: arrays[k] for k in ARRAYS if k in arrays}
+    kwargs: dict[str, Any] = {k: arrays[k] for k in ARRAYS if k in arrays}
     meta["link_names"] = tuple(meta["link_names"])
     return Trajectory(**meta, **kwargs, info=info)
 

@@ -37,8 +37,8 @@ def draw_obstacles(ax: Any, scenario: Scenario, color: str = "tab:red") -> None:
     """Obstacles as filled shapes in the xy-plane."""
     for o in scenario.obstacles:
         if isinstance(o, (Circle, Sphere)):
-            ax.add_patch(plt.Circle(o.center[:2], o.radius, color=color, alpha=0.35, lw=0))
-            ax.add_patch(plt.Circle(o.center[:2], o.radius, fill=False, color=color, lw=1.5))
+            ax.add_patch(plt.Circle(tuple(o.center3[:2]), o.radius, color=color, alpha=0.35, lw=0))
+            ax.add_patch(plt.Circle(tuple(o.center3[:2]), o.radius, fill=False, color=color, lw=1.5))
         else:  # other shapes draw their own outline
             draw = getattr(o, "draw_xy", None)
             if draw is not None:

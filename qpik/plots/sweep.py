@@ -69,7 +69,7 @@ def plot_heatmaps(
     for rest in itertools.product(*(range(n) for n in shape[2:])):
         suffix = "".join(f"_{a.name}={axis_label(a.values[i])}" for a, i in zip(axes[2:], rest, strict=True))
         sub_title = ", ".join(f"{a.name} = {axis_label(a.values[i])}" for a, i in zip(axes[2:], rest, strict=True))
-        cut = (slice(None), slice(None), *rest)
+        cut: tuple[Any, ...] = (slice(None), slice(None), *rest)
         arc = metric_array(rows, shape, "arc_deg")[cut]
         for stem, key, name, cmap in HEATMAPS:
             data = metric_array(rows, shape, key)[cut]

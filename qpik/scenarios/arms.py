@@ -154,14 +154,14 @@ def ur5_box() -> Scenario:
     """The UR5 moves tool0 along a horizontal arc about its base; a box hangs where the wrist sweeps."""
     robot = ur5()
     path = CirclePath(
-        center=(0.0, 0.0, 0.25),
+        center=np.array([0.0, 0.0, 0.25]),
         radius=float(np.hypot(0.61, 0.109)),
         start_angle=float(np.arctan2(0.109, 0.61)),
         arc=np.radians(80.0),
         samples=300,
         dt=0.01,
     )
-    box = Box("box", center=(0.262, 0.562, 0.35), size=(0.10, 0.10, 0.10))
+    box = Box("box", center=np.array([0.262, 0.562, 0.35]), size=np.array([0.10, 0.10, 0.10]))
     return Scenario(
         name="ur5-box",
         description="UR5 (6 DoF), position task on tool0 along an 80 deg horizontal arc about the base; "
@@ -182,8 +182,10 @@ def ur5_box() -> Scenario:
 
 def _peer_scene(name: str, with_sphere: bool) -> Scenario:
     robot = panda()
-    path = CirclePath(center=(0.45, 0.0, 0.40), radius=0.10, start_angle=0.0, arc=2 * np.pi, samples=400, dt=0.01)
-    obstacles = (Sphere("sphere", center=(0.45, 0.10, 0.40), radius=0.05),) if with_sphere else ()
+    path = CirclePath(
+        center=np.array([0.45, 0.0, 0.40]), radius=0.10, start_angle=0.0, arc=2 * np.pi, samples=400, dt=0.01
+    )
+    obstacles = (Sphere("sphere", center=np.array([0.45, 0.10, 0.40]), radius=0.05),) if with_sphere else ()
     return Scenario(
         name=name,
         description="The peers' benchmark: Panda (fingers locked), q0 = [0, -0.785, 0, -2.356, 0, 1.571, 0.785], "

@@ -71,7 +71,7 @@ class Scenario:
     distance_model: Callable[[Scenario], Any] | None = None
     settings: Mapping[str, Any] = field(default_factory=dict)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         object.__setattr__(self, "q0", self.robot.check_configuration(self.q0, f"scenario {self.name!r} q0"))
         self.robot.frame_id(self.end_effector)
         if self.task_type not in TASK_TYPES:

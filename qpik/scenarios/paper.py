@@ -37,9 +37,9 @@ def _planar_scene(
 ) -> Scenario:
     robot = Robot.from_urdf(builtin_urdf(urdf))
     path = CirclePath(
-        center=(center[0], center[1], 0.0),
+        center=np.array([center[0], center[1], 0.0]),
         radius=R_PATH,
-        normal=(0.0, 0.0, 1.0),
+        normal=np.array([0.0, 0.0, 1.0]),
         start_angle=0.0,
         arc=2 * np.pi,
         samples=SAMPLES,
@@ -54,7 +54,7 @@ def _planar_scene(
         end_effector="M_E",
         task_type=task_type,
         path=path,
-        obstacles=(Circle("circle0", center=center, radius=R_CIRCLE),),
+        obstacles=(Circle("circle0", center=np.array(center), radius=R_CIRCLE),),
         links=tuple(robot.chain_segments("M_E")),
         control_points=(robot.body_point("J3"), robot.body_point("J4")),
         tolerance=5e-3,

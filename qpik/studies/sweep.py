@@ -214,16 +214,17 @@ def run_sweep(
     )
     log.info("sweep: %d runs in %.1f s", batch.done, time.perf_counter() - t0)
     by_index = {t.index: row for t, row in zip(tasks, batch.results, strict=True)}
-    rows = []
+    rows: list[dict[str, Any]] = []
     for task in every:
+        done = by_index.get(task.index)
         if task.index in refused:
             row = failed_row(task, refused[task.index])
             row["skipped"] = True
-        elif by_index[task.index] is None:
+        elif done is None:
             row = failed_row(task, "not run: the sweep was interrupted")
             row["cancelled"] = True
         else:
-            row = by_index[task.index]
+            row = done
         rows.append(row)
     return rows
 

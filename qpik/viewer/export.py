@@ -11,6 +11,7 @@ import math
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -27,7 +28,7 @@ log = logging.getLogger(__name__)
 TRACE_CHUNKS = 48  # the animated trace is shown in this many pieces, each appearing when reached
 
 
-def animation(scene: Scene, trajectories: Sequence[Trajectory], fps: float, max_frames: int):
+def animation(scene: Scene, trajectories: Sequence[Trajectory], fps: float, max_frames: int) -> Any:
     """A meshcat Animation of every trajectory (one arm each), padded to the longest run.
 
     Frame f shows sample k = f · stride (the last sample always included); the clip runs at ``fps``
@@ -57,8 +58,8 @@ def animation(scene: Scene, trajectories: Sequence[Trajectory], fps: float, max_
     for k in ks:
         obstacles = obstacles_at(scenario, k) if moving else scenario.obstacles
         if moving:
-            for node, T in scene.obstacle_poses(obstacles):
-                key(node, T, None)
+            for node, pose in scene.obstacle_poses(obstacles):
+                key(node, pose, None)
         for arm, traj, state, pieces in zip(scene.arms, trajectories, states, chunks, strict=True):
             state.update(traj.q[min(k, len(traj.q) - 1)])
             for node, T, visible in arm.poses(state, obstacles):
@@ -71,7 +72,7 @@ def animation(scene: Scene, trajectories: Sequence[Trajectory], fps: float, max_
 _JSTYPE = {"position": "vector3", "quaternion": "quaternion", "scale": "vector3", "visible": "boolean"}
 
 
-def compact_animation(vis, tracks: Mapping[str, Mapping[str, list]], fps: float):
+def compact_animation(vis: Any, tracks: Mapping[str, Mapping[str, list[Any]]], fps: float) -> Any:
     """An Animation from per-frame values, without the tracks that never change (the static scene
     already holds the first frame) and with boolean tracks keyed at their changes only."""
     from meshcat.animation import Animation, AnimationClip, AnimationTrack

@@ -18,6 +18,7 @@ import numpy as np
 import pinocchio as pin
 
 from qpik.exceptions import InputError, QpikError
+from qpik.robot import Robot
 from qpik.scenarios.base import Scenario
 from qpik.simulation import Trajectory
 from qpik.state import KinematicState
@@ -54,7 +55,7 @@ class _Visual:
     local: np.ndarray
 
 
-def _visual_model(robot) -> tuple[pin.Model, pin.GeometryModel]:
+def _visual_model(robot: Robot) -> tuple[pin.Model, pin.GeometryModel]:
     """The full model of the robot's URDF and its visual geometry (built against that full model).
 
     Raises:
@@ -80,14 +81,14 @@ class ArmDrawing:
 
     def __init__(
         self,
-        vis,
+        vis: Any,
         scenario: Scenario,
         label: str,
         rgba: Sequence[float] | None,
         influence: float | None,
         size: float,
         trace_rgb: Sequence[float],
-    ):
+    ) -> None:
         import meshcat.geometry as mg
         from pinocchio.visualize import MeshcatVisualizer
 
@@ -175,7 +176,8 @@ class ArmDrawing:
         return state.frame_position(self._ee)
 
 
-def line(points: np.ndarray, rgb: Sequence[float]):
+def line(points: np.ndarray, rgb: Sequence[float]) -> Any:
+    """A meshcat polyline through ``points`` (n × 3) [m] in colour ``rgb``."""
     import meshcat.geometry as mg
 
     pts = np.asarray(points, dtype=np.float32).T
@@ -189,7 +191,13 @@ def path_points(scenario: Scenario) -> np.ndarray:
 class Scene:
     """The whole drawing: obstacles, reference path, camera, and one :class:`ArmDrawing` per arm."""
 
-    def __init__(self, vis, scenario: Scenario, arms: Sequence[tuple[str, Mapping[str, Any] | None]], extra_points=()):
+    def __init__(
+        self,
+        vis: Any,
+        scenario: Scenario,
+        arms: Sequence[tuple[str, Mapping[str, Any] | None]],
+        extra_points: Sequence[np.ndarray] = (),
+    ) -> None:
         import meshcat.geometry as mg
 
         self.vis = vis
@@ -202,7 +210,7 @@ class Scene:
         points.extend(np.asarray(p).reshape(-1, 3) for p in extra_points)
         cloud = np.vstack([np.asarray(p, dtype=float).reshape(-1, 3) for p in points if len(p)])
         lo, hi = cloud.min(axis=0), cloud.max(axis=0)
-        self.size = float(max(np.linalg.norm(hi - lo), 1e-3))
+        self.size = max(float(np.linalg.norm(hi - lo)), 1e-3)
         self.center = 0.5 * (lo + hi)
         self.extent = hi - lo
 
@@ -265,10 +273,10 @@ def show_initial(scene: Scene, trajectories: Sequence[Trajectory]) -> None:
                 scene.vis[node].set_property("visible", visible)
 
 
-def arm_points(robot, qs: np.ndarray, samples: int = 60) -> np.ndarray:
+def arm_points(robot: Robot, qs: np.ndarray, samples: int = 60) -> np.ndarray:
     """World positions of every frame of ``robot`` at up to ``samples`` configurations of ``qs`` [m]."""
     state = KinematicState(robot, qs[0])
-    out = []
+    out: list[np.ndarray] = []
     for q in qs[:: max(1, math.ceil(len(qs) / samples))]:
         state.update(q)
         out.extend(f.translation for f in state.data.oMf)

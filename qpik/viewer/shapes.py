@@ -50,7 +50,8 @@ def rgb_int(rgb: Sequence[float]) -> int:
     return (r << 16) + (g << 8) + b
 
 
-def translation(p: Sequence[float]) -> np.ndarray:
+def translation(p: Sequence[float] | np.ndarray) -> np.ndarray:
+    """The 4×4 transform of a translation by ``p`` [m]."""
     T = np.eye(4)
     T[:3, 3] = np.asarray(p, dtype=float)[:3]
     return T
@@ -105,10 +106,11 @@ def influence_radius(params: Mapping[str, Any] | None) -> float | None:
 
 
 def node_name(text: str) -> str:
+    """``text`` as a meshcat node name (characters outside [A-Za-z0-9_.+-] replaced by _)."""
     return re.sub(r"[^A-Za-z0-9_.+-]+", "_", str(text)) or "_"
 
 
-def _vec(obstacle, names: Sequence[str], size: int | None = None) -> np.ndarray | None:
+def _vec(obstacle: Any, names: Sequence[str], size: int | None = None) -> np.ndarray | None:
     for name in names:
         value = getattr(obstacle, name, None)
         if value is not None:
@@ -118,7 +120,7 @@ def _vec(obstacle, names: Sequence[str], size: int | None = None) -> np.ndarray 
     return None
 
 
-def _center3(obstacle) -> np.ndarray | None:
+def _center3(obstacle: Any) -> np.ndarray | None:
     c = getattr(obstacle, "center3", None)
     if c is None:
         c = _vec(obstacle, ("center", "position", "origin"))
@@ -128,7 +130,7 @@ def _center3(obstacle) -> np.ndarray | None:
     return np.concatenate([c, np.zeros(3 - c.size)]) if c.size < 3 else c[:3]
 
 
-def _rotation_of(obstacle) -> np.ndarray:
+def _rotation_of(obstacle: Any) -> np.ndarray:
     R = getattr(obstacle, "rotation", None)
     if R is None:
         return np.eye(3)
@@ -145,7 +147,7 @@ class _Part:
     local: np.ndarray
 
 
-def obstacle_parts(obstacle, scene_size: float) -> list[_Part] | None:
+def obstacle_parts(obstacle: Any, scene_size: float) -> list[_Part] | None:
     """The pieces that draw ``obstacle`` in its frame (see :func:`_obstacle_pose`), None when unknown.
 
     Circle (the planar infinite z-cylinder): a flat-topped cylinder of height 0.4 r about z = 0.
@@ -202,16 +204,18 @@ def obstacle_parts(obstacle, scene_size: float) -> list[_Part] | None:
     return None
 
 
-def obstacle_pose(obstacle) -> np.ndarray:
+def obstacle_pose(obstacle: Any) -> np.ndarray:
     """World transform of an obstacle's frame: its centre (or, for a half-space, its boundary point)."""
     kind = type(obstacle).__name__.lower()
     T = np.eye(4)
     if kind in ("halfspace", "plane"):
         normal = _vec(obstacle, ("normal", "n"), 2)
         point = _vec(obstacle, ("point",), 2)
+        if normal is None:
+            return T
         n = np.zeros(3)
         n[: min(3, normal.size)] = normal[:3]
-        n = n / max(np.linalg.norm(n), 1e-12)
+        n = n / max(float(np.linalg.norm(n)), 1e-12)
         if point is not None:
             T[: min(3, point.size), 3] = point[:3]
         else:
@@ -221,7 +225,8 @@ def obstacle_pose(obstacle) -> np.ndarray:
     if kind == "capsule" and _center3(obstacle) is None:
         a = _vec(obstacle, ("a", "p0", "start", "point_a"), 3)
         b = _vec(obstacle, ("b", "p1", "end", "point_b"), 3)
-        T[:3, 3] = 0.5 * (a[:3] + b[:3])
+        if a is not None and b is not None:
+            T[:3, 3] = 0.5 * (a[:3] + b[:3])
         return T
     T[:3, :3] = _rotation_of(obstacle)
     c = _center3(obstacle)
@@ -230,7 +235,7 @@ def obstacle_pose(obstacle) -> np.ndarray:
     return T
 
 
-def obstacle_extent(obstacle) -> list[np.ndarray]:
+def obstacle_extent(obstacle: Any) -> list[np.ndarray]:
     """A few points that bound the obstacle (for the camera), empty when unknown."""
     c = _center3(obstacle)
     if c is None:
@@ -247,7 +252,7 @@ def obstacle_extent(obstacle) -> list[np.ndarray]:
     return [c - r, c + r]
 
 
-def obstacles_at(scenario: Scenario, k: int) -> tuple:
+def obstacles_at(scenario: Scenario, k: int) -> tuple[Any, ...]:
     """The obstacles at sample k (moved by velocity · dt · k, as the simulation moves them)."""
     out = []
     for o in scenario.obstacles:

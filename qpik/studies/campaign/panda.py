@@ -58,7 +58,7 @@ def problem_scenario(problem: Problem) -> Scenario:
     """The problem as a scenario (raises InputError when the path leaves the arm's reach)."""
     robot = panda()
     path = CirclePath(
-        center=problem.center,
+        center=np.array(problem.center),
         radius=problem.radius,
         start_angle=problem.start_angle,
         arc=problem.arc,
@@ -73,7 +73,7 @@ def problem_scenario(problem: Problem) -> Scenario:
         end_effector="panda_hand",
         task_type="pose",
         path=path,
-        obstacles=(Sphere("sphere", center=problem.sphere_center, radius=problem.sphere_radius),),
+        obstacles=(Sphere("sphere", center=np.array(problem.sphere_center), radius=problem.sphere_radius),),
         links=tuple(robot.chain_segments("panda_hand")),
         control_points=(
             robot.body_point("panda_link4"),
@@ -107,7 +107,7 @@ def draw(seed: int, index: int, max_draws: int = 50) -> Problem:
         sphere = Sphere("sphere", center=point + (rho + gap) * u, radius=rho)
         if CoalDistanceModel(robot, [sphere]).evaluate(state, with_rows=False).d.min() < START_CLEARANCE:
             continue
-        problem = Problem(index, tuple(center), float(r), float(a0), float(arc), tuple(sphere.center), rho, attempt)
+        problem = Problem(index, tuple(center), float(r), float(a0), float(arc), tuple(sphere.center3), rho, attempt)
         try:
             problem_scenario(problem)
         except InputError:

@@ -238,7 +238,7 @@ def classify(scenario: Scenario, steps: int | None = None) -> Reachability:
     circle = planar_circle(scenario)
     return classify_points(
         arm_geometry(scenario),
-        circle.center,
+        circle.center3[:2],
         circle.radius,
         path_points(scenario.path, steps),
         chain_points(scenario, scenario.q0),

@@ -141,11 +141,24 @@ def base_scenario(name: str) -> Scenario:
     return scenario
 
 
+def circle_path(scenario: Scenario) -> CirclePath:
+    """The circle path of a campaign's base scene.
+
+    Raises:
+        InputError: the scene's path is not a circle.
+    """
+    if not isinstance(scenario.path, CirclePath):
+        raise InputError(
+            f"a campaign needs a base scene with a circle path; {scenario.name!r} has {type(scenario.path).__name__}"
+        )
+    return scenario.path
+
+
 def scene_path(base: Scenario, scene: Scene, config: CampaignConfig) -> CirclePath:
     """The reference path of ``scene`` (the paper's eq. 4.2 with the scene's C, R and α0)."""
     return dataclasses.replace(
-        base.path,
-        center=(scene.center[0], scene.center[1], float(base.path.center[2])),
+        circle_path(base),
+        center=np.array([scene.center[0], scene.center[1], float(circle_path(base).center[2])]),
         radius=scene.path_radius,
         start_angle=scene.alpha0,
         arc=config.arc,
@@ -159,7 +172,7 @@ def classify_scene(config: CampaignConfig, scene: Scene, steps: int | None = Non
     path = scene_path(base, scene, config)
     chain = chain_points(base, np.array(scene.q0))
     return classify_points(
-        arm_geometry(base), scene.center, scene.radius, path_points(path, steps), chain, path.arc_deg
+        arm_geometry(base), np.array(scene.center), scene.radius, path_points(path, steps), chain, path.arc_deg
     )
 
 
@@ -171,7 +184,7 @@ def scene_scenario(base: Scenario, scene: Scene, config: CampaignConfig) -> Scen
     """
     path = scene_path(base, scene, config)
     circle = base.obstacles[0]
-    obstacle = Circle(circle.name, center=scene.center, radius=scene.radius)
+    obstacle = Circle(circle.name, center=np.array(scene.center), radius=scene.radius)
     return dataclasses.replace(
         base,
         name=f"{base.name}-campaign-{config.seed}-{scene.index:04d}",
@@ -266,7 +279,7 @@ def draw_scene(config: CampaignConfig, index: int) -> Scene:
     """Scene ``index`` of the campaign (deterministic in (seed, index)), classified."""
     base = base_scenario(config.base)
     rng = np.random.default_rng((config.seed, index))
-    c0 = np.asarray(base.obstacles[0].center, dtype=float)
+    c0 = planar_circle(base).center3[:2]
     center = c0 + rng.uniform(-config.center_halfwidth, config.center_halfwidth, size=2)
     radius = float(rng.uniform(*config.radius))
     path_radius = radius + float(rng.uniform(*config.gap))
@@ -286,7 +299,7 @@ def draw_scene(config: CampaignConfig, index: int) -> Scene:
     start = center + path_radius * np.array([math.cos(alpha0), math.sin(alpha0)])
     distance = float(np.linalg.norm(start - arm.base))
     if arm.inner_reach - GEOMETRY_TOL <= distance <= arm.reach - 1e-6:
-        z = float(base.path.center[2])
+        z = float(circle_path(base).center[2])
         q, _ = reach_point(base, base.q0, np.array([start[0], start[1], z]), alpha0)
         q = self_motion(base, q, direction, length, alpha0)
         scene = dataclasses.replace(scene, q0=tuple(float(v) for v in q))
