@@ -34,6 +34,7 @@ import logging
 import os
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any, cast
 
 import coal
 import numpy as np
@@ -193,15 +194,15 @@ def _shape_key(obstacle: Obstacle) -> tuple:
     )
 
 
-def _bounding_gap(obstacle: Obstacle, centers: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _bounding_gap(obstacle: Any, centers: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Lower bounds of the distance from spheres to ``obstacle`` and the unit directions obstacle → sphere."""
     if isinstance(obstacle, Shape3D):
         gap = obstacle.bounding_gap(centers, radii)
         if np.isinf(obstacle.bounding_radius):
-            return gap, np.tile(obstacle.normal, (len(centers), 1))
+            return gap, np.tile(cast(Any, obstacle).normal, (len(centers), 1))  # unbounded: a half-space
         center = obstacle.bounding_center
     elif isinstance(obstacle, Circle):
-        center = np.array([obstacle.center[0], obstacle.center[1], 0.0])
+        center = obstacle.center3
         diff = centers - center
         diff[:, 2] = 0.0
         rho = np.linalg.norm(diff, axis=1)
@@ -368,13 +369,16 @@ class CoalDistanceModel:
         self._cb = np.zeros((P, 3))  # centre of the other sphere (obstacles; self pairs: filled per call)
         self._rb = np.zeros(P)
         self._mask = np.ones((P, 3))
-        half, half_n, half_off = [], [], []
+        half: list[int] = []
+        half_n: list[np.ndarray] = []
+        half_off: list[float] = []
+        o: Any
         for k, o in enumerate(self.obstacles):
             s = slice(k * n_b, (k + 1) * n_b)
             if isinstance(o, Shape3D) and np.isinf(o.bounding_radius):
                 half.extend(range(k * n_b, (k + 1) * n_b))
-                half_n.extend([o.normal] * n_b)
-                half_off.extend([o.offset] * n_b)
+                half_n.extend([cast(Any, o).normal] * n_b)  # unbounded: a half-space
+                half_off.extend([cast(Any, o).offset] * n_b)
             elif isinstance(o, Circle):
                 self._cb[s] = o.center3
                 self._rb[s] = o.radius
@@ -389,7 +393,7 @@ class CoalDistanceModel:
         self._ra = self._radii[self._pair_a]
         self._rab = self._ra + self._rb
         self._planar = bool(np.any(self._mask != 1.0))
-        self._half = np.array(half, dtype=int)
+        self._half = np.array(half, dtype=np.int64)
         self._half_n = np.array(half_n).reshape(-1, 3)
         self._half_off = np.array(half_off)
         self._rb[self._half] = 0.0
@@ -412,26 +416,29 @@ class CoalDistanceModel:
         if not self._sphere_path:
             return
         n_b = len(self._obstacle_bodies)
-        self._sp_c = np.repeat(np.array([o.center for o in self.obstacles], dtype=float).reshape(-1, 3), n_b, axis=0)
-        self._sp_r = np.repeat(np.array([o.radius for o in self.obstacles], dtype=float), n_b)
+        spheres_: list[Any] = list(self.obstacles)
+        self._sp_c = np.repeat(np.array([o.center for o in spheres_], dtype=np.float64).reshape(-1, 3), n_b, axis=0)
+        self._sp_r = np.repeat(np.array([o.radius for o in spheres_], dtype=np.float64), n_b)
         self._sp_r_col = self._sp_r[:, None].copy()
         self._sp_inside = 1e-9 - float(self._sp_r.min())  # d ≤ this: a centre may be inside a body
         blocks = []
-        for k, o in enumerate(self.obstacles):
+        for k, o in enumerate(spheres_):
             cx, cy, cz = (float(v) for v in o.center)
             skew_t = np.array([[0.0, cz, -cy], [-cz, 0.0, cx], [cy, -cx, 0.0]])  # [c]×ᵀ
             blocks.append((slice(k * n_b, (k + 1) * n_b), np.concatenate((np.eye(3), skew_t), axis=1)))
         self._sp_blocks = blocks
-        o = self.obstacles[0]
+        o = spheres_[0]
         self._sp_single = (
-            (np.array(o.center, dtype=float).reshape(3), float(o.radius), blocks[0][1]) if len(blocks) == 1 else None
+            (np.array(o.center, dtype=np.float64).reshape(3), float(o.radius), blocks[0][1])
+            if len(blocks) == 1
+            else None
         )
 
     def _world_centers(self, state: KinematicState) -> np.ndarray:
         H = state.joint_transforms(self._joint_key)[self._joint_slot]
         return np.matmul(H[:, :3], self._local_h)[:, :, 0]
 
-    def _gaps(self, centers: np.ndarray, directions: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _gaps(self, centers: np.ndarray, directions: bool = True) -> tuple[np.ndarray, Any, np.ndarray]:
         """Bounding-sphere gaps (P,), unit directions other → body (P, 3) (None unless asked), body centres."""
         ca = centers[self._pair_a]
         cb = self._cb
@@ -442,7 +449,7 @@ class CoalDistanceModel:
             diff *= self._mask
         rho = np.sqrt(np.einsum("ij,ij->i", diff, diff))
         gap = rho - self._rab
-        direction = diff / rho[:, None] if directions else None
+        direction: Any = diff / rho[:, None] if directions else None
         if len(self._half):
             h = self._half
             gap[h] = np.einsum("ij,ij->i", ca[h], self._half_n) - self._half_off - self._ra[h]
@@ -468,7 +475,9 @@ class CoalDistanceModel:
             ds = self._evaluate_spheres(state)
             if ds is not None:
                 return ds
-        centers = None
+        centers: Any = None
+        far: Any
+        active: Any
         if with_rows:
             centers = self._world_centers(state)
             gap, _, _ = self._gaps(centers, directions=False)
@@ -618,7 +627,7 @@ def coal_distance_factory(
 ):
     """A ``Scenario.distance_model`` factory: scenario → CoalDistanceModel on its robot and obstacles."""
     bodies = None if bodies is None else tuple(bodies)
-    self_exclude = tuple(tuple(p) for p in self_exclude)
+    self_exclude = tuple((str(p[0]), str(p[1])) for p in self_exclude)
 
     def factory(scenario) -> CoalDistanceModel:
         return CoalDistanceModel(

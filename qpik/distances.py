@@ -99,7 +99,7 @@ class DistanceModel:
         self.names = tuple(f"{s.name}/{o.name}" for o in self.obstacles for s in self.segments)
         self._pair_joints = np.tile(self._joints, len(self.obstacles))
         self._pair_bodies = np.tile(np.arange(len(self.segments)), len(self.obstacles))
-        self._velocity_cache = None
+        self._velocity_cache: np.ndarray | None = None
 
     def _velocities(self) -> np.ndarray:
         if self._velocity_cache is None:

@@ -9,6 +9,7 @@ position (``rotates = True``) or held fixed.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 
@@ -93,6 +94,7 @@ class CirclePath:
     samples: int = 360
     dt: float = 0.01
     rotates: bool = False
+    _positions: ClassVar[np.ndarray]  # the references of samples 0..samples, set on construction
 
     def __post_init__(self):
         object.__setattr__(self, "center", _vector(self.center, 3, "circle path center"))

@@ -40,6 +40,7 @@ import cmath
 import logging
 import math
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -133,7 +134,7 @@ def _circles(obstacles) -> list[tuple[complex, float, complex]]:
         if type(o) is not Circle:
             raise InputError(f"obstacle {o.name!r} is a {type(o).__name__}, the planar path needs circles")
         v = np.asarray(o.velocity, dtype=float).reshape(-1)
-        centre = complex(float(o.center[0]), float(o.center[1]))
+        centre = complex(float(o.center3[0]), float(o.center3[1]))
         out.append((centre, float(o.radius), complex(float(v[0]), float(v[1]))))
     return out
 
@@ -174,6 +175,17 @@ class PlanarTerms:
     """
 
     __slots__ = ("G", "H", "J", "d", "d_min", "e", "g", "h", "lower", "outside", "upper")
+    G: np.ndarray
+    H: np.ndarray
+    J: np.ndarray
+    d: np.ndarray
+    d_min: float
+    e: np.ndarray
+    g: np.ndarray
+    h: np.ndarray
+    lower: np.ndarray
+    outside: bool
+    upper: np.ndarray
 
     def __init__(self, buffer: np.ndarray, n: int, m: int):
         """Views of ``buffer`` laid out as qpik/_planar_kernel.c's qp_terms writes it."""
@@ -247,9 +259,9 @@ class PlanarQP:
         jl, vl = terms.joint_limits, terms.velocity_limits
         if jl is not None and not jl._vector:
             raise InputError("the planar path needs finite joint limits on plain vector joints")
-        self.qmin = jl._lo.tolist() if jl is not None else None
-        self.qmax = jl._hi.tolist() if jl is not None else None
-        self.vmax = vl._v.tolist() if vl is not None else None
+        self.qmin: Any = jl._lo.tolist() if jl is not None else None
+        self.qmax: Any = jl._hi.tolist() if jl is not None else None
+        self.vmax: Any = vl._v.tolist() if vl is not None else None
         self.reg = (params.damping + params.posture) * np.eye(n)
         self.posture_coef = params.posture * params.posture_gain
         self.q_ref = np.asarray(scenario.q0, dtype=float).tolist()
@@ -306,6 +318,7 @@ class PlanarQP:
     def _evaluate_python(self, q_arr: np.ndarray, target: np.ndarray) -> PlanarTerms:
         """:meth:`evaluate` on Python complex numbers (the reference of the compiled kernel)."""
         n, m = self.n, self.m
+        v: Any  # a joint's speed bound, then an obstacle's velocity
         q = q_arr.tolist()
         arm = self.arm
         o, w, ox, oy = [], [], [], []  # PlanarArm.frames, inlined, with the origins' x and y

@@ -36,6 +36,7 @@ import math
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -163,7 +164,7 @@ class QPSolver(ABC):
         claims success with a non-finite x, yields a failed Solution instead (never an exception, never NaN)."""
         super().__init_subclass__(**kwargs)
         if "solve" in cls.__dict__:
-            cls.solve = _guarded(cls.__dict__["solve"])
+            cls.solve = _guarded(cls.__dict__["solve"])  # type: ignore[method-assign]
             if "checks_finite" not in cls.__dict__:  # a solve of its own is checked unless it says it checks
                 cls.checks_finite = False
 
@@ -234,7 +235,7 @@ class DaqpSolver(QPSolver):
         n, bu, bl = self.n, self._bu, self._bl
         bu[:n] = ub
         bl[:n] = lb
-        model = self._model
+        model: Any = self._model
         rebuild = model is None
         if self.m:
             bu[n:] = up

@@ -119,7 +119,7 @@ class KinematicState:
         J = self.data.J
         return (J[:3] - skew(p_world) @ J[3:]) * self.robot.support_mask[joint]
 
-    def joint_transforms(self, joints: np.ndarray) -> np.ndarray:
+    def joint_transforms(self, joints: np.ndarray | tuple[int, ...]) -> np.ndarray:
         """World placements of ``joints`` as homogeneous matrices (K, 4, 4) (a new array)."""
         key = tuple(int(j) for j in joints) if not isinstance(joints, tuple) else joints
         if self._stale:

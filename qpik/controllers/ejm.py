@@ -37,6 +37,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -257,7 +258,7 @@ class PinocchioExtended:
                 p = dset.p_robot[j]
                 J_p = st.point_jacobian(joint, p)
                 dJ_p = point_jacobian_derivative(st, joint, p, joint_kinematic_hessian(st, joint))
-                H_p = distance_curvature(self.distances.obstacles[j // n_seg], dset.normal[j], dset.d[j])
+                H_p: Any = distance_curvature(self.distances.obstacles[j // n_seg], dset.normal[j], dset.d[j])
                 d_hess[j] = point_distance_hessian(J_p, dJ_p, dset.normal[j], H_p)
             obj = inverse_distance(dset.d, dset.rows, d_hess)
             dN = adjugate_nullspace_derivative(JE, dJE)

@@ -48,6 +48,7 @@ import dataclasses
 import logging
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -146,7 +147,7 @@ except ImportError:  # pragma: no cover - scipy is installed with qpsolvers
         except np.linalg.LinAlgError:
             return b, 1
 
-    _solve = _spd_solve
+    _solve = _spd_solve  # type: ignore[assignment]  # (H, b) for the (K, b) of the scipy variant
 
 
 def _within(x: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> bool:
@@ -172,30 +173,31 @@ class _LevelPlan:
     me: int
     n: int
     m: int
-    H: np.ndarray | None = None
-    g: np.ndarray | None = None
-    A: np.ndarray | None = None
-    lo: np.ndarray | None = None
-    up: np.ndarray | None = None
-    lb: np.ndarray | None = None
-    ub: np.ndarray | None = None
-    E: np.ndarray | None = None
-    w: np.ndarray | None = None
-    b: np.ndarray | None = None
-    K: np.ndarray | None = None
-    rhs: np.ndarray | None = None
+    # the per-sample buffers (arrays), allocated by HQPController._plan
+    H: Any = None
+    g: Any = None
+    A: Any = None
+    lo: Any = None
+    up: Any = None
+    lb: Any = None
+    ub: Any = None
+    E: Any = None
+    w: Any = None
+    b: Any = None
+    K: Any = None
+    rhs: Any = None
     tracking: slice | None = None
     identity_only: bool = False
     unit_weights: bool = True
     single_identity: bool = False
-    Ec: np.ndarray | None = None
-    bc: np.ndarray | None = None
+    Ec: Any = None
+    bc: Any = None
     closed_form: bool = False
-    solver: object = None
-    own_rows: np.ndarray | None = None
-    own_values: np.ndarray | None = None
-    above_rows: np.ndarray | None = None
-    above_values: np.ndarray | None = None
+    solver: Any = None
+    own_rows: Any = None
+    own_values: Any = None
+    above_rows: Any = None
+    above_values: Any = None
 
 
 class HQPController(Controller):
@@ -218,12 +220,12 @@ class HQPController(Controller):
             self.terms.joint_limits = None
         if "velocity_limits" not in used:
             self.terms.velocity_limits = None
-        self._potential = potential_gradient_function(scenario) if "potential" in used else None
+        self._potential: Any = potential_gradient_function(scenario) if "potential" in used else None
         #: the closed-form planar terms (dampers, box) of qpik.planar, or None (``kinematics``)
         self._planar = select_planar(
             self.params.kinematics, lambda: PlanarQP(scenario, self.terms, base), f"hqp on {scenario.name!r}"
         )
-        self._solvers: dict[tuple, object] = {}
+        self._solvers: dict[tuple, Any] = {}
         self._eye = np.eye(self.nv)
         self._eps = float(self.params.damping)
         self._reg = self._eps * self._eye
@@ -270,11 +272,13 @@ class HQPController(Controller):
     def level_rows(self, state: KinematicState, reference: Reference) -> list[LevelRows]:
         """Every level's rows at ``state``."""
         t, nv = self.terms, self.nv
-        cache: dict[str, object] = {}
+        cache: dict[str, Any] = {}
         out = []
         inf = np.full(nv, np.inf)
         for items in self.levels:
-            Gs, hs, names = [], [], []
+            Gs, hs = [], []
+            names: list[str] = []
+            box_names: tuple[str, ...]
             lower, upper, box_names = -inf, inf, ()
             As, bs, ws = [], [], []
             for item in items:
@@ -284,7 +288,7 @@ class HQPController(Controller):
                     hs.append(ineq.h)
                     names.extend(ineq.names)
                 elif item in ("joint_limits", "velocity_limits"):
-                    c = t.joint_limits if item == "joint_limits" else t.velocity_limits
+                    c: Any = t.joint_limits if item == "joint_limits" else t.velocity_limits
                     bnd = c.evaluate(state, t.dt)
                     cache[item] = bnd
                     if box_names:
@@ -428,6 +432,10 @@ class HQPController(Controller):
         """One sample of the cascade (module doc): Δq, per-level residuals, level-1 conflicts."""
         t, nv, p = self.terms, self.nv, self.params
         plans = self._plans
+        lower: Any
+        upper: Any
+        rows: Any
+        x_cf: Any
         # every item once
         planar_box = None
         if self._planar is not None:
@@ -600,10 +608,11 @@ class HQPController(Controller):
     def _box_names(self, box, state) -> tuple[str, ...]:
         """Per joint, the name of the item that bounds it (as :meth:`level_rows` names it)."""
         t = self.terms
-        lower = upper = None
+        lower: Any = None
+        upper: Any = None
         names: tuple[str, ...] = ()
         for item in box:
-            c = t.joint_limits if item == "joint_limits" else t.velocity_limits
+            c: Any = t.joint_limits if item == "joint_limits" else t.velocity_limits
             bnd = c.evaluate(state, t.dt)
             if names:
                 names = tuple(
@@ -837,7 +846,7 @@ class HQPController(Controller):
         t = self.terms
         if not len(t.damper.last_d):
             return []
-        jl = self._bounds_cache.get("joint_limits")
+        jl: Any = self._bounds_cache.get("joint_limits")
         if t.damper.last_d.min() >= t.damper.d_s and (
             jl is None or not ((jl.lower > CONFLICT_TOL).any() or (jl.upper < -CONFLICT_TOL).any())
         ):

@@ -132,7 +132,7 @@ class TaskTerms:
         if self._fast or self._pose:
             self._fid = task.frame_id
             self._rotation0 = task.rotation0
-            self._last_rotation = None
+            self._last_rotation: np.ndarray | None = None
             self._R_ref = None
 
     def evaluate(self, state: KinematicState, reference: Reference) -> tuple[np.ndarray, np.ndarray]:
