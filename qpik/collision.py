@@ -627,7 +627,7 @@ def coal_distance_factory(
 ):
     """A ``Scenario.distance_model`` factory: scenario → CoalDistanceModel on its robot and obstacles."""
     bodies = None if bodies is None else tuple(bodies)
-    self_exclude = tuple((str(p[0]), str(p[1])) for p in self_exclude)
+    self_exclude = tuple(cast("tuple[str, str]", tuple(p)) for p in self_exclude)
 
     def factory(scenario) -> CoalDistanceModel:
         return CoalDistanceModel(
