@@ -39,7 +39,7 @@ from qpik.collision import coal_distance_factory, load_arm
 from qpik.exceptions import RobotLoadError
 from qpik.geometry import Box, Sphere
 from qpik.paths import CirclePath
-from qpik.robot import Robot
+from qpik.robot import BodyPoint, Robot
 from qpik.scenarios.base import Scenario
 
 PANDA_Q0 = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)
@@ -121,7 +121,7 @@ def ur5_srdf() -> Path:
     return example_robot_data_dir() / "ur_description" / "srdf" / "ur5.srdf"
 
 
-def _panda_control_points(robot: Robot):
+def _panda_control_points(robot: Robot) -> tuple[BodyPoint, ...]:
     return (robot.body_point("panda_link4"), robot.body_point("panda_link6"), robot.body_point("panda_hand"))
 
 

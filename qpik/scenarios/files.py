@@ -116,7 +116,14 @@ def _obstacle(spec: Mapping[str, Any], index: int) -> Obstacle:
     return cls(**kwargs)
 
 
-def _robot_and_distances(data, robot_spec, base, urdf, package_dirs, locked):
+def _robot_and_distances(
+    data: Mapping[str, Any],
+    robot_spec: Mapping[str, Any],
+    base: FilePath,
+    urdf: FilePath,
+    package_dirs: list[str],
+    locked: list[str],
+) -> tuple[Robot, Any]:
     """The robot, and the coal distance factory when ``collision`` (or a [self_collision] table) asks for it."""
     self_spec = _table(data, "self_collision", required=False)
     _check_keys(self_spec, SELF_COLLISION_KEYS, "[self_collision]")
@@ -148,7 +155,7 @@ def _robot_and_distances(data, robot_spec, base, urdf, package_dirs, locked):
     return robot, factory
 
 
-def _path(spec: Mapping[str, Any]):
+def _path(spec: Mapping[str, Any]) -> CirclePath | WaypointsPath:
     kind = spec.get("type", "circle")
     if not isinstance(kind, str) or kind not in PATH_TYPES:
         raise UnknownNameError("path type", str(kind), PATH_TYPES)

@@ -125,6 +125,7 @@ class _Collector(Generic[T, R]):
         self.finished = [False] * len(tasks)
 
     def done(self, i: int, value: R) -> None:
+        """Task ``i`` finished with ``value``."""
         self.results[i] = value
         self.finished[i] = True
         if self.describe is not None:
@@ -132,10 +133,12 @@ class _Collector(Generic[T, R]):
         self.bar.update(1)
 
     def failed(self, i: int, message: str) -> None:
+        """Task ``i`` raised: its result is the failure result of its message."""
         log.warning("task %d failed: %s", i, message)
         self.done(i, self.failure(self.tasks[i], message))
 
     def batch(self, partial: bool) -> Batch[R]:
+        """The results so far (``partial``: the batch was interrupted)."""
         return Batch(tuple(self.results), tuple(self.finished), partial)
 
 

@@ -18,7 +18,7 @@ import numpy as np
 import pinocchio as pin
 
 from qpik.exceptions import InputError, QpikError
-from qpik.robot import Robot
+from qpik.robot import BodyPoint, Robot
 from qpik.scenarios.base import Scenario
 from qpik.simulation import Trajectory
 from qpik.state import KinematicState
@@ -89,15 +89,23 @@ class ArmDrawing:
         size: float,
         trace_rgb: Sequence[float],
     ) -> None:
-        import meshcat.geometry as mg
-        from pinocchio.visualize import MeshcatVisualizer
-
         self.scenario = scenario
         self.robot = scenario.robot
         self.label = label
         self.root = f"arms/{label}"
         self.influence = influence
         self.trace_rgb = trace_rgb
+        self.visuals = self._load_visuals(vis, rgba)
+        self.points = self._draw_control_points(vis, influence, size)
+        self.distances = scenario.link_distances()
+        self.pairs, self.pair_to_obstacle = self._draw_distance_pairs(vis, size)
+        self.trace_node = f"{self.root}/trace"
+        self._ee = self.robot.frame_id(scenario.end_effector)
+
+    def _load_visuals(self, vis: Any, rgba: Sequence[float] | None) -> list[_Visual]:
+        """Send the URDF's visual geometry (ghost-coloured when ``rgba``); the frame and offset of each piece."""
+        from pinocchio.visualize import MeshcatVisualizer
+
         full, geom = _visual_model(self.robot)
         if rgba is not None:
             for g in geom.geometryObjects:
@@ -107,7 +115,7 @@ class ArmDrawing:
         loader.viewerRootNodeName = self.root
         loader.viewerVisualGroupName = "visuals"
         model = self.robot.model
-        self.visuals: list[_Visual] = []
+        visuals: list[_Visual] = []
         for g in geom.geometryObjects:
             frame_name = full.frames[g.parentFrame].name
             if not model.existFrame(frame_name):
@@ -117,16 +125,22 @@ class ArmDrawing:
             local = full.frames[g.parentFrame].placement.inverse() * g.placement
             T = local.homogeneous @ np.diag([*np.asarray(g.meshScale, dtype=float).reshape(3), 1.0])
             loader.loadViewerGeometryObject(g, pin.GeometryType.VISUAL, None if rgba is None else list(rgba))
-            self.visuals.append(_Visual(f"{self.root}/visuals/{g.name}", model.getFrameId(frame_name), T))
-        if not self.visuals:
+            visuals.append(_Visual(f"{self.root}/visuals/{g.name}", model.getFrameId(frame_name), T))
+        if not visuals:
             log.warning(
                 "robot %s has no visual geometry in %s: only its points are drawn", self.robot.name, self.robot.urdf
             )
+        return visuals
 
-        marker = 0.012 * size
-        self.points = [(f"{self.root}/control_points/{node_name(p.name)}", p) for p in scenario.control_points]
-        for node, _ in self.points:
-            vis[f"{node}/marker"].set_object(mg.Sphere(marker), mg.MeshPhongMaterial(color=rgb_int(CONTROL_POINT_RGB)))
+    def _draw_control_points(self, vis: Any, influence: float | None, size: float) -> list[tuple[str, BodyPoint]]:
+        """A marker per control point, with its influence sphere when the radius is known."""
+        import meshcat.geometry as mg
+
+        points = [(f"{self.root}/control_points/{node_name(p.name)}", p) for p in self.scenario.control_points]
+        for node, _ in points:
+            vis[f"{node}/marker"].set_object(
+                mg.Sphere(0.012 * size), mg.MeshPhongMaterial(color=rgb_int(CONTROL_POINT_RGB))
+            )
             if influence is not None:
                 vis[f"{node}/influence"].set_object(
                     mg.Sphere(influence),
@@ -134,22 +148,29 @@ class ArmDrawing:
                         color=rgb_int(CONTROL_POINT_RGB), transparent=True, opacity=INFLUENCE_OPACITY, depthWrite=False
                     ),
                 )
-        self.distances = scenario.link_distances()
-        # pairs "body/obstacle" (and, with a collision model, "body/body" self-collision pairs): the
-        # inactive ones are drawn grey for obstacles only, self pairs only when they turn active
+        return points
+
+    def _draw_distance_pairs(self, vis: Any, size: float) -> tuple[list[str], list[bool]]:
+        """The closest-point segments: one node per distance pair, and whether each pair is to an obstacle.
+
+        Pairs are "body/obstacle" (and, with a collision model, "body/body" self pairs): the inactive ones
+        are drawn grey for obstacles only, self pairs only when they turn active.
+        """
+        import meshcat.geometry as mg
+
+        scenario = self.scenario
         names = self.distances.evaluate(KinematicState(self.robot, scenario.q0), with_rows=False).names
         obstacle_names = {o.name for o in scenario.obstacles}
-        self.pairs = [f"{self.root}/distances/{node_name(n)}" for n in names] if scenario.obstacles else []
-        self.pair_to_obstacle = [n.rsplit("/", 1)[-1] in obstacle_names for n in names] if self.pairs else []
-        for node in self.pairs:
+        pairs = [f"{self.root}/distances/{node_name(n)}" for n in names] if scenario.obstacles else []
+        to_obstacle = [n.rsplit("/", 1)[-1] in obstacle_names for n in names] if pairs else []
+        for node in pairs:
             vis[f"{node}/inactive"].set_object(
                 mg.Cylinder(1.0, 0.0025 * size), mg.MeshLambertMaterial(color=rgb_int(INACTIVE_RGB))
             )
             vis[f"{node}/active"].set_object(
                 mg.Cylinder(1.0, 0.006 * size), mg.MeshLambertMaterial(color=rgb_int(ACTIVE_RGB))
             )
-        self.trace_node = f"{self.root}/trace"
-        self._ee = self.robot.frame_id(scenario.end_effector)
+        return pairs, to_obstacle
 
     def poses(self, state: KinematicState, obstacles: tuple) -> list[tuple[str, np.ndarray | None, bool | None]]:
         """(node, world transform or None, visible or None) of every moving node at ``state``."""
@@ -185,6 +206,7 @@ def line(points: np.ndarray, rgb: Sequence[float]) -> Any:
 
 
 def path_points(scenario: Scenario) -> np.ndarray:
+    """The reference path's positions, k = 0..samples ((samples + 1) × 3) [m]."""
     return np.array([scenario.path.reference(k).position for k in range(scenario.samples + 1)])
 
 
@@ -284,6 +306,7 @@ def arm_points(robot: Robot, qs: np.ndarray, samples: int = 60) -> np.ndarray:
 
 
 def check_trajectories(scenario: Scenario, trajectories: Sequence[Trajectory]) -> list[Trajectory]:
+    """The trajectories as a list, each checked to fit the scenario's robot (InputError otherwise)."""
     if isinstance(trajectories, Trajectory):
         trajectories = [trajectories]
     trajectories = list(trajectories)

@@ -46,6 +46,7 @@ INFLUENCE_PARAMS = ("d_infl", "rho0")
 
 
 def rgb_int(rgb: Sequence[float]) -> int:
+    """An RGB triple in [0, 1] as the 0xRRGGBB integer meshcat takes."""
     r, g, b = (round(255 * float(np.clip(c, 0.0, 1.0))) for c in rgb[:3])
     return (r << 16) + (g << 8) + b
 

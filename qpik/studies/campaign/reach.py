@@ -159,6 +159,7 @@ def arm_geometry(scenario: Scenario) -> ArmGeometry:
 
 
 def planar_circle(scenario: Scenario) -> Circle:
+    """The one circle of a planar scene; InputError unless the scene is planar with exactly one circle."""
     circles = [o for o in scenario.obstacles if isinstance(o, Circle)]
     if not scenario.planar or len(circles) != 1 or len(scenario.obstacles) != 1:
         raise InputError(
@@ -225,6 +226,7 @@ def classify_points(
 
 
 def path_points(path: Any, steps: int | None = None) -> np.ndarray:
+    """The path's references M_E,ref(k) in the plane, k = 0..steps (all samples by default) ((K + 1) × 2) [m]."""
     total = path.samples if steps is None else min(int(steps), path.samples)
     return np.array([path.reference(k).position[:2] for k in range(total + 1)])
 
