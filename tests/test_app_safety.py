@@ -90,26 +90,32 @@ def test_a_failed_save_leaves_no_npz_without_its_sidecar(tmp_path):
 
 
 # --------------------------------------------------------------------------- case 14: Ctrl-C
-def test_ctrl_c_stops_a_parallel_sweep_and_keeps_what_finished(tmp_path):
-    out = tmp_path / "sweep"
-    cmd = [sys.executable, "-m", "qpik.cli", "sweep", "paper", "-c", "ejm", "--grid", "max_iter=1,2,20000,20001"]
-    cmd += ["--workers", "2", "--no-progress", "--no-figures", "--out", str(out)]
+def _interrupt_when_running(args: list[str], wait: float) -> tuple[int, str, float]:
+    """Start ``qpik ARGS`` in its own process group; once its two workers run, wait ``wait`` s, then
+    SIGINT the group (Ctrl-C in a terminal); returns (exit status, stderr, seconds from SIGINT to exit)."""
+    cmd = [sys.executable, "-m", "qpik.cli", *args]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
     try:
         deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and "grid point" not in _log_so_far(proc):
+        while time.monotonic() < deadline and not (children.exists() and len(children.read_text().split()) >= 2):
             time.sleep(0.2)
-        time.sleep(4.0)  # the quick points are done, the slow ones running or queued
+        time.sleep(wait)
         t0 = time.monotonic()
-        os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C in a terminal reaches the whole process group
+        os.killpg(proc.pid, signal.SIGINT)
         _, err = proc.communicate(timeout=15)
-        stopped = time.monotonic() - t0
+        return proc.returncode, err, time.monotonic() - t0
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
-    assert proc.returncode == 130, err
-    assert stopped < 5
+
+
+def test_ctrl_c_stops_a_parallel_sweep_and_keeps_what_finished(tmp_path):
+    out = tmp_path / "sweep"
+    args = ["sweep", "paper", "-c", "ejm", "--grid", "max_iter=1,2,20000,20001", "--workers", "2"]
+    code, err, stopped = _interrupt_when_running([*args, "--no-progress", "--no-figures", "--out", str(out)], 4.0)
+    assert code == 130 and stopped < 5, (code, stopped, err)
     assert "interrupted" in err and "partial" in err and "Traceback" not in err
     rows = json.loads((out / "sweep.json").read_text())
     assert len(rows) == 4
@@ -118,10 +124,18 @@ def test_ctrl_c_stops_a_parallel_sweep_and_keeps_what_finished(tmp_path):
     assert any(r.get("cancelled") for r in rows[2:])
 
 
-def _log_so_far(proc: subprocess.Popen[str]) -> str:
-    """The sweep logs nothing before its runs start; its workers' start is seen in /proc as children."""
-    children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
-    return "grid point" if children.exists() and len(children.read_text().split()) >= 2 else ""
+def test_ctrl_c_stops_a_parallel_campaign_and_writes_a_partial_summary(tmp_path):
+    out = tmp_path / "campaign"
+    args = ["campaign", "--controllers", "pinv,ejm", "--scenes", "6", "--seed", "3", "--workers", "2"]
+    code, err, stopped = _interrupt_when_running([*args, "--no-progress", "--out", str(out)], 3.0)
+    assert code == 130 and stopped < 5, (code, stopped, err)
+    assert "interrupted" in err and "Traceback" not in err
+    summary = json.loads((out / "summary.json").read_text())
+    rows = json.loads((out / "runs.json").read_text())
+    assert summary["partial"] is True
+    assert rows and all(r["controller"] in ("pinv", "ejm") for r in rows)
+    assert 2 * summary["feasible"] > len(rows)  # not every run finished
+    assert (out / "campaign_success.png").stat().st_size > 0
 
 
 def _fails_on_odd(task: int) -> int:

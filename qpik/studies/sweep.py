@@ -22,7 +22,6 @@ import csv
 import itertools
 import json
 import logging
-import sys
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -230,12 +229,8 @@ def run_sweep(
 
 
 def write_json(rows: Sequence[Mapping[str, Any]], target: str | Path) -> None:
-    """The run objects as a JSON list (``-``: stdout)."""
-    text = json.dumps(list(rows), indent=2)
-    if str(target) == "-":
-        sys.stdout.write(text + "\n")
-    else:
-        Path(target).write_text(text + "\n")
+    """The run objects as a JSON list in the file ``target``."""
+    Path(target).write_text(json.dumps(list(rows), indent=2) + "\n")
 
 
 def write_csv(rows: Sequence[Mapping[str, Any]], axes: Sequence[GridAxis], path: str | Path) -> None:
