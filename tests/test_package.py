@@ -22,6 +22,9 @@ def test_wheel_contains_the_urdfs_and_the_compiled_kernels(tmp_path):
     assert "qpik/urdf/planar4.urdf" in names
     assert "qpik/urdf/planar4_textbook.urdf" in names
     assert "qpik/cli.py" in names
+    assert "qpik/py.typed" in names  # the package's type hints are for its users too
+    for module in ("runs", "studies/parallel", "studies/campaign/scenes", "plots/sweep", "viewer/server"):
+        assert f"qpik/{module}.py" in names
     for kernel in ("_planar_kernel", "_qp_kernel"):  # the compiled kernels are built into the wheel
         assert any(n.startswith(f"qpik/{kernel}.") and n.endswith(".so") for n in names), names
 
