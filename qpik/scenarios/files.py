@@ -33,7 +33,7 @@ from typing import Any
 from qpik.exceptions import ScenarioError, UnknownNameError, suggestion
 from qpik.geometry import Box, Capsule, Circle, Cylinder, HalfSpace, Obstacle, Sphere
 from qpik.paths import CirclePath, WaypointsPath
-from qpik.robot import Robot
+from qpik.robot import Robot, Segment
 from qpik.scenarios.base import Scenario
 
 if sys.version_info >= (3, 11):
@@ -180,51 +180,15 @@ def load_scenario_file(path: str | FilePath) -> Scenario:
         QpikError: any invalid value (robot, frame, obstacle, path) found while building it.
     """
     file = FilePath(path)
-    if not file.is_file():
-        raise ScenarioError(f"scenario file not found: {file}")
-    try:
-        data = tomllib.loads(file.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as err:
-        raise ScenarioError(f"TOML syntax error in {file}: {err}") from None
-    except UnicodeDecodeError:
-        raise ScenarioError(f"scenario file {file} is not UTF-8 text") from None
-    _check_keys(data, TOP_KEYS, "the scenario file")
-    base = file.resolve().parent
-
+    data = _read_toml(file)
     robot_spec = _table(data, "robot")
-    _check_keys(robot_spec, ROBOT_KEYS, "[robot]")
-    for key in ("urdf", "end_effector", "q0"):
-        if key not in robot_spec:
-            raise ScenarioError(f"[robot] lacks {key!r}")
-    package_dirs = [str(base / d) for d in _strings(robot_spec.get("package_dirs", []), "[robot] package_dirs")]
-    urdf_name = _string(robot_spec["urdf"], "[robot] urdf")
-    urdf = _file(base, urdf_name, "[robot] urdf")
-    if urdf_name.startswith(_ERD):
-        from qpik.scenarios.arms import example_robot_package_dirs
-
-        package_dirs += example_robot_package_dirs()
-    locked = _strings(robot_spec.get("locked_joints", []), "[robot] locked_joints")
-    robot, distance_model = _robot_and_distances(data, robot_spec, base, urdf, package_dirs, locked)
-    end_effector = _string(robot_spec["end_effector"], "[robot] end_effector")
-    robot.frame_id(end_effector)
-
+    robot, distance_model, end_effector = _robot_section(data, robot_spec, file.resolve().parent)
     task_spec = _table(data, "task", required=False)
     _check_keys(task_spec, TASK_KEYS, "[task]")
-
     obstacles = data.get("obstacles", [])
     if not isinstance(obstacles, list):
         raise ScenarioError("obstacles must be an array of tables ([[obstacles]])")
-
-    links_spec = robot_spec.get("links")
-    if links_spec is None:
-        links = robot.chain_segments(end_effector)
-    else:
-        if not isinstance(links_spec, list) or not all(
-            isinstance(p, list) and len(p) == 2 and all(isinstance(f, str) for f in p) for p in links_spec
-        ):
-            raise ScenarioError(f"[robot] links must be a list of [frame, frame] pairs, got {links_spec!r}")
-        links = [robot.segment(a, b) for a, b in links_spec]
-
+    links = _links(robot, robot_spec, end_effector)
     controller = dict(_table(data, "controller", required=False))
     return Scenario(
         name=_string(data.get("name", file.stem), "name"),
@@ -244,6 +208,52 @@ def load_scenario_file(path: str | FilePath) -> Scenario:
         source=str(file),
         distance_model=distance_model,
     )
+
+
+def _read_toml(file: FilePath) -> dict[str, Any]:
+    """The file's TOML table, its top-level keys checked."""
+    if not file.is_file():
+        raise ScenarioError(f"scenario file not found: {file}")
+    try:
+        data = tomllib.loads(file.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as err:
+        raise ScenarioError(f"TOML syntax error in {file}: {err}") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(f"scenario file {file} is not UTF-8 text") from None
+    _check_keys(data, TOP_KEYS, "the scenario file")
+    return data
+
+
+def _robot_section(data: Mapping[str, Any], robot_spec: Mapping[str, Any], base: FilePath) -> tuple[Robot, Any, str]:
+    """The [robot] table: the robot, its distance model factory (or None) and the end-effector frame."""
+    _check_keys(robot_spec, ROBOT_KEYS, "[robot]")
+    for key in ("urdf", "end_effector", "q0"):
+        if key not in robot_spec:
+            raise ScenarioError(f"[robot] lacks {key!r}")
+    package_dirs = [str(base / d) for d in _strings(robot_spec.get("package_dirs", []), "[robot] package_dirs")]
+    urdf_name = _string(robot_spec["urdf"], "[robot] urdf")
+    urdf = _file(base, urdf_name, "[robot] urdf")
+    if urdf_name.startswith(_ERD):
+        from qpik.scenarios.arms import example_robot_package_dirs
+
+        package_dirs += example_robot_package_dirs()
+    locked = _strings(robot_spec.get("locked_joints", []), "[robot] locked_joints")
+    robot, distance_model = _robot_and_distances(data, robot_spec, base, urdf, package_dirs, locked)
+    end_effector = _string(robot_spec["end_effector"], "[robot] end_effector")
+    robot.frame_id(end_effector)
+    return robot, distance_model, end_effector
+
+
+def _links(robot: Robot, robot_spec: Mapping[str, Any], end_effector: str) -> list[Segment]:
+    """The link segments: [robot] links as [frame, frame] pairs, or the chain to the end-effector."""
+    links_spec = robot_spec.get("links")
+    if links_spec is None:
+        return list(robot.chain_segments(end_effector))
+    if not isinstance(links_spec, list) or not all(
+        isinstance(p, list) and len(p) == 2 and all(isinstance(f, str) for f in p) for p in links_spec
+    ):
+        raise ScenarioError(f"[robot] links must be a list of [frame, frame] pairs, got {links_spec!r}")
+    return [robot.segment(a, b) for a, b in links_spec]
 
 
 def _string(value: Any, what: str) -> str:
