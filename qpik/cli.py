@@ -64,8 +64,9 @@ def _check_outputs(args: argparse.Namespace) -> None:
     check_distinct(files)
 
 
-def _interrupted(done: int, total: int, what: str) -> int:
-    print(f"qpik: interrupted: {done} of {total} {what} finished; the results written are partial", file=sys.stderr)
+def _interrupted(done: int, what: str, total: int | None = None) -> int:
+    of = f" of {total}" if total is not None else ""
+    print(f"qpik: interrupted: {done}{of} {what} finished; the results written are partial", file=sys.stderr)
     return INTERRUPTED
 
 
@@ -216,7 +217,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             + (f"; results in {args.out}" if args.out else "")
         )
     cancelled = sum(bool(r.get("cancelled")) for r in rows)
-    return _interrupted(len(rows) - cancelled, len(rows), "grid points") if cancelled else 0
+    return _interrupted(len(rows) - cancelled, "grid points", len(rows)) if cancelled else 0
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
@@ -244,7 +245,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         _write_json(result.summary_dict(), args.json)
     if args.json != "-":
         print(format_summary(result))
-    return _interrupted(len(result.rows), len(result.rows), "runs") if result.partial else 0
+    return _interrupted(len(result.rows), "runs") if result.partial else 0
 
 
 def _add_run_options(parser: argparse.ArgumentParser, set_help: str) -> None:

@@ -145,10 +145,17 @@ def _fails_on_odd(task: int) -> int:
 
 
 def test_executor_turns_failures_into_rows_on_every_backend():
+    distributed = pytest.importorskip("dask.distributed")
+    expected = (0, "ValueError: odd task 1", 20, "ValueError: odd task 3")
     for workers in (1, 2):
         batch = run_tasks(_fails_on_odd, [0, 1, 2, 3], failure=lambda t, m: m, workers=workers)
-        assert batch.results == (0, "ValueError: odd task 1", 20, "ValueError: odd task 3")
-        assert batch.finished == (True,) * 4 and not batch.partial
+        assert batch.results == expected and batch.finished == (True,) * 4 and not batch.partial
+    cluster = distributed.LocalCluster(
+        n_workers=1, threads_per_worker=2, processes=False, host="127.0.0.1", protocol="tcp", dashboard_address=None
+    )
+    with cluster, distributed.Client(cluster) as client:
+        batch = run_tasks(_fails_on_odd, [0, 1, 2, 3], failure=lambda t, m: m, scheduler=client)
+    assert batch.results == expected and not batch.partial
 
 
 # --------------------------------------------------------------------------- case 18: lists and values
