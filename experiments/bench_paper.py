@@ -15,13 +15,11 @@ microseconds, and the ratios to qp with the default backend.
 from __future__ import annotations
 
 import argparse
-import importlib
 import logging
 
 import numpy as np
 
-from qpik.controllers import CONTROLLERS, controller_class
-from qpik.runs import prepare_run
+from qpik.runs import CONTROLLER_NAMES, controller_available, prepare_run, uses_solver
 from qpik.scenarios import load_scenario
 from qpik.simulation import simulate
 from qpik.solvers import DEFAULT_SOLVER, NATIVE_SOLVERS, installed_solvers
@@ -49,22 +47,13 @@ def _interleaved(configs: list[tuple[str, str | None, int | None]], scenario: st
     return [np.concatenate(t) for t in times]
 
 
-def _available(name: str) -> str | None:
-    module = CONTROLLERS[name].split(":")[0]
-    try:
-        importlib.import_module(module)
-    except ModuleNotFoundError as err:
-        return f"module {err.name} not found"
-    return None
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="paper")
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--steps", type=int, default=None, help="samples per pass (default: the whole path)")
     parser.add_argument("--slow-steps", type=int, default=60, help="samples per pass for ejm (default 60)")
-    parser.add_argument("--controllers", default=",".join(CONTROLLERS), help="comma-separated controller names")
+    parser.add_argument("--controllers", default=",".join(CONTROLLER_NAMES), help="comma-separated controller names")
     parser.add_argument("--no-backends", action="store_true", help="only the default backend (no qp [solver] rows)")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
@@ -74,14 +63,13 @@ def main() -> None:
     labels: list[str] = []
     notes: list[str] = []
     for name in [c.strip() for c in args.controllers.split(",") if c.strip()]:
-        if name not in CONTROLLERS:
+        if name not in CONTROLLER_NAMES:
             notes.append(f"{name}: not a registered controller")
             continue
-        missing = _available(name)
-        if missing:
-            notes.append(f"{name}: skipped ({missing})")
+        if not controller_available(name):
+            notes.append(f"{name}: skipped (its module is not installed)")
             continue
-        solver = DEFAULT_SOLVER if controller_class(name).uses_solver else None
+        solver = DEFAULT_SOLVER if uses_solver(name) else None
         steps = args.slow_steps if name.startswith("ejm") and args.steps is None else args.steps
         configs.append((name, solver, steps))
         labels.append(name if solver is None else f"{name} [{solver}]")

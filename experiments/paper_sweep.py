@@ -20,13 +20,11 @@ except the step times is identical.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import sys
 import time
 from pathlib import Path
 
-from qpik.controllers import CONTROLLERS
-from qpik.runs import comparable
+from qpik.runs import comparable, controller_available
 from qpik.studies.grid import parse_grid
 from qpik.studies.sweep import Sweep, format_table, run_sweep, write_outputs
 
@@ -41,12 +39,6 @@ SWEEPS: dict[str, tuple[str, list[str], dict[str, str], int | None]] = {
     "qp-ds": ("qp", ["d_s=0.0,0.02,0.05,0.1,0.2"], {"d_infl": "0.5", "xi": "0.1"}, None),
     "hqp": ("hqp", ["xi=0.01,0.02,0.05,0.1,0.2", "d_infl=0.1,0.2,0.3,0.5,0.8"], {}, None),
 }
-
-
-def available(controller: str) -> bool:
-    """True when the controller's module is importable."""
-    module = CONTROLLERS[controller].split(":")[0]
-    return importlib.util.find_spec(module) is not None
 
 
 def dask_check(sweep: Sweep, rows: list[dict], workers_threads: int = 2) -> bool:
@@ -87,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     status = 0
     for name in names:
         controller, grids, settings, steps = SWEEPS[name]
-        if not available(controller):
+        if not controller_available(controller):
             print(f"== {name}: controller {controller!r} is not installed here, skipped")
             continue
         sweep = Sweep("paper", controller, tuple(parse_grid(g) for g in grids), settings=settings, steps=steps)

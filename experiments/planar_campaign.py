@@ -14,12 +14,11 @@ Controllers that are not installed are reported and skipped.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import sys
 import time
 from pathlib import Path
 
-from qpik.controllers import CONTROLLERS
+from qpik.runs import controller_available
 from qpik.studies.campaign import CampaignConfig, format_summary, run_campaign, write_outputs
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -37,8 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     names = []
     for name in args.controllers.split(","):
-        module = CONTROLLERS.get(name, ":").split(":")[0]
-        if module and importlib.util.find_spec(module) is not None:
+        if controller_available(name):
             names.append(name)
         else:
             print(f"controller {name!r} is not installed here, skipped")

@@ -18,11 +18,12 @@ The controller registry is read from :mod:`qpik.controllers` here and in the stu
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import logging
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any, NamedTuple
 
-from qpik.controllers import controller_class
+from qpik.controllers import CONTROLLERS, controller_class
 from qpik.controllers.base import Controller
 from qpik.exceptions import InputError, UnknownNameError
 from qpik.metrics import compute_metrics
@@ -59,6 +60,16 @@ RUN_KEYS = (
     "iterations_mean",
     "iterations_max",
 )
+
+
+#: the controllers' names, in the registry's order
+CONTROLLER_NAMES = tuple(CONTROLLERS)
+
+
+def controller_available(name: str) -> bool:
+    """True when controller ``name`` is known and its module can be imported here."""
+    module = CONTROLLERS.get(name, ":").split(":")[0]
+    return bool(module) and importlib.util.find_spec(module) is not None
 
 
 class PreparedRun(NamedTuple):
