@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from qpik.controllers import make_controller
+from qpik import make_controller
 from qpik.metrics import compute_metrics
 from qpik.scenarios import load_scenario
 from qpik.simulation import simulate
