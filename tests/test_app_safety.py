@@ -190,18 +190,20 @@ def test_warnings_do_not_reach_stderr_beside_the_error(tmp_path):
     assert proc.returncode in (0, 2) and len([line for line in proc.stderr.splitlines() if line.strip()]) <= 1
 
 
-def test_warnings_are_routed_into_logging(capsys):
-    import logging
-    import warnings
-
-    from qpik.cli import _configure_logging
-
-    try:
-        _configure_logging(verbose=False)
-        warnings.warn("quiet by default", UserWarning, stacklevel=1)
-        assert capsys.readouterr().err == ""
-    finally:
-        logging.captureWarnings(False)
+@pytest.mark.parametrize("verbose", [False, True])
+def test_warnings_are_routed_into_logging(verbose):
+    code = (
+        "import warnings\n"
+        "from qpik.cli import _configure_logging\n"
+        f"_configure_logging(verbose={verbose})\n"
+        "warnings.warn('a backend said something', UserWarning, stacklevel=1)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0
+    if verbose:  # shown through logging, with the command's prefix
+        assert proc.stderr.startswith("qpik: ") and "UserWarning: a backend said something" in proc.stderr
+    else:
+        assert proc.stderr == ""
 
 
 # --------------------------------------------------------------------------- case 24: 0/n and n/n figures

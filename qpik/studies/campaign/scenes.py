@@ -135,8 +135,7 @@ def base_scenario(name: str) -> Scenario:
     from qpik.scenarios import load_scenario
 
     scenario = load_scenario(name)
-    if not isinstance(scenario.path, CirclePath):
-        raise InputError(f"a campaign needs a base scene with a circle path; {name!r} has {type(scenario.path)}")
+    circle_path(scenario)
     planar_circle(scenario)
     return scenario
 
