@@ -40,6 +40,7 @@ import cmath
 import logging
 import math
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -148,7 +149,7 @@ def _circles(obstacles) -> list[tuple[complex, float, complex]]:
         if type(o) is not Circle:
             raise InputError(f"obstacle {o.name!r} is a {type(o).__name__}, the planar path needs circles")
         v = np.asarray(o.velocity, dtype=float).reshape(-1)
-        centre = complex(float(o.center[0]), float(o.center[1]))
+        centre = complex(float(o.center3[0]), float(o.center3[1]))
         out.append((centre, float(o.radius), complex(float(v[0]), float(v[1]))))
     return out
 
@@ -189,6 +190,17 @@ class PlanarTerms:
     """
 
     __slots__ = ("G", "H", "J", "d", "d_min", "e", "g", "h", "lower", "outside", "upper")
+    G: np.ndarray
+    H: np.ndarray
+    J: np.ndarray
+    d: np.ndarray
+    d_min: float
+    e: np.ndarray
+    g: np.ndarray
+    h: np.ndarray
+    lower: np.ndarray
+    outside: bool
+    upper: np.ndarray
 
     def __init__(self, buffer: np.ndarray, n: int, m: int):
         """Views of ``buffer`` laid out as qpik/_planar_kernel.c's qp_terms writes it."""
@@ -277,9 +289,9 @@ class PlanarQP:
         jl, vl = joint_limits, velocity_limits
         if jl is not None and not jl._vector:
             raise InputError("the planar path needs finite joint limits on plain vector joints")
-        self.qmin = jl._lo.tolist() if jl is not None else None
-        self.qmax = jl._hi.tolist() if jl is not None else None
-        self.vmax = vl._v.tolist() if vl is not None else None
+        self.qmin: Any = jl._lo.tolist() if jl is not None else None
+        self.qmax: Any = jl._hi.tolist() if jl is not None else None
+        self.vmax: Any = vl._v.tolist() if vl is not None else None
         self.damping = float(damping)
         self.posture = posture
         self.damper = damper
@@ -366,6 +378,7 @@ class PlanarQP:
     def _evaluate_python(self, q_arr: np.ndarray, target: np.ndarray) -> PlanarTerms:
         """:meth:`evaluate` on Python complex numbers (the reference of the compiled kernel)."""
         n, m = self.n, self.m
+        v: Any  # a joint's speed bound, then an obstacle's velocity
         q = q_arr.tolist()
         arm = self.arm
         o, w = arm.frames(q)
@@ -674,9 +687,10 @@ class PlanarFused:
     terms' own up to rounding (the tests compare them to 1e-10).
     """
 
-    def __init__(self, qp: PlanarQP, frame: FrameTask, damper, box_terms: tuple) -> None:
+    def __init__(self, qp: PlanarQP, frame: FrameTask, damper: Any, box_terms: tuple) -> None:
         self.qp, self.frame, self.damper = qp, frame, damper
-        self.terms: PlanarTerms | None = None
+        self.terms: Any = None  # the PlanarTerms of the last evaluate
+        self.postured = False
         self._first = True
         self.sources: dict = {id(frame): self._task}
         if damper is not None:
@@ -719,7 +733,7 @@ class PlanarFused:
         levels_of = {id(x): k for k, level in enumerate(problem.levels) for x in (*level.tasks, *level.constraints)}
         # in a cascade the posture is a level of its own, evaluated by the task
         posture = postures[0] if postures and len(problem.levels) == 1 else None
-        box_terms = tuple(jls + vls)
+        box_terms = (*jls, *vls)
         if len({levels_of[id(c)] for c in box_terms}) > 1:
             box_terms = ()  # limits at different levels: each its own box
         qp = PlanarQP(problem.robot, frames[0], dampers[0] if dampers else None, jls[0] if jls else None,
@@ -728,7 +742,7 @@ class PlanarFused:
         out.postured = posture is not None
         return out
 
-    def evaluate(self, state, dt: float) -> PlanarTerms:
+    def evaluate(self, state: Any, dt: float) -> Any:
         """Every covered term at ``state`` (call once per solve, before reading the sources)."""
         qp = self.qp
         qp.refresh(dt)

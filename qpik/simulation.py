@@ -7,22 +7,20 @@ the controller's indicators only; the metrics' end-effector positions and cleara
 it, from the recorded q (on a state of their own), so that no bookkeeping runs between two control
 steps (with ``stop_on_failure`` the clearances of each sample are also measured in the loop, untimed).
 
-A :class:`Trajectory` holds every sample's q, end-effector position, reference, clearances, status,
-iterations, time and the controller's scalar indicators; it saves to ``.npz`` (arrays) with a ``.json``
-beside it (scenario, controller, parameters).
+A :class:`~qpik.trajectory.Trajectory` holds every sample's q, end-effector position, reference,
+clearances, status, iterations, time and the controller's scalar indicators (:mod:`qpik.trajectory`
+saves and reads it).
 """
 
 from __future__ import annotations
 
 import itertools
-import json
 import logging
 import math
 import time
 from collections import deque
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path as PathLib
 from typing import Any
 
 import numpy as np
@@ -30,153 +28,15 @@ import pinocchio as pin
 
 from qpik.controllers.base import params_dict as _params_dict
 from qpik.exceptions import InputError
+from qpik.paths import Reference
 from qpik.presets.base import Controller
+from qpik.progress import RUN_DELAY, progress_bar
 from qpik.result import StepResult
 from qpik.scenarios.base import Scenario
 from qpik.state import KinematicState
+from qpik.trajectory import Trajectory
 
 log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class Trajectory:
-    """A recorded run. Arrays are indexed by sample: k = 0 is the start, 1..completed the steps.
-
-    Attributes:
-        scenario: scenario name.
-        controller: controller name.
-        solver: QP backend used (None for closed-form controllers).
-        params: the controller's parameters.
-        steps: samples asked for.
-        step_angle_deg: path angle per sample [deg] (arc per sample for other paths).
-        tolerance: tracking tolerance of the scenario [m].
-        q: configurations (completed + 1, nq) [rad].
-        x: end-effector positions (completed + 1, 3) [m].
-        x_ref: references (completed + 1, 3) [m].
-        clearance_links: min link clearance per sample (completed + 1,) [m].
-        clearance_control_points: min control-point clearance per sample [m] (nan without points).
-        status: controller status per step (completed,).
-        iterations: iterations per step (completed,).
-        step_time: wall time per step (completed,) [s].
-        info: the controllers' per-step scalars (name → (completed,) array).
-        link_names: names of the link segments.
-        clearance_per_link: clearance of each link per sample (completed + 1, links) [m].
-        stop_reason: why the run ended before ``steps`` ('' when it did not).
-        scenario_ref: what ``load_scenario`` needs to rebuild the scenario (built-in name or file path).
-        swept_clearance_per_link: clearance of each link over the motion into each sample (completed + 1,
-            links) [m]: the smallest of the sub-sampled clearances between samples k − 1 and k, both included
-            (:func:`swept_clearances`; row 0 is the start); empty for trajectories recorded without it.
-        velocity_ratio: per step, the largest |Δq_v| / (v_max,v · dt) over the joints with a finite positive
-            URDF velocity limit (completed,) (> 1: beyond the limits; nan without limits).
-        orientation_error: ‖log₃(R_ref R(q)ᵀ)‖ of the tracked rotation rows per sample (completed + 1,) [rad]
-            (pose: the full angle, pose2d: about z); empty for position tasks.
-    """
-
-    scenario: str
-    controller: str
-    solver: str | None
-    params: Mapping[str, Any]
-    steps: int
-    step_angle_deg: float
-    tolerance: float
-    q: np.ndarray
-    x: np.ndarray
-    x_ref: np.ndarray
-    clearance_links: np.ndarray
-    clearance_control_points: np.ndarray
-    status: np.ndarray
-    iterations: np.ndarray
-    step_time: np.ndarray
-    info: Mapping[str, np.ndarray] = field(default_factory=dict)
-    link_names: tuple[str, ...] = ()
-    clearance_per_link: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    stop_reason: str = ""
-    scenario_ref: str = ""
-    swept_clearance_per_link: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    velocity_ratio: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    orientation_error: np.ndarray = field(default_factory=lambda: np.zeros(0))
-
-    @property
-    def completed_steps(self) -> int:
-        """Number of control steps done."""
-        return len(self.status)
-
-    @property
-    def tracking_error(self) -> np.ndarray:
-        """‖x_ref − x‖ per sample [m]."""
-        return np.linalg.norm(self.x_ref - self.x, axis=1)
-
-    # ----------------------------------------------------------------- save/load
-    _ARRAYS = (
-        "q",
-        "x",
-        "x_ref",
-        "clearance_links",
-        "clearance_control_points",
-        "status",
-        "iterations",
-        "step_time",
-        "clearance_per_link",
-        "swept_clearance_per_link",
-        "velocity_ratio",
-        "orientation_error",
-    )
-    _META = (
-        "scenario",
-        "controller",
-        "solver",
-        "params",
-        "steps",
-        "step_angle_deg",
-        "tolerance",
-        "link_names",
-        "stop_reason",
-        "scenario_ref",
-    )
-
-    def save(self, path: str | Path) -> Path:
-        """Write ``path`` (.npz, arrays) and the same name with .json (metadata); returns the .npz path."""
-        path = Path(path)
-        if path.suffix != ".npz":
-            path = path.with_suffix(".npz")
-        arrays = {name: getattr(self, name) for name in self._ARRAYS}
-        arrays["status"] = np.asarray(self.status, dtype=str)
-        arrays.update({f"info__{k}": v for k, v in self.info.items()})
-        np.savez_compressed(path, **arrays)
-        meta = {name: getattr(self, name) for name in self._META}
-        meta["link_names"] = list(self.link_names)
-        path.with_suffix(".json").write_text(json.dumps(meta, indent=2, default=_jsonable))
-        return path
-
-    @classmethod
-    def load(cls, path: str | Path) -> Trajectory:
-        """Read a trajectory written by ``save``.
-
-        Raises:
-            InputError: missing or unreadable files.
-        """
-        path = Path(path)
-        meta_path = path.with_suffix(".json")
-        if not path.is_file() or not meta_path.is_file():
-            raise InputError(f"trajectory files not found: {path} and {meta_path} are both needed")
-        try:
-            meta = json.loads(meta_path.read_text())
-            with np.load(path, allow_pickle=False) as data:
-                arrays = {k: data[k] for k in data.files}
-        except (OSError, ValueError, json.JSONDecodeError) as err:
-            raise InputError(f"cannot read trajectory {path}: {err}") from None
-        info = {k[len("info__") :]: v for k, v in arrays.items() if k.startswith("info__")}
-        kwargs = {k: arrays[k] for k in cls._ARRAYS if k in arrays}
-        meta["link_names"] = tuple(meta.get("link_names", ()))
-        return cls(**meta, **kwargs, info=info)
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    return str(value)
 
 
 #: spacing of the swept check [m]: sub-samples between two samples are refined until the motion bound of an
@@ -194,7 +54,7 @@ class _Measurer:
     and the smallest control-point clearance, at q with the obstacles of that sample (on a state of its
     own, so the controller's state is never touched)."""
 
-    def __init__(self, scenario: Scenario, link_model, cp_model, frame: int):
+    def __init__(self, scenario: Scenario, link_model: Any, cp_model: Any, frame: int):
         self.scenario, self.link_model, self.cp_model, self.frame = scenario, link_model, cp_model, frame
         self.state = KinematicState(scenario.robot, scenario.q0)
         self.link_obstacles = self.cp_obstacles = tuple(scenario.obstacles)
@@ -222,7 +82,7 @@ _PRISMATIC = ("JointModelPX", "JointModelPY", "JointModelPZ")
 _REVOLUTE = ("JointModelRX", "JointModelRY", "JointModelRZ")
 
 
-def _joint_extents(link_model) -> dict[int, float]:
+def _joint_extents(link_model: Any) -> dict[int, float]:
     """Joint → largest distance from the joint's origin to the measured geometry fixed to it [m]."""
     extents = getattr(link_model, "joint_extents", None)
     if extents is not None:
@@ -361,6 +221,91 @@ def _orientation_errors(scenario: Scenario, qs: np.ndarray, state: KinematicStat
     return out
 
 
+class _Recorder:
+    """The per-sample record of a run: q, reference, obstacles, status, iterations, time, indicators."""
+
+    def __init__(self, scenario: Scenario):
+        self.qs = [np.array(scenario.q0)]
+        self.refs = [scenario.path.reference(0).position]
+        self.scene_log = [tuple(scenario.obstacles)]  # the obstacles of each sample (one tuple while they rest)
+        self.statuses: list[str] = []
+        self.iterations: list[int] = []
+        self.times: list[float] = []
+        self.info: dict[str, list[float]] = {}
+
+    def record(
+        self, k: int, q: np.ndarray, reference: Reference, obstacles: tuple, result: StepResult, t: float
+    ) -> None:
+        """Sample ``k`` done: its configuration, reference, obstacles, the step's result and time [s]."""
+        self.qs.append(q)  # a new read-only array per update
+        self.refs.append(reference.position)
+        self.scene_log.append(obstacles)
+        self.statuses.append(result.status)
+        self.iterations.append(result.iterations)
+        self.times.append(t)
+        for name, value in result.info.items():
+            self.info.setdefault(name, [np.nan] * (k - 1)).append(float(value))
+        for name in self.info:
+            if len(self.info[name]) < k:
+                self.info[name].append(np.nan)
+
+    def trajectory(
+        self, controller: Controller, scenario: Scenario, total: int, measure: _Measurer, stop_reason: str
+    ) -> Trajectory:
+        """The Trajectory, with the metrics' kinematics and clearances computed now (untimed bookkeeping)."""
+        xs, links, cps = [], [], []
+        for q, scene in zip(self.qs, self.scene_log, strict=True):
+            x, per_link, cp = measure(q, scene)
+            xs.append(x)
+            links.append(per_link)
+            cps.append(cp)
+        per_link_arr = np.array(links)
+        q_arr = np.array(self.qs)
+        source = scenario.source
+        model = scenario.robot.model
+        return Trajectory(
+            scenario=scenario.name,
+            controller=controller.name,
+            solver=controller.solver_name,
+            params=_params_dict(controller.params),
+            steps=total,
+            step_angle_deg=scenario.path.arc_deg(1),
+            tolerance=scenario.tolerance,
+            q=q_arr,
+            x=np.array(xs),
+            x_ref=np.array(self.refs),
+            clearance_links=per_link_arr.min(axis=1) if per_link_arr.size else np.full(len(self.qs), np.inf),
+            clearance_control_points=np.array(cps, dtype=float),
+            status=np.array(self.statuses, dtype=str),
+            iterations=np.array(self.iterations, dtype=int),
+            step_time=np.array(self.times),
+            info={k: np.array(v) for k, v in self.info.items()},
+            link_names=tuple(measure.link_model.body_names),
+            scenario_ref=str(PathLib(source).resolve()) if source else scenario.name,
+            settings=dict(scenario.settings),
+            clearance_per_link=per_link_arr,
+            stop_reason=stop_reason,
+            swept_clearance_per_link=self.swept(measure, per_link_arr, scenario.dt),
+            velocity_ratio=_velocity_ratios(model, q_arr, scenario.dt),
+            orientation_error=_orientation_errors(scenario, q_arr, measure.state),
+        )
+
+    def swept(self, measure: _Measurer, per_link: np.ndarray, dt: float) -> np.ndarray:
+        """Each link's clearance over the motion into each sample (:func:`swept_clearances`), row 0 the start."""
+        swept = per_link.copy()
+        if not per_link.size or len(self.qs) < 2:
+            return swept
+        model, link_model = measure.scenario.robot.model, measure.link_model
+        factors = motion_factors(model, _joint_extents(link_model), np.array(self.qs))
+        relative = 2.0 if len(getattr(link_model, "self_pairs", ())) else 1.0
+        for k in range(1, len(self.qs)):
+            swept[k] = swept_clearances(
+                measure.links, model, self.qs[k - 1], self.qs[k], self.scene_log[k - 1], dt,
+                per_link[k - 1], per_link[k], factors, relative,
+            )  # fmt: skip
+        return swept
+
+
 def simulate(
     controller: Controller,
     scenario: Scenario | None = None,
@@ -378,7 +323,8 @@ def simulate(
         steps: samples to run (default: all of the path's samples).
         stop_on_failure: end the run at the first failing sample (penetration, tracking error beyond
             tolerance, or a failed step) instead of going on.
-        progress: log progress every 10% (INFO).
+        progress: a progress bar on stderr when the run lasts longer than a couple of seconds (on a
+            terminal only), and a log line every 10% (INFO).
         obstacle_motion: move obstacles with their velocity (each sample, by velocity·dt).
         callback: called after each step (untimed) with (state, k, obstacles), e.g. a live viewer.
 
@@ -386,116 +332,77 @@ def simulate(
         The recorded trajectory. A step whose Δq is not finite ends the run with ``stop_reason``.
     """
     scenario = scenario or controller.scenario
+    total = _sample_count(scenario, steps)
+    model = scenario.robot.model
+    state = KinematicState(scenario.robot, scenario.q0)
+    measure = _Measurer(
+        scenario,
+        scenario.link_distances(),
+        scenario.control_point_distances(),
+        scenario.robot.frame_id(scenario.end_effector),
+    )
+    record = _Recorder(scenario)
+    obstacles = tuple(scenario.obstacles)
+    moving = obstacle_motion and any(np.any(getattr(o, "velocity", 0)) for o in obstacles)
+    stop_reason = ""
+    bar = progress_bar(total, f"{scenario.name}/{controller.name}", enabled=progress, delay=RUN_DELAY)
+    controller.reset(state)
+    try:
+        for k in range(1, total + 1):
+            reference = scenario.path.reference(k)
+            if moving:
+                obstacles = tuple(o.moved(np.asarray(o.velocity) * scenario.dt) for o in obstacles)
+                set_obstacles(controller, obstacles)
+            t0 = time.perf_counter()
+            result: StepResult = controller.step(state, reference)
+            dq = result.dq
+            finite = math.isfinite(dq.sum()) or bool(np.all(np.isfinite(dq)))
+            if finite:
+                state.update(pin.integrate(model, state.q, dq))
+            t1 = time.perf_counter()
+            if not finite:
+                stop_reason = f"step {k}: controller returned a non-finite Δq ({result.status}: {result.message})"
+                log.error(stop_reason)
+                break
+            record.record(k, state.q, reference, obstacles, result, t1 - t0)
+            bar.update(1)
+            if callback is not None:
+                callback(state, k, obstacles)
+            if progress and k % max(1, total // 10) == 0:
+                log.info("%s/%s: sample %d of %d", scenario.name, controller.name, k, total)
+            if stop_on_failure and _failing(scenario, measure, state, reference, obstacles, result):
+                stop_reason = f"step {k}: failure (stop_on_failure)"
+                break
+    finally:
+        bar.close()
+    return record.trajectory(controller, scenario, total, measure, stop_reason)
+
+
+def _sample_count(scenario: Scenario, steps: int | None) -> int:
+    """The samples to run: ``steps`` (a whole number, at least 1) capped by the path's, or all of them."""
     if steps is not None and (isinstance(steps, (bool, np.bool_)) or not isinstance(steps, (int, np.integer))):
         raise InputError(f"steps must be a whole number of samples, got {steps!r}")
     total = scenario.samples if steps is None else int(steps)
     if total < 1:
         raise InputError(f"steps must be at least 1, got {steps}")
-    total = min(total, scenario.samples)
-    model = scenario.robot.model
-    state = KinematicState(scenario.robot, scenario.q0)
-    link_model = scenario.link_distances()
-    cp_model = scenario.control_point_distances()
-    frame = scenario.robot.frame_id(scenario.end_effector)
-    path = scenario.path
-
-    qs = [np.array(scenario.q0)]
-    refs = [path.reference(0).position]
-    obstacles = tuple(scenario.obstacles)
-    scene_log = [obstacles]  # the obstacles of each sample (the same tuple while they rest)
-    statuses: list[str] = []
-    iterations: list[int] = []
-    times: list[float] = []
-    info: dict[str, list[float]] = {}
-    stop_reason = ""
-    moving = obstacle_motion and any(np.any(getattr(o, "velocity", 0)) for o in obstacles)
-    measure = _Measurer(scenario, link_model, cp_model, frame)
-    controller.reset(state)
-    for k in range(1, total + 1):
-        reference = path.reference(k)
-        if moving:
-            obstacles = tuple(o.moved(np.asarray(o.velocity) * scenario.dt) for o in obstacles)
-            set_obstacles(controller, obstacles)
-        t0 = time.perf_counter()
-        result: StepResult = controller.step(state, reference)
-        dq = result.dq
-        finite = math.isfinite(dq.sum()) or bool(np.all(np.isfinite(dq)))
-        if finite:
-            q = pin.integrate(model, state.q, dq)
-            state.update(q)
-        t1 = time.perf_counter()
-        if not finite:
-            stop_reason = f"step {k}: controller returned a non-finite Δq ({result.status}: {result.message})"
-            log.error(stop_reason)
-            break
-        qs.append(state.q)  # a new read-only array per update
-        refs.append(reference.position)
-        scene_log.append(obstacles)
-        statuses.append(result.status)
-        iterations.append(result.iterations)
-        times.append(t1 - t0)
-        for name, value in result.info.items():
-            info.setdefault(name, [np.nan] * (k - 1)).append(float(value))
-        for name in info:
-            if len(info[name]) < k:
-                info[name].append(np.nan)
-        if callback is not None:
-            callback(state, k, obstacles)
-        if progress and k % max(1, total // 10) == 0:
-            log.info("%s/%s: sample %d of %d", scenario.name, controller.name, k, total)
-        if stop_on_failure:
-            x, per_link, _ = measure(state.q, obstacles)
-            error = float(np.linalg.norm(reference.position - x))
-            if per_link.min() < 0 or error > scenario.tolerance or result.status == "failed":
-                stop_reason = f"step {k}: failure (stop_on_failure)"
-                break
-
-    # the metrics' kinematics and clearances, after the loop (bookkeeping, not part of any step)
-    xs, links, cps = [], [], []
-    for q, scene in zip(qs, scene_log, strict=True):
-        x, per_link, cp = measure(q, scene)
-        xs.append(x)
-        links.append(per_link)
-        cps.append(cp)
-    per_link_arr = np.array(links)
-    q_arr = np.array(qs)
-    swept = per_link_arr.copy()
-    if per_link_arr.size and len(qs) > 1:
-        factors = motion_factors(model, _joint_extents(link_model), q_arr)
-        relative = 2.0 if len(getattr(link_model, "self_pairs", ())) else 1.0
-        for k in range(1, len(qs)):
-            swept[k] = swept_clearances(
-                measure.links, model, qs[k - 1], qs[k], scene_log[k - 1], scenario.dt,
-                per_link_arr[k - 1], per_link_arr[k], factors, relative,
-            )  # fmt: skip
-    return Trajectory(
-        scenario=scenario.name,
-        controller=controller.name,
-        solver=controller.solver_name,
-        params=_params_dict(controller.params),
-        steps=total,
-        step_angle_deg=path.arc_deg(1),
-        tolerance=scenario.tolerance,
-        q=q_arr,
-        x=np.array(xs),
-        x_ref=np.array(refs),
-        clearance_links=per_link_arr.min(axis=1) if per_link_arr.size else np.full(len(qs), np.inf),
-        clearance_control_points=np.array(cps, dtype=float),
-        status=np.array(statuses, dtype=str),
-        iterations=np.array(iterations, dtype=int),
-        step_time=np.array(times),
-        info={k: np.array(v) for k, v in info.items()},
-        link_names=tuple(link_model.body_names),
-        scenario_ref=scenario.source or scenario.name,
-        clearance_per_link=per_link_arr,
-        stop_reason=stop_reason,
-        swept_clearance_per_link=swept,
-        velocity_ratio=_velocity_ratios(model, q_arr, scenario.dt),
-        orientation_error=_orientation_errors(scenario, q_arr, measure.state),
-    )
+    return min(total, scenario.samples)
 
 
-def set_obstacles(controller: Controller, obstacles) -> None:
+def _failing(
+    scenario: Scenario,
+    measure: _Measurer,
+    state: KinematicState,
+    reference: Reference,
+    obstacles: tuple,
+    result: StepResult,
+) -> bool:
+    """True when the sample just done fails: a link penetrates, tracking beyond tolerance, or a failed step."""
+    x, per_link, _ = measure(state.q, obstacles)
+    error = float(np.linalg.norm(reference.position - x))
+    return bool(per_link.min() < 0 or error > scenario.tolerance or result.status == "failed")
+
+
+def set_obstacles(controller: Controller, obstacles: tuple) -> None:
     """Tell the controller that obstacles moved (controllers that track obstacles define set_obstacles)."""
     setter = getattr(controller, "set_obstacles", None)
     if setter is not None:

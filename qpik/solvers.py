@@ -38,6 +38,7 @@ import warnings
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from operator import sub
+from typing import Any
 
 import numpy as np
 
@@ -177,7 +178,7 @@ class QPSolver(ABC):
         claims success with a non-finite x, yields a failed Solution instead (never an exception, never NaN)."""
         super().__init_subclass__(**kwargs)
         if "solve" in cls.__dict__:
-            cls.solve = _guarded(cls.__dict__["solve"])
+            cls.solve = _guarded(cls.__dict__["solve"])  # type: ignore[method-assign]
             for flag in ("checks_finite", "checks_rows"):  # a solve of its own is checked unless it says it checks
                 if flag not in cls.__dict__:
                     setattr(cls, flag, False)
@@ -311,7 +312,7 @@ class DaqpSolver(QPSolver):
         n, bu, bl = self.n, self._bu, self._bl
         bu[:n] = ub
         bl[:n] = lb
-        model = self._model
+        model: Any = self._model
         rebuild = model is None
         if self.m:
             bu[n:] = up

@@ -9,12 +9,12 @@ import pytest
 import qpsolvers
 
 from qpik import KinematicState, Level, Problem, Robot
-from qpik.cli import prepare_run
 from qpik.constraints import Constraint, Inequality, JointPositionLimits, VelocityDamper, VelocityLimits
 from qpik.exceptions import InputError
 from qpik.geometry import Circle, Sphere
 from qpik.problem import terms as terms_module
 from qpik.robot import builtin_urdf
+from qpik.runs import prepare_run
 from qpik.scenarios.arms import PANDA_Q0, panda
 from qpik.simulation import simulate
 from qpik.tasks import ROWS, DistancePotentialTask, FrameTask, PostureTask, Task

@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qpik.campaign import CampaignConfig, SceneTask, draw_scene, run_scene
+from qpik.studies.campaign.run import SceneTask, run_scene
+from qpik.studies.campaign.scenes import CampaignConfig, draw_scene
 
 PUBLISHED = Path(__file__).resolve().parent.parent / "docs" / "figures" / "campaign"
 SCENES = json.loads((PUBLISHED / "scenes.json").read_text())
