@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 
 from qpik.exceptions import SolverNotAvailable, UnknownNameError
+from qpik.kernels import qp as _qpk
 
 log = logging.getLogger(__name__)
 
@@ -259,16 +260,28 @@ def _unusable(solver: QPSolver, x, A, lo, up, lb, ub) -> str:
         return f"an x of shape {x.shape}, expected ({n},)"
     if not solver.checks_finite and not _finite(x):
         return "a non-finite x"
-    values = x.tolist()
-    worst = _outside(values, lb.tolist(), ub.tolist())
-    if worst >= 0:
-        return f"x[{worst}] = {values[worst]:.6g} outside its box [{lb[worst]:.6g}, {ub[worst]:.6g}]"
+    if not _inside_box(x, lb, ub):
+        values = x.tolist()
+        worst = _outside(values, lb.tolist(), ub.tolist())
+        if worst >= 0:
+            return f"x[{worst}] = {values[worst]:.6g} outside its box [{lb[worst]:.6g}, {ub[worst]:.6g}]"
     if solver.m and not solver.checks_rows:
         rows = (A @ x).tolist()
         worst = _outside(rows, lo.tolist(), up.tolist())
         if worst >= 0:
             return f"row {worst} = {rows[worst]:.6g} outside [{lo[worst]:.6g}, {up[worst]:.6g}]"
     return ""
+
+
+def _inside_box(x: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> bool:
+    """lb ≤ x ≤ ub exactly, in one compiled call (qpik/_qp_kernel.c residual_sq) where the arrays allow it;
+    False sends the caller to the tolerant check of :func:`_outside`."""
+    if _qpk is None:
+        return False
+    try:
+        return _qpk.residual_sq(x, None, None, lb, ub, None, None, None) == 0.0
+    except (TypeError, ValueError, BufferError):  # not contiguous float64 arrays of one length
+        return False
 
 
 def _outside(values: list, lower: list, upper: list) -> int:
