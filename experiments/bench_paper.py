@@ -24,26 +24,28 @@ from qpik.scenarios import load_scenario
 from qpik.simulation import simulate
 from qpik.solvers import DEFAULT_SOLVER, NATIVE_SOLVERS, installed_solvers
 
+Config = tuple[str, "str | None", "int | None", dict]
 
-def _pass(name: str, scenario, solver: str | None, steps: int | None) -> np.ndarray:
+
+def _pass(name: str, scenario, solver: str | None, steps: int | None, settings: dict) -> np.ndarray:
     """One full pass of a fresh controller, with the scene's own controller parameters (its d_s, posture, …,
-    as ``qpik run`` applies them): every sample's step time [µs]."""
-    scene, ctrl = prepare_run(scenario, name, solver, {})
+    as ``qpik run`` applies them) and ``settings``: every sample's step time [µs]."""
+    scene, ctrl = prepare_run(scenario, name, solver, settings)
     return simulate(ctrl, scene, steps=steps).step_time * 1e6
 
 
-def _interleaved(configs: list[tuple[str, str | None, int | None]], scenario: str, repeat: int) -> list[np.ndarray]:
+def _interleaved(configs: list[Config], scenario: str, repeat: int) -> list[np.ndarray]:
     """Step times of every configuration, passes interleaved round-robin (one warm-up pass each first).
 
     Interleaving spreads the machine's slow phases over every configuration alike, so the ratios between
     configurations hold even when the absolute figures drift.
     """
-    for name, solver, steps in configs:
-        _pass(name, scenario, solver, steps)
+    for config in configs:
+        _pass(config[0], scenario, *config[1:])
     times: list[list[np.ndarray]] = [[] for _ in configs]
     for _ in range(repeat):
-        for i, (name, solver, steps) in enumerate(configs):
-            times[i].append(_pass(name, scenario, solver, steps))
+        for i, (name, solver, steps, settings) in enumerate(configs):
+            times[i].append(_pass(name, scenario, solver, steps, settings))
     return [np.concatenate(t) for t in times]
 
 
@@ -55,11 +57,14 @@ def main() -> None:
     parser.add_argument("--slow-steps", type=int, default=60, help="samples per pass for ejm (default 60)")
     parser.add_argument("--controllers", default=",".join(CONTROLLER_NAMES), help="comma-separated controller names")
     parser.add_argument("--no-backends", action="store_true", help="only the default backend (no qp [solver] rows)")
+    parser.add_argument(
+        "--general", action="store_true", help="also qp, hqp and gpm on the general (Pinocchio) path, with ratios"
+    )
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     scenario = load_scenario(args.scenario)
 
-    configs: list[tuple[str, str | None, int | None]] = []
+    configs: list[Config] = []
     labels: list[str] = []
     notes: list[str] = []
     for name in [c.strip() for c in args.controllers.split(",") if c.strip()]:
@@ -71,13 +76,16 @@ def main() -> None:
             continue
         solver = DEFAULT_SOLVER if uses_solver(name) else None
         steps = args.slow_steps if name.startswith("ejm") and args.steps is None else args.steps
-        configs.append((name, solver, steps))
+        configs.append((name, solver, steps, {}))
         labels.append(name if solver is None else f"{name} [{solver}]")
+        if args.general and name in ("qp", "hqp", "gpm"):
+            configs.append((name, solver, steps, {"kinematics": "pinocchio"}))
+            labels.append(f"{labels[-1]} pinocchio")
     if not args.no_backends:
         backends = installed_solvers() + [f"qpsolvers:{b}" for b in NATIVE_SOLVERS if b in installed_solvers()]
         for solver in backends:
             if solver != DEFAULT_SOLVER:
-                configs.append(("qp", solver, args.steps))
+                configs.append(("qp", solver, args.steps, {}))
                 labels.append(f"qp [{solver}]")
     times = _interleaved(configs, args.scenario, args.repeat)
     rows = [(label, float(np.median(t)), float(np.percentile(t, 95))) for label, t in zip(labels, times, strict=True)]
@@ -90,6 +98,10 @@ def main() -> None:
     hqp = next((r for r in rows if r[0].startswith("hqp")), None)
     if hqp is not None:
         print(f"hqp (3 levels) / qp = {hqp[1] / ref[1]:.2f} (target <= 2); qp median {ref[1]:.1f} us")
+    medians = dict((label, med) for label, med, _ in rows)
+    for label in [r[0] for r in rows if r[0].endswith(" pinocchio")]:
+        base = label.removesuffix(" pinocchio")
+        print(f"{base}: general path / planar path = {medians[label] / medians[base]:.2f}")
     for note in notes:
         print("note:", note)
 

@@ -148,6 +148,8 @@ class QPSolver(ABC):
     #: the backend's solve reports a usable x only when it meets the rows to its own primal tolerance (the
     #: guard then checks the box alone, ≈1 µs, and not the rows, ≈2 µs more per solve)
     checks_rows: bool = False
+    #: the backend's solve returns only points within its box (the guard then does not check again)
+    checks_box: bool = False
 
     def __init__(self, n: int, m: int):
         self.n = int(n)
@@ -180,7 +182,7 @@ class QPSolver(ABC):
         super().__init_subclass__(**kwargs)
         if "solve" in cls.__dict__:
             cls.solve = _guarded(cls.__dict__["solve"])  # type: ignore[method-assign]
-            for flag in ("checks_finite", "checks_rows"):  # a solve of its own is checked unless it says it checks
+            for flag in ("checks_finite", "checks_rows", "checks_box"):  # checked unless the solve says it checks
                 if flag not in cls.__dict__:
                     setattr(cls, flag, False)
 
@@ -210,9 +212,11 @@ def _guarded(solve):
     A backend that raises, returns something other than a :class:`Solution` (None included), an unknown
     status, or a usable status ("optimal", "inaccurate") with an x that is not a float array of shape (n,),
     not finite, or outside its box or rows by more than FEASIBILITY_TOLERANCE yields a failed Solution
-    (x = 0) whose message says why; the reason is logged at WARNING. The box is always checked; the rows
-    unless the backend's own solve declares ``checks_rows`` (daqp's; a subclass with a solve of its own is
-    checked again). Cost: ≈1 µs per solve for the box, ≈3 µs with the rows (4 variables, 6 rows).
+    (x = 0) whose message says why; the reason is logged at WARNING. The box and the rows are checked unless
+    the backend's own solve declares ``checks_box`` and ``checks_rows`` (daqp's: its simple bounds and rows
+    are one active set, met to its primal tolerance when it reports success; a subclass with a solve of its
+    own is checked again). Cost: ≈0.5 µs per solve for the box (compiled), ≈3 µs with the rows (4
+    variables, 6 rows).
     """
 
     @functools.wraps(solve)
@@ -260,7 +264,7 @@ def _unusable(solver: QPSolver, x, A, lo, up, lb, ub) -> str:
         return f"an x of shape {x.shape}, expected ({n},)"
     if not solver.checks_finite and not _finite(x):
         return "a non-finite x"
-    if not _inside_box(x, lb, ub):
+    if not solver.checks_box and not _inside_box(x, lb, ub):
         values = x.tolist()
         worst = _outside(values, lb.tolist(), ub.tolist())
         if worst >= 0:
@@ -303,6 +307,7 @@ class DaqpSolver(QPSolver):
     name = "daqp"
     checks_finite = True
     checks_rows = True  # a dual active set: flag 1 means every row holds to primal_tol (1e-10)
+    checks_box = True  # the simple bounds are rows of the same active set
 
     def __init__(self, n: int, m: int, primal_tol: float = 1e-10):
         super().__init__(n, m)

@@ -24,7 +24,6 @@ from qpik.constraints.base import Bounds, Constraint, Inequality
 from qpik.constraints.joint_limits import JointPositionLimits
 from qpik.constraints.velocity_limits import VelocityLimits
 from qpik.exceptions import InputError
-from qpik.kernels import contiguous
 from qpik.kernels import qp as _qpk
 from qpik.problem.level import Level
 from qpik.state import KinematicState
@@ -90,7 +89,10 @@ class RowBlock:
         for slot, rows in self.slots:
             if getattr(slot.task, "constant_jacobian", False):
                 self.A[rows] = slot.task.jacobian(state)
-        self._direct = len(self.slots) == 1 and not getattr(slots[0].task, "constant_jacobian", False)
+        direct = len(self.slots) == 1 and not getattr(slots[0].task, "constant_jacobian", False)
+        #: the one task of a block whose arrays are handed on as they are (None: the rows are stacked)
+        self._direct_slot = slots[0] if direct else None
+        self._J_shape, self._e_shape = (r, nv), (r,)
         self.refresh_weights()
 
     def refresh_weights(self) -> None:
@@ -118,18 +120,19 @@ class RowBlock:
         Raises:
             InputError: a task's Jacobian or error of the wrong shape.
         """
-        self.refresh_weights()
-        if self._direct:
-            slot = self.slots[0][0]
-            task = slot.task
+        direct = self._direct_slot
+        if direct is not None:
+            task = direct.task
+            if task.weight is not self._weights[0]:
+                self.refresh_weights()
             if task.gain == 1.0:
-                if slot.source is None:
-                    J, e = task.jacobian(state), task.error(state)
-                else:
-                    J, e = slot.source(state)
-                if J.shape != self.A.shape or e.shape != self.b.shape:
+                J, e = (task.jacobian(state), task.error(state)) if direct.source is None else direct.source(state)
+                if J.shape != self._J_shape or e.shape != self._e_shape:
                     raise self._shape_error(task, J, e)
-                return contiguous(J), contiguous(e)
+                return (J if J.flags.c_contiguous else np.ascontiguousarray(J)), (
+                    e if e.flags.c_contiguous else np.ascontiguousarray(e)
+                )
+        self.refresh_weights()
         A, b = self.A, self.b
         for slot, rows in self.slots:
             task = slot.task

@@ -156,7 +156,12 @@ class WeightedLevel:
 
     def solve(self, state: KinematicState, dt: float) -> StepResult:
         """One step: the hard QP, then the relaxations (module doc)."""
-        H, g, G, h, lo, hi, outside = self.rows(state, dt)
+        if self.fused is not None:
+            H, g, G, h, lo, hi, outside = self.fused(state, dt)
+        else:  # :meth:`rows`, inlined (a call and a tuple less per step)
+            H, g = self.objective(state)
+            lo, hi, outside = self.terms.box(state, dt)
+            G, h = self.terms.inequality_rows(state, dt) if self.m else (self._A0, self._l)
         if self.m:
             sol = self.solver.solve(H, g, G, self._l, h, lo, hi)
             inside = outside or min(h.tolist()) < 0.0

@@ -7,6 +7,7 @@ order, so the rows of J for it are the world angular Jacobian (``LOCAL_WORLD_ALI
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
@@ -71,6 +72,9 @@ def check_position(value: object, what: str) -> np.ndarray:
 def check_rotation(value: object, what: str) -> np.ndarray:
     """A rotation matrix (3×3, orthonormal to 1e-6, det +1), copied.
 
+    The check runs on Python floats (the nine entries): a control loop sets a target every cycle, and the
+    numpy reductions of RᵀR − I and det R would cost ten times as much.
+
     Raises:
         InputError: wrong shape, a non-finite entry, or not a rotation.
     """
@@ -80,12 +84,21 @@ def check_rotation(value: object, what: str) -> np.ndarray:
         raise InputError(f"{what} must be a 3×3 rotation matrix, got {value!r}") from None
     if R.shape != (3, 3):
         raise InputError(f"{what} must be a 3×3 rotation matrix, got shape {R.shape}")
-    if not np.all(np.isfinite(R)):
+    a, b, c, d, e, f, g, h, i = R.ravel().tolist()
+    if not math.isfinite(a + b + c + d + e + f + g + h + i):
         raise InputError(f"{what} must be finite, got {R.tolist()}")
-    error = float(np.abs(R.T @ R - np.eye(3)).max())
-    if error > 1e-6 or np.linalg.det(R) < 0:
+    error = max(
+        abs(a * a + d * d + g * g - 1.0),
+        abs(b * b + e * e + h * h - 1.0),
+        abs(c * c + f * f + i * i - 1.0),
+        abs(a * b + d * e + g * h),
+        abs(a * c + d * f + g * i),
+        abs(b * c + e * f + h * i),
+    )
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    if error > 1e-6 or det < 0:
         raise InputError(
-            f"{what} is not a rotation matrix (‖RᵀR − I‖ = {error:.2g}, det = {np.linalg.det(R):.3g}); "
+            f"{what} is not a rotation matrix (‖RᵀR − I‖ = {error:.2g}, det = {det:.3g}); "
             "expected an orthonormal matrix with det +1"
         )
     return R
