@@ -6,6 +6,8 @@ dominates on the few rows of a control step; these do the same arithmetic with p
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 _I1 = np.array([1, 2, 0])
@@ -29,3 +31,19 @@ def dot_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def norm_rows(a: np.ndarray) -> np.ndarray:
     """Row-wise Euclidean norms of a (K, n) array."""
     return np.sqrt(np.einsum("ij,ij->i", a, a))
+
+
+def solve_small_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+    """x with A x = b for the small symmetric A = J Jᵀ (closed form for 2×2), None when A is singular."""
+    if A.shape == (2, 2):
+        a, c, d = float(A[0, 0]), float(A[0, 1]), float(A[1, 1])
+        det = a * d - c * c
+        if det == 0.0 or not math.isfinite(det):
+            return None
+        b0, b1 = float(b[0]), float(b[1])
+        return np.array([(d * b0 - c * b1) / det, (a * b1 - c * b0) / det])
+    try:
+        with np.errstate(all="ignore"):
+            return np.linalg.solve(A, b)
+    except np.linalg.LinAlgError:
+        return None

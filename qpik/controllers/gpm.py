@@ -48,6 +48,7 @@ from qpik.result import StepResult
 from qpik.robot import BodyPoint, Robot
 from qpik.state import KinematicState
 from qpik.tasks.frame import FrameTask
+from qpik.vecmath import solve_small_spd
 
 
 @dataclass(frozen=True)
@@ -103,22 +104,6 @@ def exact_projector(J: np.ndarray, rank_tol: float = 1e-10) -> tuple[np.ndarray,
     rank = int(np.count_nonzero(s > rank_tol * (s[0] if s.size else 0.0)))
     Vr = Vt[:rank]
     return np.eye(J.shape[1]) - Vr.T @ Vr, s, Vt
-
-
-def _solve_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray | None:
-    """x with A x = b for the small symmetric A = J Jᵀ (closed form for 2×2), None when A is singular."""
-    if A.shape == (2, 2):
-        a, c, d = float(A[0, 0]), float(A[0, 1]), float(A[1, 1])
-        det = a * d - c * c
-        if det == 0.0 or not math.isfinite(det):
-            return None
-        b0, b1 = float(b[0]), float(b[1])
-        return np.array([(d * b0 - c * b1) / det, (a * b1 - c * b0) / det])
-    try:
-        with np.errstate(all="ignore"):
-            return np.linalg.solve(A, b)
-    except np.linalg.LinAlgError:
-        return None
 
 
 def _sigma_min(JJt: np.ndarray) -> float:
@@ -268,7 +253,7 @@ class GradientProjection:
         if p.damping == 0.0:
             JJt = J @ J.T
             # J⁺ z is the task-space part of z; P z = z − J⁺(J z) without forming P: δθ = Jᵀ y + z, J Jᵀ y = δx − J z
-            y = _solve_spd(JJt, dx - J @ z)
+            y = solve_small_spd(JJt, dx - J @ z)
             if y is None:
                 return StepResult(
                     np.zeros(self.robot.nv), "singular", message="J Jᵀ is singular (set damping > 0)", info={"U": U}

@@ -8,6 +8,7 @@ null-space term; λ > 0: damped least squares, Wampler 1986 / Nakamura 1986).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -20,6 +21,7 @@ from qpik.result import StepResult
 from qpik.robot import Robot
 from qpik.state import KinematicState
 from qpik.tasks.base import Task
+from qpik.vecmath import solve_small_spd
 
 
 def damped_pinv(J: np.ndarray, damping: float = 0.0) -> np.ndarray:
@@ -69,16 +71,20 @@ class PseudoInverse:
         J = self.task.jacobian(state)
         e = self.task.error(state)
         nv = state.model.nv
-        if not np.all(np.isfinite(e)):
+        if not math.isfinite(sum(e.tolist())):
             return StepResult(
                 np.zeros(nv), "failed", message=f"task {self.task.name!r} has a non-finite error (target?)"
             )
-        try:
-            with np.errstate(all="ignore"):  # inf/NaN (J Jᵀ singular to rounding, an overflow) are reported below
-                dq = damped_pinv(J, self.params.damping) @ e
-        except np.linalg.LinAlgError:
+        JJt = J @ J.T
+        damping = self.params.damping
+        if damping > 0.0:
+            JJt += (damping * damping) * np.eye(J.shape[0])
+        with np.errstate(all="ignore"):  # inf/NaN (J Jᵀ singular to rounding, an overflow) are reported below
+            y = solve_small_spd(JJt, e)  # δθ = Jᵀ (J Jᵀ + λ² I)⁻¹ δx
+        if y is None:
             return StepResult(np.zeros(nv), "singular", message="J Jᵀ is singular (use damping > 0)")
-        if not np.all(np.isfinite(dq)):
+        dq = J.T @ y
+        if not math.isfinite(sum(dq.tolist())):
             message = "Δq is not finite: J Jᵀ is singular to rounding (use damping > 0) or the error overflows"
             return StepResult(np.zeros(nv), "singular", message=message)
         return self.limit.apply(StepResult(dq, "ok"), dt)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from qpik.kernels import qp as _qpk
 from qpik.result import StepResult
 from qpik.robot import Robot
 
@@ -30,14 +31,18 @@ class StepLimit:
         self.active = bool(np.any(np.isfinite(self.v_max)))
         self._dt: float | None = None
         self._inv: list[float] = []
+        self._lo = self._hi = self.v_max
 
     def apply(self, result: StepResult, dt: float) -> StepResult:
         """``result`` with its Δq scaled into the box (status "limited" when it had to be)."""
         if not self.active:
             return result
         dq = result.dq
-        if dt != self._dt:  # 1/(q̇_max dt) per joint, on Python floats (cheaper than numpy for a Δq)
-            self._dt, self._inv = dt, (1.0 / (self.v_max * dt)).tolist()
+        if dt != self._dt:  # the box ±q̇_max dt and 1/(q̇_max dt) per joint, once per dt
+            bound = self.v_max * dt
+            self._dt, self._inv, self._hi, self._lo = dt, (1.0 / bound).tolist(), bound, -bound
+        if _qpk is not None and _qpk.residual_sq(dq, None, None, self._lo, self._hi, None, None, None) == 0.0:
+            return result  # within the box: one compiled call
         ratio = max(abs(a) * b for a, b in zip(dq.tolist(), self._inv, strict=False))
         if ratio <= 1.0:
             return result
