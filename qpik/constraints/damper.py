@@ -135,9 +135,11 @@ class _RoundPairs:
             consts += [*o.center3.tolist(), float(o.radius), 0.0 if type(o) is Circle else 1.0]
         self._consts = np.array(consts)
         self._shapes = (P, (P, 3), (P, nv))
+        self._buffers = (np.empty(P), np.empty((P, 3)), np.empty((P, nv)), np.empty((P, 3)))
 
-    def evaluate(self, state: KinematicState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(d (P,), normals (P, 3), rows (P, nv)), obstacle-major like DistanceModel.names.
+    def evaluate(self, state: KinematicState, fresh: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(d (P,), normals (P, 3), rows (P, nv)), obstacle-major like DistanceModel.names; with ``fresh`` off,
+        the compiled path writes into buffers of its own (valid until the next call).
 
         With a the segment start, u its direction, c the centre and M = diag(mask) the metric (xy for
         circles), the closest point is p = a + s u with s = clip(−(a − c)ᵀM u / uᵀM u, 0, 1); the
@@ -145,8 +147,11 @@ class _RoundPairs:
         """
         frames = state.joint_frames if self.native else None
         if frames is not None:
-            P, P3, Pn = self._shapes
-            d, n, rows, points = np.empty(P), np.empty(P3), np.empty(Pn), np.empty(P3)
+            if fresh:
+                P, P3, Pn = self._shapes
+                d, n, rows, points = np.empty(P), np.empty(P3), np.empty(Pn), np.empty(P3)
+            else:
+                d, n, rows, points = self._buffers
             _dk.segment_pairs(frames, state.jacobian_columns, self._consts, self._support, d, n, rows, points)
             return d, n, rows
         E = state.joint_transforms(self._joint_key)[:, :3] @ self._L  # (K, 3, 2): [a, u] in world

@@ -109,7 +109,7 @@ def exact_projector(J: np.ndarray, rank_tol: float = 1e-10) -> tuple[np.ndarray,
 def _sigma_min(JJt: np.ndarray) -> float:
     """σ_min(J) from J Jᵀ (closed form for 2×2)."""
     if JJt.shape == (2, 2):
-        a, b, d = (float(v) for v in JJt.ravel()[[0, 1, 3]])
+        (a, b), (_, d) = JJt.tolist()
         lam = 0.5 * (a + d - math.hypot(a - d, 2.0 * b))
     else:
         lam = float(np.linalg.eigvalsh(JJt)[0])
@@ -186,7 +186,7 @@ class GradientProjection:
         """
         p = self.params
         if self._round is not None:
-            d, _, rows = self._round.evaluate(state)
+            d, _, rows = self._round.evaluate(state, fresh=False)
             eta, rho0, floor = p.eta, p.rho0, p.rho_floor
             inv0 = 1.0 / rho0
             weights, U = [], 0.0
