@@ -16,8 +16,10 @@ import numpy as np
 #: method hit its cap (Δq is its last iterate); "singular": a matrix the method inverts was singular;
 #: "failed": no usable step, Δq is the safe fallback (zero); "limited": the method's step exceeded the
 #: velocity limits and was scaled down to them (pinv, gpm, ejm with ``limit_step``); "over_velocity": it
-#: exceeded them and was kept (``limit_step`` off: the faithful method).
-STATUSES = ("ok", "relaxed", "limited", "over_velocity", "max_iter", "singular", "failed")
+#: exceeded them and was kept (``limit_step`` off: the faithful method); "below_safety": the step ended with a
+#: pair more than 1 mm inside its safety distance (given by the simulation, which measures the state a step
+#: leads to: a first-order damper cannot see it).
+STATUSES = ("ok", "relaxed", "limited", "over_velocity", "below_safety", "max_iter", "singular", "failed")
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,8 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from qpik.controllers.base import params_dict as _params_dict
+from qpik.constraints.damper import VIOLATION_TOLERANCE
+from qpik.controllers.base import params_dict
 from qpik.exceptions import InputError
 from qpik.paths import Reference
 from qpik.presets.base import Controller
@@ -261,22 +262,27 @@ class _Recorder:
             cps.append(cp)
         per_link_arr = np.array(links)
         q_arr = np.array(self.qs)
+        statuses = np.array(self.statuses, dtype=object)
+        clearance = per_link_arr.min(axis=1) if per_link_arr.size else np.full(len(self.qs), np.inf)
+        threshold = _safety_threshold(controller, measure.link_model)
+        if threshold is not None and len(statuses):
+            statuses[(statuses == "ok") & (clearance[1:] < threshold)] = "below_safety"
         source = scenario.source
         model = scenario.robot.model
         return Trajectory(
             scenario=scenario.name,
             controller=controller.name,
             solver=controller.solver_name,
-            params=_params_dict(controller.params),
+            params=params_dict(controller.params),
             steps=total,
             step_angle_deg=scenario.path.arc_deg(1),
             tolerance=scenario.tolerance,
             q=q_arr,
             x=np.array(xs),
             x_ref=np.array(self.refs),
-            clearance_links=per_link_arr.min(axis=1) if per_link_arr.size else np.full(len(self.qs), np.inf),
+            clearance_links=clearance,
             clearance_control_points=np.array(cps, dtype=float),
-            status=np.array(self.statuses, dtype=str),
+            status=statuses.astype(str),
             iterations=np.array(self.iterations, dtype=int),
             step_time=np.array(self.times),
             info={k: np.array(v) for k, v in self.info.items()},
@@ -376,6 +382,18 @@ def simulate(
     finally:
         bar.close()
     return record.trajectory(controller, scenario, total, measure, stop_reason)
+
+
+def _safety_threshold(controller: Controller, link_model: Any) -> float | None:
+    """The clearance below which a step is not "ok" [m]: the controller's safety distance (the smaller of d_s and
+    d_s_self where self pairs are measured) less VIOLATION_TOLERANCE; None for a controller without one."""
+    params = params_dict(controller.params)
+    d_s = params.get("d_s")
+    if isinstance(d_s, bool) or not isinstance(d_s, (int, float)):
+        return None
+    if len(getattr(link_model, "self_pairs", ())) and isinstance(params.get("d_s_self"), (int, float)):
+        d_s = min(d_s, params["d_s_self"])
+    return float(d_s) - VIOLATION_TOLERANCE
 
 
 def _sample_count(scenario: Scenario, steps: int | None) -> int:

@@ -155,3 +155,18 @@ def test_pseudo_inverse_in_a_user_loop_equals_the_preset(paper):
     traj = simulate(make_controller("pinv", paper), paper, steps=steps)
     np.testing.assert_allclose(q, traj.q[-1], rtol=0, atol=1e-10)
     assert traj.tracking_error.max() < 1e-3
+
+
+def test_no_ok_step_leaves_a_pair_below_the_safety_distance():
+    """A step whose end state has a pair more than 1 mm inside d_s is "below_safety", never "ok" (coarse samples:
+    the first-order damper is off by 13 mm at the closest sample)."""
+    from qpik.runs import prepare_run
+
+    scene, ctrl = prepare_run("paper", "qp", None, {"samples": "60", "tolerance": "1"})
+    traj = simulate(ctrl, scene)
+    d_s = ctrl.params.d_s
+    below = traj.clearance_links[1:] < d_s - 1e-3
+    assert below.any()
+    assert not np.any(traj.status[below] == "ok")
+    assert set(traj.status[below]) <= {"below_safety", "relaxed"}
+    assert "below_safety" in set(traj.status)
