@@ -175,16 +175,10 @@ def prepare_run(
         InputError: (or a subclass) an unknown scene, controller or setting, or a value refused.
     """
     scenario = load_scenario(scenario_name)
-    defaults = dict(scenario.controller)
-    default_type = defaults.pop("type", None)
-    default_solver = defaults.pop("solver", None)
-    name = controller or default_type or "pinv"
+    name = controller or scenario.controller.get("type") or "pinv"
     cls = controller_class(name)
     fields = parameter_names(name)
-    if name != default_type:
-        defaults = {k: v for k, v in defaults.items() if k in fields}
-    if solver is None and cls.uses_solver and name == default_type:
-        solver = default_solver
+    defaults, solver = scene_controller_settings(scenario, name, solver)
     scenario_settings = {k: v for k, v in settings.items() if k in SCENARIO_PARAMS and k not in fields}
     own = {k: v for k, v in settings.items() if k not in scenario_settings}
     for key in own:
@@ -197,15 +191,38 @@ def prepare_run(
     return PreparedRun(scenario, cls(scenario, {**defaults, **own}, solver))
 
 
+def scene_controller_settings(
+    scenario: Scenario, name: str, solver: str | None = None
+) -> tuple[dict[str, Any], str | None]:
+    """The scene's own controller settings that apply to controller ``name``, and its solver.
+
+    Settings the controller has (e.g. the safety distance ``d_s``, ``limit_step``) apply to every
+    controller; the scene's solver and any other setting only to the scene's own controller type.
+    ``solver`` given wins over the scene's.
+    """
+    defaults = dict(scenario.controller)
+    default_type = defaults.pop("type", None)
+    default_solver = defaults.pop("solver", None)
+    if name != default_type:
+        fields = parameter_names(name)
+        defaults = {k: v for k, v in defaults.items() if k in fields}
+    if solver is None and uses_solver(name) and name == default_type:
+        solver = default_solver
+    return defaults, solver
+
+
 def build_controller(
     scenario: Scenario, name: str, params: Mapping[str, Any] | None = None, solver: str | None = None
 ) -> Controller:
-    """Controller ``name`` for ``scenario`` with ``params`` (``solver`` only for controllers that use one).
+    """Controller ``name`` for ``scenario`` with ``params`` over the scene's own settings for it.
+
+    ``solver`` is used only by controllers that have one (None: the scene's or the controller's default).
 
     Raises:
         InputError: (or a subclass) an unknown controller, parameter or solver, or a value refused.
     """
-    return controller_class(name)(scenario, dict(params or {}), solver if uses_solver(name) else None)
+    defaults, solver = scene_controller_settings(scenario, name, solver)
+    return controller_class(name)(scenario, {**defaults, **(params or {})}, solver if uses_solver(name) else None)
 
 
 def execute(run: PreparedRun, steps: int | None = None, progress: bool = False, **simulate_options: Any) -> RunResult:

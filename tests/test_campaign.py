@@ -12,7 +12,7 @@ import pytest
 from qpik.cli import main
 from qpik.exceptions import InputError
 from qpik.paths import CirclePath
-from qpik.runs import comparable
+from qpik.runs import build_controller, comparable
 from qpik.scenarios import load_scenario
 from qpik.state import KinematicState
 from qpik.studies.campaign import (
@@ -124,6 +124,16 @@ def test_scenes_are_reproducible_and_start_on_the_path():
         assert 0.6 <= scene.radius <= 1.4 and 0.7 <= scene.path_radius - scene.radius <= 1.3
         assert classify(scenario) == scene.reach == classify_scene(config, scene)
     assert len({s.q0 for s in a}) == len(a)
+
+
+def test_campaign_runs_keep_the_base_scenes_controller_settings():
+    """A campaign scene is the paper scene moved: its methods run as the paper's (no step limit)."""
+    config = CampaignConfig(scenes=12, seed=7)
+    scene = next(s for s in draw_scenes(config) if s.reach.feasible)
+    scenario = scene_scenario(load_scenario("paper"), scene, config)
+    for name in ("pinv", "gpm", "ejm-newton"):
+        assert build_controller(scenario, name).params.limit_step is False
+        assert build_controller(scenario, name, {"limit_step": True}).params.limit_step is True
 
 
 def test_scene_value_object_and_config_validation():
