@@ -1,11 +1,11 @@
 """The published campaign (docs/figures/campaign, docs/results.md §4) against today's code (issue 14, case 25).
 
-What is committed: ``scenes.json`` (every scene's circle, path, q0 and reachability verdict) and
-``summary.json`` (its settings and the success counts and medians per controller); the per-run
-``runs.json`` is not (git-ignored), so a scene's own published result is not known. The tests redraw every
-published scene from the published settings and compare it field by field, and rerun a few reachable
-scenes to check what the publication states of every run: qp and hqp never penetrate, all their failures
-are tracking failures.
+What is committed: ``scenes.json`` (every scene's circle, path, q0 and reachability verdict),
+``summary.json`` (its settings and the success counts and medians per controller) and ``runs.json`` (one
+row per run). The tests redraw every published scene from the published settings and compare it field by
+field, rerun a few reachable scenes with every controller and compare each row with its published one
+(every field but the step times), and check what the publication states of every run: qp and hqp never
+penetrate, all their failures are tracking failures.
 """
 
 from __future__ import annotations
@@ -23,6 +23,9 @@ from qpik.studies.campaign.scenes import CampaignConfig, draw_scene
 PUBLISHED = Path(__file__).resolve().parent.parent / "docs" / "figures" / "campaign"
 SCENES = json.loads((PUBLISHED / "scenes.json").read_text())
 SUMMARY = json.loads((PUBLISHED / "summary.json").read_text())
+RUNS = json.loads((PUBLISHED / "runs.json").read_text())
+#: measured, not computed: they differ from run to run
+TIMING_KEYS = {"step_time_median_us", "step_time_p95_us"}
 CONFIG = CampaignConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in SUMMARY["config"].items()})
 
 
@@ -48,6 +51,16 @@ def test_the_published_scenes_are_drawn_again():
 
 
 FEW = [s["index"] for s in SCENES if s["feasible"]][:4]
+
+
+@pytest.mark.parametrize("controller", [c["controller"] for c in SUMMARY["controllers"]])
+def test_a_few_published_runs_are_the_same_today(controller):
+    """results.md §4 and runs.json: three reachable scenes rerun give their published rows."""
+    for index in FEW[:3]:
+        published = next(r for r in RUNS if r["scene"] == index and r["controller"] == controller)
+        row = run_scene(SceneTask(CONFIG, draw_scene(CONFIG, index), controller, {}, None, None))
+        today = {k: v for k, v in row.items() if k not in TIMING_KEYS}
+        assert _same({k: v for k, v in published.items() if k not in TIMING_KEYS}, today) == [], (index, controller)
 
 
 @pytest.mark.parametrize("controller", ["qp", "hqp"])
