@@ -1,18 +1,10 @@
 """Randomised benchmark on the Panda: seeded circle targets with a sphere near the path, per controller.
 
-The problems are drawn by :mod:`qpik.studies.campaign.panda`.
-
 Run:  python experiments/panda_campaign.py --problems 200 --seed 7 --workers 2 [--out DIR]
       python experiments/panda_campaign.py --builtin     (the figures of panda-sphere and ur5-box)
 
-Each problem i (generator ``numpy.random.default_rng([seed, i])``) is a panda-sphere-like scene: the
-Panda (fingers locked, 7 DoF) starts at q0 = [0, −0.785, 0, −2.356, 0, 1.571, 0.785] and holds the
-hand's orientation (pose task on panda_hand) along a horizontal circle through the hand's start,
-radius r ~ U(0.05, 0.12) m, start angle ~ U(0, 2π), either direction, 300 samples of dt = 0.01 s
-(one full turn). A sphere of radius ρ ~ U(0.03, 0.06) m is placed near a path sample k* ~ U(60, 240):
-its surface is s ~ U(−0.02, 0.04) m from that sample (s < 0: the path enters it), in a uniformly
-random direction. A draw is redrawn when the arm at q0 is closer than 0.05 m to the sphere. Distances
-are coal's on the convex hulls, self-collision pairs from the SRDF on (as in panda-sphere).
+The problems (the Panda at q0 holding its hand's orientation along a random circle, a random sphere
+near the path) are described in :mod:`qpik.studies.campaign.panda`.
 
 Every controller gets the scene's settings where it has the parameter: d_s = 0.02 m, d_infl = 0.10 m,
 ξ = 0.04 m per sample (the panda-sphere defaults). A run succeeds (DESIGN §2) when every sample is

@@ -1,5 +1,6 @@
 /*
- * qpik._qp_kernel: the small dense steps of the QP controllers (qpik/controllers/qp.py, hqp.py) in C.
+ * qpik._qp_kernel: the small dense steps of the problem's levels (qpik/problem/weighted.py, cascade.py)
+ * and the frame task's pose error, in C.
  *
  * The weighted QP's objective (H = JᵀWJ + λI, g = −JᵀWe − w_p k_p (q_ref ⊖ q)) and its box (the joint and
  * velocity limits intersected) in one call each.
@@ -426,7 +427,7 @@ static PyMethodDef methods[] = {
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT,
                                     "_qp_kernel",
-                                    "Compiled dense steps of the HQP cascade (see qpik/controllers/hqp.py).",
+                                    "Compiled dense steps of the QP levels and the HQP cascade (see qpik/problem/).",
                                     -1,
                                     methods,
                                     NULL,
@@ -434,7 +435,7 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT,
                                     NULL,
                                     NULL};
 
-/* LAYOUT: the version of the functions above; qpik/controllers/hqp.py uses the kernel only when it knows it. */
+/* LAYOUT: the version of the functions above; qpik.kernels hands the kernel out only when it knows it. */
 PyMODINIT_FUNC PyInit__qp_kernel(void) {
     PyObject *mod = PyModule_Create(&module);
     if (mod != NULL && PyModule_AddIntConstant(mod, "LAYOUT", 3) < 0) {

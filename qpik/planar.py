@@ -19,9 +19,10 @@ rows. The values are the general path's up to rounding (the tests compare Δq to
 Classes:
 
 - :class:`PlanarArm`: the chain's constants and the joint frames at q (lists of floats).
-- :class:`PlanarQP`: H, g, the box and the damper rows of :class:`qpik.controllers.qp.QPController`
-  (and J, e for :class:`qpik.controllers.hqp.HQPController`), as a :class:`PlanarTerms`.
-- :class:`PlanarGPM`: J_E, δx, Khatib's z and ΣU of :class:`qpik.controllers.gpm.GPMController`.
+- :class:`PlanarQP`: H, g, the box and the damper rows of a problem's weighted level (and J, e for the
+  cascade's levels), as a :class:`PlanarTerms`.
+- :class:`PlanarGPM`: J_E, δx, Khatib's z and ΣU of :class:`qpik.controllers.GradientProjection`.
+- :class:`PlanarFused`: the fused evaluator a :class:`qpik.problem.Problem` picks for these terms.
 
 The same per-sample computations exist twice: here in Python, and compiled in
 ``qpik/_planar_kernel.c`` (built at install when a C compiler is present; :data:`NATIVE_KERNEL` tells).

@@ -327,15 +327,17 @@ def default_control_points(robot: Robot) -> tuple[BodyPoint, ...]:
     return tuple(points)
 
 
-def select_control_points(robot: Robot, default: Sequence[BodyPoint], frames: Sequence[str]) -> tuple[BodyPoint, ...]:
-    """The control points: the origins of ``frames`` when given, else ``default``, else
-    :func:`default_control_points`.
+def select_control_points(
+    robot: Robot, default: Sequence[BodyPoint | str], frames: Sequence[str]
+) -> tuple[BodyPoint, ...]:
+    """The control points: the origins of ``frames`` when given, else ``default`` (body points, or frame
+    names for their origins), else :func:`default_control_points`.
 
     Raises:
         FrameNotFound: a frame name the robot does not have (with the closest name suggested).
         InputError: no control point at all (the message names the robot's joints).
     """
-    points = tuple(robot.body_point(f) for f in frames) if frames else tuple(default)
+    points = tuple(robot.body_point(f) if isinstance(f, str) else f for f in (frames or default))
     if not points:
         points = default_control_points(robot)
     if not points:

@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+from helpers import step_beside_the_preset
 
 from qpik.cli import main
 from qpik.controllers.ejm import (
@@ -302,7 +303,6 @@ def test_extended_jacobian_newton_in_a_user_loop_equals_the_preset(paper):
     """ExtendedJacobianNewton built from a FrameTask without a Scenario, stepped in the user's own loop on the
     paper's arm (Seraji's ramp: the method counts its samples from the first solve), gives the preset's Δq on
     the same state (1e-12) and the same run as `qpik run paper -c ejm-newton --set ramp_samples=10`."""
-    import pinocchio as pin
 
     from qpik.controllers import ExtendedJacobianNewton
     from qpik.geometry import Circle
@@ -317,22 +317,17 @@ def test_extended_jacobian_newton_in_a_user_loop_equals_the_preset(paper):
         robot, task, [Circle("c", center=tuple(center), radius=1)], limit_step=False, **params
     )
     preset = scene_controller("ejm-newton", paper, params)
-    q = np.radians([30.0, 30.0, 60.0, 30.0])
-    preset.reset(KinematicState(paper.robot, q))
-    state = KinematicState(robot, q)
-    steps, dt = 15, 0.01
-    for k in range(1, steps + 1):
-        alpha = np.radians(k)
-        task.set_target(position=[*(center + 2.0 * np.array([np.cos(alpha), np.sin(alpha)])), 0.0])
-        state.update(q)
-        result = newton.solve(state, dt)
-        expected = preset.step(KinematicState(paper.robot, q), paper.path.reference(k))
-        assert result.status == expected.status == "ok"
+    q0 = np.radians([30.0, 30.0, 60.0, 30.0])
+    preset.reset(KinematicState(paper.robot, q0))
+    steps = 15
+
+    def same_iterations_and_indicators(result, expected):
         assert result.iterations == expected.iterations
-        np.testing.assert_allclose(result.dq, expected.dq, rtol=0, atol=1e-12)
         for key, value in expected.info.items():
             assert result.info[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
-        q = pin.integrate(robot.model, q, result.dq)
+
+    state = KinematicState(robot, q0)
+    q = step_beside_the_preset(newton, task, preset, paper, state, steps, "ok", same_iterations_and_indicators)
     np.testing.assert_allclose(newton.target(steps), 0, atol=1e-15)  # the ramp has ended: f_cd = 0
     traj = simulate(scene_controller("ejm-newton", paper, params), paper, steps=steps)
     np.testing.assert_allclose(q, traj.q[-1], rtol=0, atol=1e-10)

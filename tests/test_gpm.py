@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+from helpers import step_beside_the_preset
 
 from qpik.cli import main
 from qpik.controllers.gpm import exact_projector
@@ -248,7 +249,6 @@ def test_cli_paper_runs_gpm_without_the_step_limit(capsys):
 def test_gradient_projection_in_a_user_loop_equals_the_preset(paper):
     """GradientProjection built from a FrameTask without a Scenario, stepped in the user's own loop on the
     paper's arm, gives the preset's Δq on the same state (1e-12) and the same run as `qpik run paper -c gpm`."""
-    import pinocchio as pin
 
     from qpik.controllers import GradientProjection
     from qpik.geometry import Circle
@@ -261,20 +261,10 @@ def test_gradient_projection_in_a_user_loop_equals_the_preset(paper):
     task = FrameTask(robot, "M_E", rows="position2d")
     gpm = GradientProjection(robot, task, [circle], limit_step=False)  # default control points: J3, J4
     assert [(p.name, p.joint) for p in gpm.points] == [(p.name, p.joint) for p in paper.control_points]
-    preset = scene_gpm(paper)
-    steps, dt = 40, 0.01
-    q = np.radians([30.0, 30.0, 60.0, 30.0])
-    state = KinematicState(robot, q)
+    steps = 40
+    state = KinematicState(robot, np.radians([30.0, 30.0, 60.0, 30.0]))
     gpm.reset(state)
-    for k in range(1, steps + 1):
-        alpha = np.radians(k)
-        task.set_target(position=[*(center + 2.0 * np.array([np.cos(alpha), np.sin(alpha)])), 0.0])
-        state.update(q)
-        result = gpm.solve(state, dt)
-        expected = preset.step(KinematicState(paper.robot, q), paper.path.reference(k))
-        assert result.status == expected.status
-        np.testing.assert_allclose(result.dq, expected.dq, rtol=0, atol=1e-12)
-        q = pin.integrate(robot.model, q, result.dq)
+    q = step_beside_the_preset(gpm, task, scene_gpm(paper), paper, state, steps)
     traj = simulate(scene_gpm(paper), paper, steps=steps)
     np.testing.assert_allclose(q, traj.q[-1], rtol=0, atol=1e-10)
     assert traj.tracking_error.max() < paper.tolerance

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers import step_beside_the_preset
 
 from qpik.controllers.pinv import damped_pinv
 from qpik.metrics import compute_metrics
@@ -128,8 +129,6 @@ def test_singular_jacobian_is_a_status(paper):
 def test_pseudo_inverse_in_a_user_loop_equals_the_preset(paper):
     """PseudoInverse built from a FrameTask without a Scenario, stepped in the user's own loop on the
     paper's arm, gives the preset's Δq on the same state (1e-12) and the same run as `simulate`."""
-    import pinocchio as pin
-
     from qpik.controllers import PseudoInverse
     from qpik.robot import Robot, builtin_urdf
     from qpik.state import KinematicState
@@ -137,21 +136,11 @@ def test_pseudo_inverse_in_a_user_loop_equals_the_preset(paper):
 
     robot = Robot.from_urdf(builtin_urdf("planar4.urdf"))
     task = FrameTask(robot, "M_E", rows="position2d")
-    pinv = PseudoInverse(robot, task)
-    preset = make_controller("pinv", paper)
-    center = np.array([2 * np.sqrt(3), 2.0])
-    steps, dt = 40, 0.01
-    q = np.radians([30.0, 30.0, 60.0, 30.0])
-    state = KinematicState(robot, q)
-    for k in range(1, steps + 1):
-        alpha = np.radians(k)
-        task.set_target(position=[*(center + 2.0 * np.array([np.cos(alpha), np.sin(alpha)])), 0.0])
-        state.update(q)
-        result = pinv.solve(state, dt)
-        expected = preset.step(KinematicState(paper.robot, q), paper.path.reference(k))
-        assert result.status == expected.status == "ok"
-        np.testing.assert_allclose(result.dq, expected.dq, rtol=0, atol=1e-12)
-        q = pin.integrate(robot.model, q, result.dq)
+    state = KinematicState(robot, np.radians([30.0, 30.0, 60.0, 30.0]))
+    steps = 40
+    q = step_beside_the_preset(
+        PseudoInverse(robot, task), task, make_controller("pinv", paper), paper, state, steps, "ok"
+    )
     traj = simulate(make_controller("pinv", paper), paper, steps=steps)
     np.testing.assert_allclose(q, traj.q[-1], rtol=0, atol=1e-10)
     assert traj.tracking_error.max() < 1e-3

@@ -693,8 +693,7 @@ class _EJMBase(ABC):
         m, n = self.task.dim, self.robot.nv
         if n <= m:
             raise InputError(f"EJM needs n > m: the arm has {n} joints and the task {m} rows")
-        given = [robot.body_point(c) if isinstance(c, str) else c for c in points]
-        points = select_control_points(self.robot, given, p.control_points)
+        points = select_control_points(robot, points, p.control_points)
         links = link_segments(robot) if links is None else list(links)
         self.extended = make_extended(
             robot, obstacles, links, task, points, p.objective, p.hessian, p.kinematics, p.fd_step

@@ -146,8 +146,7 @@ class GradientProjection:
         m, n = task.dim, robot.nv
         if n <= m:
             raise InputError(f"GPM needs a redundant arm (n > m): {n} joints for {m} task rows")
-        given = [robot.body_point(c) if isinstance(c, str) else c for c in points]
-        self.points = select_control_points(robot, given, p.control_points)
+        self.points = select_control_points(robot, points, p.control_points)
         obstacles = check_obstacles(list(obstacles), "GradientProjection")
         self.distances = DistanceModel(self.points, obstacles)
         self._round = _RoundPairs(self.distances, robot.model) if _RoundPairs.applicable(self.distances) else None

@@ -6,8 +6,15 @@ obstacles, its control points (the paper's J3 and J4) and its link segments, wit
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 from qpik.controllers.base import params_dict
-from qpik.controllers.ejm import EJMNewtonParams, EJMParams, ExtendedJacobian, ExtendedJacobianNewton
+from qpik.controllers.ejm import (
+    EJMNewtonParams,
+    EJMParams,
+    ExtendedJacobian,
+    ExtendedJacobianNewton,
+)
 from qpik.controllers.gpm import GPMParams, GradientProjection
 from qpik.controllers.pinv import PinvParams, PseudoInverse
 from qpik.presets.base import Controller
@@ -43,23 +50,18 @@ class EJMController(Controller):
     """The Extended Jacobian Method, transpose iteration: :class:`qpik.controllers.ExtendedJacobian`."""
 
     name = "ejm"
-    Params = EJMParams
+    Params: ClassVar[type] = EJMParams
+    #: the core class this preset builds
+    core: ClassVar[type[ExtendedJacobian] | type[ExtendedJacobianNewton]] = ExtendedJacobian
 
-    def build(self) -> ExtendedJacobian:
+    def build(self) -> ExtendedJacobian | ExtendedJacobianNewton:
         sc = self.scenario
-        return ExtendedJacobian(
-            self.robot, self.task, sc.obstacles, sc.control_points, sc.links, **_kwargs(self.params)
-        )
+        return self.core(self.robot, self.task, sc.obstacles, sc.control_points, sc.links, **_kwargs(self.params))
 
 
-class EJMNewtonController(Controller):
+class EJMNewtonController(EJMController):
     """The Extended Jacobian Method, Newton steps: :class:`qpik.controllers.ExtendedJacobianNewton`."""
 
     name = "ejm-newton"
     Params = EJMNewtonParams
-
-    def build(self) -> ExtendedJacobianNewton:
-        sc = self.scenario
-        return ExtendedJacobianNewton(
-            self.robot, self.task, sc.obstacles, sc.control_points, sc.links, **_kwargs(self.params)
-        )
+    core = ExtendedJacobianNewton
