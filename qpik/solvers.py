@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import functools
 import logging
-import math
 import time
 import warnings
 from abc import ABC, abstractmethod
@@ -44,6 +43,7 @@ import numpy as np
 
 from qpik.exceptions import SolverNotAvailable, UnknownNameError
 from qpik.kernels import qp as _qpk
+from qpik.vecmath import all_finite
 
 log = logging.getLogger(__name__)
 
@@ -262,7 +262,7 @@ def _unusable(solver: QPSolver, x, A, lo, up, lb, ub) -> str:
         return f"an x of type {type(x).__name__}{' ' + str(x.dtype) if isinstance(x, np.ndarray) else ''}"
     if x.shape != (n,):
         return f"an x of shape {x.shape}, expected ({n},)"
-    if not solver.checks_finite and not _finite(x):
+    if not solver.checks_finite and not all_finite(x):
         return "a non-finite x"
     if not solver.checks_box and not _inside_box(x, lb, ub):
         values = x.tolist()
@@ -360,18 +360,11 @@ class DaqpSolver(QPSolver):
             model.update(H, g, None, bu, bl)
         x, _, flag, info = model.solve()
         iterations = int(info["iterations"])
-        if flag < 1 or not _finite(x):
+        if flag < 1 or not all_finite(x):
             self._model = None  # a failed solve leaves a useless active set: start cold next time
             status = "infeasible" if flag == -1 else ("max_iter" if flag == -3 else "failed")
             return self._failed(status, iterations, t0)
         return Solution(x, "optimal", iterations, time.perf_counter() - t0, self.name, self.path)
-
-
-def _finite(x: np.ndarray) -> bool:
-    """True when every entry of ``x`` is finite: the sum of the entries is finite (a NaN or ±inf entry makes
-    it NaN or ±inf), or, when the sum overflows, every entry is. On Python floats: for the few entries
-    of a Δq this is cheaper than a numpy reduction."""
-    return math.isfinite(sum(x.tolist())) or bool(np.all(np.isfinite(x)))
 
 
 # --------------------------------------------------------------------------- proxqp

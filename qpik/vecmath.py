@@ -47,3 +47,10 @@ def solve_small_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray | None:
             return np.linalg.solve(A, b)
     except np.linalg.LinAlgError:
         return None
+
+
+def all_finite(x: np.ndarray) -> bool:
+    """True when every entry of ``x`` is finite: the sum of the entries is finite (a NaN or ±inf entry makes
+    it NaN or ±inf), or, when the sum overflows, every entry is. On Python floats: for the few entries
+    of a Δq this is cheaper than a numpy reduction."""
+    return math.isfinite(sum(x.tolist())) or bool(np.all(np.isfinite(x)))

@@ -66,6 +66,7 @@ from qpik.result import StepResult
 from qpik.robot import BodyPoint, Robot, Segment
 from qpik.state import KinematicState
 from qpik.tasks import FrameTask
+from qpik.vecmath import all_finite
 
 log = logging.getLogger(__name__)
 
@@ -716,7 +717,7 @@ class _EJMBase(ABC):
             self.reset(state)
         self._k += 1
         target = _target_rows(self.task)
-        if not math.isfinite(sum(target.tolist())):
+        if not all_finite(target):
             return StepResult(
                 np.zeros(self.robot.nv), "failed", 0, message=f"task {self.task.name!r}: non-finite target"
             )

@@ -48,7 +48,7 @@ from qpik.result import StepResult
 from qpik.robot import BodyPoint, Robot
 from qpik.state import KinematicState
 from qpik.tasks.frame import FrameTask
-from qpik.vecmath import solve_small_spd
+from qpik.vecmath import all_finite, solve_small_spd
 
 
 @dataclass(frozen=True)
@@ -215,7 +215,7 @@ class GradientProjection:
             target = self.task.target_position
             if target is None:
                 raise self.task._missing()
-            if not math.isfinite(sum(target.tolist())):
+            if not all_finite(target):
                 return StepResult(
                     np.zeros(self.robot.nv), "failed", message=f"task {self.task.name!r}: non-finite target"
                 )
@@ -227,7 +227,7 @@ class GradientProjection:
         else:
             J = self.task.jacobian(state)
             dx = self.task.error(state)
-            if not math.isfinite(sum(dx.tolist())):
+            if not all_finite(dx):
                 return StepResult(
                     np.zeros(self.robot.nv), "failed", message=f"task {self.task.name!r}: non-finite error"
                 )
@@ -258,7 +258,7 @@ class GradientProjection:
                     np.zeros(self.robot.nv), "singular", message="J Jᵀ is singular (set damping > 0)", info={"U": U}
                 )
             dq = J.T @ y + z
-            if not math.isfinite(sum(dq.tolist())):
+            if not all_finite(dq):
                 return StepResult(np.zeros(self.robot.nv), "singular", message="J Jᵀ is numerically singular")
             sigma = _sigma_min(JJt)
         else:

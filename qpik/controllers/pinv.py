@@ -8,7 +8,6 @@ null-space term; λ > 0: damped least squares, Wampler 1986 / Nakamura 1986).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -21,7 +20,7 @@ from qpik.result import StepResult
 from qpik.robot import Robot
 from qpik.state import KinematicState
 from qpik.tasks.base import Task
-from qpik.vecmath import solve_small_spd
+from qpik.vecmath import all_finite, solve_small_spd
 
 
 def damped_pinv(J: np.ndarray, damping: float = 0.0) -> np.ndarray:
@@ -71,7 +70,7 @@ class PseudoInverse:
         J = self.task.jacobian(state)
         e = self.task.error(state)
         nv = state.model.nv
-        if not math.isfinite(sum(e.tolist())):
+        if not all_finite(e):
             return StepResult(
                 np.zeros(nv), "failed", message=f"task {self.task.name!r} has a non-finite error (target?)"
             )
@@ -84,7 +83,7 @@ class PseudoInverse:
         if y is None:
             return StepResult(np.zeros(nv), "singular", message="J Jᵀ is singular (use damping > 0)")
         dq = J.T @ y
-        if not math.isfinite(sum(dq.tolist())):
+        if not all_finite(dq):
             message = "Δq is not finite: J Jᵀ is singular to rounding (use damping > 0) or the error overflows"
             return StepResult(np.zeros(nv), "singular", message=message)
         return self.limit.apply(StepResult(dq, "ok"), dt)

@@ -27,6 +27,7 @@ from qpik.result import StepResult
 from qpik.robot import Robot
 from qpik.solvers import check_solver
 from qpik.state import KinematicState
+from qpik.vecmath import all_finite
 
 
 class Problem:
@@ -209,7 +210,7 @@ class Problem:
             self.fused.evaluate(state, dt)
         result = layout.solve(state, dt)
         dq = result.dq
-        if not (math.isfinite(sum(dq.tolist())) or bool(np.all(np.isfinite(dq)))):
+        if not all_finite(dq):
             return StepResult(np.zeros(self.robot.nv), "failed", result.iterations, message=self._nonfinite(state, dt))
         if result.status == "failed" or any(c.startswith("level") for c in result.conflicts):
             reason = self._nonfinite(state, dt)  # a non-finite input is named, not blamed on the solver

@@ -13,7 +13,6 @@ compare them).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -374,8 +373,3 @@ class LevelTerms:
                 if a > CONFLICT_TOL or b < -CONFLICT_TOL
             ]
         return out
-
-
-def finite(x: np.ndarray) -> bool:
-    """Every entry of ``x`` is finite (its sum is; or, when the sum overflows, every entry is)."""
-    return math.isfinite(sum(x.tolist())) or bool(np.all(np.isfinite(x)))
