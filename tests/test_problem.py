@@ -135,7 +135,8 @@ def test_a_user_task_and_a_user_constraint_at_every_level(where):
     levels = [[[], _hard()], [[tool], []], [[], []]]
     levels[where][0].append(joint)
     levels[where][1].append(wall)
-    problem = Problem(PLANAR, [Level(tasks=t, constraints=c) for t, c in levels if t or c])
+    # the oracle is the plain cascade: first-order priorities (the check at q ⊕ Δq is tested below)
+    problem = Problem(PLANAR, [Level(tasks=t, constraints=c) for t, c in levels if t or c], priority_tolerance=None)
     state = KinematicState(PLANAR, Q0)
     for k in range(1, 31):
         tool.set_target(position=[C[0] + 2 * np.cos(np.radians(k)), C[1] + 2 * np.sin(np.radians(k)), 0.0])
@@ -165,6 +166,58 @@ def test_a_lower_level_never_degrades_a_higher_one():
         np.testing.assert_allclose(r3.residuals[:2], r2.residuals, atol=1e-9)
         J = a.jacobian(state)
         np.testing.assert_allclose(J @ r3.dq, J @ r2.dq, atol=1e-8)
+
+
+def _tool_error(q, task):
+    return float(np.linalg.norm(task.error(KinematicState(PLANAR, q))))
+
+
+@pytest.mark.parametrize("tolerance", [1e-4, None])
+def test_a_lower_level_does_not_degrade_a_higher_one_at_the_new_configuration(tolerance):
+    """A joint task below the tool, driven to its velocity limit, moves the tool by its second-order term;
+    with the check on, the tool's true error at q ⊕ Δq is at most its error at the tool level's point + τ."""
+    a, b = _tool(), FrameTask(PLANAR, "M_E", rows="position2d")
+    hard3, hard2 = _hard(), _hard()
+    three = Problem(PLANAR, [Level(constraints=hard3), Level(tasks=[a]), Level(tasks=[JointTarget()])],
+                    priority_tolerance=tolerance)  # fmt: skip
+    two = Problem(PLANAR, [Level(constraints=hard2), Level(tasks=[b])])
+    state = KinematicState(PLANAR, Q0)
+    worst_excess, largest_step = -np.inf, 0.0
+    for k in range(1, 361):
+        a.set_target(position=_tool(k).target_position)
+        b.set_target(position=a.target_position)
+        q = np.array(state.q)
+        r3, r2 = three.solve(state, DT), two.solve(state, DT)
+        J = a.jacobian(state)
+        np.testing.assert_allclose(J @ r3.dq, J @ r2.dq, atol=1e-8)  # first order: as without the level
+        for c in hard3[:1]:  # the damper's rows hold to first order, as the tool level's point meets them
+            v = c.evaluate(state, DT)
+            assert np.all(v.G @ r3.dq <= v.h + 1e-8)
+        assert np.all(np.abs(r3.dq) <= 10.0 * DT + 1e-12)  # the velocity box
+        excess = _tool_error(pin.integrate(PLANAR.model, q, r3.dq), a) - _tool_error(
+            pin.integrate(PLANAR.model, q, r2.dq), a
+        )
+        worst_excess = max(worst_excess, excess)
+        largest_step = max(largest_step, float(np.abs(r3.dq - r2.dq).max()))
+        state.update(pin.integrate(PLANAR.model, q, r3.dq))
+    if tolerance is None:  # the second-order effect the check removes is there without it
+        assert worst_excess > 1e-3
+    else:
+        assert worst_excess <= tolerance + 1e-12
+    assert largest_step > 1e-3  # the joint task did move the arm
+
+
+def test_the_check_at_the_new_configuration_leaves_a_harmless_lower_level_alone():
+    """Small posture steps below the tool: the same Δq with and without the check."""
+    levels = []
+    for _ in range(2):
+        posture = PostureTask(PLANAR, Q0 + 0.05, gain=0.01)
+        levels.append([Level(constraints=_hard()), Level(tasks=[_tool(5)]), Level(tasks=[posture])])
+    checked, plain = Problem(PLANAR, levels[0]), Problem(PLANAR, levels[1], priority_tolerance=None)
+    state = KinematicState(PLANAR, Q0)
+    r1, r2 = checked.solve(state, DT), plain.solve(state, DT)
+    assert np.abs(r2.dq).max() > 0
+    np.testing.assert_allclose(r1.dq, r2.dq, atol=1e-15)
 
 
 # ----------------------------------------------------------------------------- targets
@@ -315,6 +368,8 @@ def test_bad_input_gets_one_clear_error_naming_the_object():
         Level()
     with pytest.raises(InputError, match="at least one Level"):
         Problem(PLANAR, [])
+    with pytest.raises(InputError, match="priority_tolerance"):
+        Problem(PLANAR, [Level(tasks=[_tool()])], priority_tolerance=-1.0)
     with pytest.raises(InputError, match="built for robot"):
         Problem(PLANAR, [Level(tasks=[FrameTask(robot, "panda_hand")])])
     with pytest.raises(InputError, match="used twice"):

@@ -132,9 +132,15 @@ def set_weights(task: FrameTask, weights: tuple[float, ...]) -> None:
 
 
 def make_problem(levels: list[Level], scenario: Any, p: QPParams, solver: str) -> Problem:
-    """The problem of a preset, with ``kinematics`` deciding whether the fused planar evaluator may run."""
+    """The problem of a preset, with ``kinematics`` deciding whether the fused planar evaluator may run.
+
+    The presets keep first-order priorities (``priority_tolerance=None``): their published runs and step
+    times are those of the plain cascade; a Problem built by hand checks the higher levels at q ⊕ Δq.
+    """
     check_kinematics(p.kinematics)
-    problem = Problem(scenario.robot, levels, solver=solver, damping=p.damping, slack_weight=p.slack_weight)
+    problem = Problem(
+        scenario.robot, levels, solver=solver, damping=p.damping, slack_weight=p.slack_weight, priority_tolerance=None
+    )
     problem.fuse = p.kinematics != "pinocchio"
     problem.require_fused = p.kinematics == "planar"
     if problem.require_fused:  # lay out at q0 now, so that a refused planar path is a construction error

@@ -19,6 +19,17 @@ previous sample), accepted when its KKT conditions hold — which, the QP being 
 the level's solution (compiled in qpik/_qp_kernel.c ``level_qp``; on numpy only while every frozen row is
 inactive). Otherwise the QP backend solves the level on a persistent workspace.
 
+Priorities at the new configuration: the frozen rows keep a lower level from degrading a higher one to
+first order only; a large step of a lower level (a joint task driven to its velocity limit) can still move
+a higher task's point by its second-order term (centimetres on the paper's arm at 0.1 rad per sample).
+With ``priority_tolerance`` τ set (default 1e-4, in the tasks' error units, m or rad), each level's
+increment δ_k = x_k − x_{k−1} below the first task level is scaled, x ← x + t_k δ_k with
+t_k ∈ {t_{k−1}, t_{k−1}/2, …, 2⁻⁶ t_{k−1}, 0}, until every task level above it meets
+‖W^{1/2} e_j(q ⊕ x)‖ ≤ ‖W^{1/2} e_j(q ⊕ x_prev)‖ + τ at the true kinematics (the error of the point
+accepted so far). The t_k never grow down the levels, so the returned Δq is a convex combination of the
+levels' points: it meets every hard row and box of the first level as each of them does, and every
+higher level's linearised residual is unchanged.
+
 Conflicts: slacks of the first level above 1e-7 (its rows cannot all hold) and rows of the first level
 already violated at the state are named in ``StepResult.conflicts`` with status "relaxed". Residuals:
 each level's ‖violation‖ (inequalities and box) plus its weighted task error at the returned Δq.
@@ -31,6 +42,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
 from qpik.kernels import qp as _qpk
 from qpik.problem.terms import CONFLICT_TOL, LevelTerms
@@ -135,10 +147,19 @@ class Cascade:
         levels: the levels' laid-out terms, highest priority first.
         solver_name: the QP backend.
         damping: ε, the regularisation of task levels [per rad²].
+        priority_tolerance: τ of the check of the higher levels at q ⊕ Δq (module doc) [m or rad];
+            None: no check (first-order priorities only).
     """
 
-    def __init__(self, levels: list[LevelTerms], solver_name: str, damping: float):
+    def __init__(
+        self, levels: list[LevelTerms], solver_name: str, damping: float, priority_tolerance: float | None = 1e-4
+    ):
         self.levels, self.solver_name = levels, solver_name
+        self.priority_tolerance = priority_tolerance
+        task_levels = [k for k, t in enumerate(levels) if t.n_eq]
+        #: the first level with tasks, when a level below it may move Δq (None: nothing to check)
+        self._first_task = task_levels[0] if task_levels and task_levels[0] < len(levels) - 1 else None
+        self._trial: KinematicState | None = None
         self.nv = nv = levels[0].nv
         self.eps = float(damping)
         self._eye = np.eye(nv)
@@ -342,7 +363,11 @@ class Cascade:
         iterations = 0
         conflicts: list[str] = []
         first_outside = False
+        guard = self.priority_tolerance is not None and self._first_task is not None and inspect is None
+        before: list[np.ndarray | None] = []  # before[k]: Δq of the levels above level k
         for lp in plans:
+            if guard:
+                before.append(None if x is None else x.copy())
             t = lp.terms
             mi = lp.mi
             G: Any = None
@@ -427,6 +452,8 @@ class Cascade:
                 self._freeze(lp, x)
         if x is None:
             x = np.zeros(nv)
+        if guard:
+            x = self._keep_priorities(state, [*before[1:], x])
         first = plans[0]
         h0 = rows_of[0][1]
         if (h0 is not None and min(h0.tolist()) < 0.0) or first_outside:
@@ -437,6 +464,78 @@ class Cascade:
             message = "level-1 rows relaxed or violated: " + ", ".join(conflicts)
             return StepResult(x, "relaxed", max(iterations, 1), residuals, tuple(conflicts), info, message)
         return StepResult(x, "ok", max(iterations, 1), residuals, (), info, "")
+
+    def _keep_priorities(self, state: KinematicState, after: list[np.ndarray | None]) -> np.ndarray:
+        """Δq with each lower level's increment scaled until the task levels above it hold at q ⊕ Δq
+        (module doc); ``after[k]``: Δq of levels 0..k (None: 0)."""
+        nv, f = self.nv, self._first_task
+        assert f is not None and self.priority_tolerance is not None
+        zero = np.zeros(nv)
+        points = [zero if p is None else p for p in after]
+        x = points[f]
+        if not (points[-1] - x).any():
+            return points[-1]
+        tau = self.priority_tolerance
+        for lp in self.plans:  # the tasks' own arrays, which a task may rewrite at the trial points
+            if lp.n_eq:
+                lp.bc = np.array(lp.bc)
+        protected = [f]
+        predicted = [self._predicted(f, x)]
+        base: list[float] | None = None  # the errors at x, computed when the prediction does not settle it
+        t = 1.0
+        for k in range(f + 1, len(points)):
+            delta = points[k] - points[k - 1]
+            if t > 0.0 and delta.any():
+                for _ in range(7):
+                    trial = x + t * delta
+                    errors = self._errors(state, trial, protected)
+                    if not all(e <= p + tau for e, p in zip(errors, predicted, strict=True)):
+                        if base is None:
+                            base = self._errors(state, x, protected)
+                        if not all(e <= b + tau for e, b in zip(errors, base, strict=True)):
+                            t *= 0.5
+                            continue
+                    x, base = trial, errors
+                    break
+                else:
+                    t = 0.0
+            if self.plans[k].n_eq:
+                protected.append(k)
+                predicted.append(self._predicted(k, points[k]))
+                base = None
+        return x
+
+    def _predicted(self, k: int, x: np.ndarray) -> float:
+        """‖W^{1/2}(e − J x)‖ of level k's tasks, their error at q ⊕ x to first order (−inf for a task of
+        gain 0, whose error the rows do not carry)."""
+        lp = self.plans[k]
+        block = lp.terms.rows
+        moved = lp.Ec @ x
+        total = 0.0
+        for slot, rows in block.slots:
+            gain = slot.task.gain
+            if not gain > 0.0:
+                return -math.inf
+            r = lp.bc[rows] / gain - moved[rows]
+            total += float(r @ r) if block.unit_weights else float(r @ (block.w[rows] * r))
+        return math.sqrt(total)
+
+    def _errors(self, state: KinematicState, x: np.ndarray, levels: list[int]) -> list[float]:
+        """‖W^{1/2} e‖ of each of ``levels``' tasks at q ⊕ x, from the tasks' own errors (true kinematics)."""
+        trial = self._trial
+        if trial is None:
+            trial = self._trial = KinematicState(state.robot)
+        trial.update(pin.integrate(state.model, state.q, x))
+        out = []
+        for k in levels:
+            block = self.plans[k].terms.rows
+            w = block.w
+            total = 0.0
+            for slot, rows in block.slots:
+                e = slot.task.error(trial)
+                total += float(e @ e) if block.unit_weights else float(e @ (w[rows] * e))
+            out.append(math.sqrt(total))
+        return out
 
     def residuals(self, x: np.ndarray, rows_of: list[tuple]) -> tuple[float, ...]:
         """Per level: ‖max(0, G x − h)‖ ⊕ box violation ⊕ ‖W^{1/2}(A x − b)‖ at x."""

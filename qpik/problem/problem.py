@@ -39,6 +39,9 @@ class Problem:
         solver: the QP backend (:func:`qpik.solvers.installed_solvers`; default daqp).
         damping: λ (one level) or ε (cascade), the weight of ½‖Δq‖² that keeps each QP strictly convex.
         slack_weight: ρ of the one-level relaxation, weight of ½‖s‖² on slacks [1/m²].
+        priority_tolerance: τ, how much a lower level may worsen a higher level's true task error at
+            q ⊕ Δq (its second-order effect; the cascade scales the lower level's step until it holds)
+            [m or rad, the tasks' error units]; None: priorities to first order only. Cascade only.
 
     Raises:
         InputError: no level, a task or constraint of another robot, a task or constraint used twice,
@@ -53,6 +56,7 @@ class Problem:
         solver: str | None = None,
         damping: float = 1e-3,
         slack_weight: float = 1e6,
+        priority_tolerance: float | None = 1e-4,
     ):
         if not isinstance(robot, Robot):
             raise InputError(f"Problem needs a qpik Robot first, got {type(robot).__name__}")
@@ -68,11 +72,20 @@ class Problem:
                 raise InputError(f"Problem {what} must be a finite number ≥ 0, got {value!r}")
         if not slack_weight > 0:
             raise InputError(f"Problem slack_weight must be > 0, got {slack_weight!r}")
+        if priority_tolerance is not None and (
+            isinstance(priority_tolerance, bool)
+            or not isinstance(priority_tolerance, (int, float))
+            or not (math.isfinite(priority_tolerance) and priority_tolerance >= 0)
+        ):
+            raise InputError(
+                f"Problem priority_tolerance must be None or a finite number ≥ 0, got {priority_tolerance!r}"
+            )
         self.robot = robot
         self.levels = tuple(levels)
         self.solver_name = check_solver(solver)
         self.damping = float(damping)
         self.slack_weight = float(slack_weight)
+        self.priority_tolerance = None if priority_tolerance is None else float(priority_tolerance)
         self._check_terms()
         self._layout: WeightedLevel | Cascade | None = None
         self.fused = None
@@ -126,7 +139,7 @@ class Problem:
                 weighted.fused = fused.weighted(terms[0], self.damping)
             layout = weighted
         else:
-            layout = Cascade(terms, self.solver_name, self.damping)
+            layout = Cascade(terms, self.solver_name, self.damping, self.priority_tolerance)
         self.fused = fused
         self._reads_only_q = (
             fused is not None
