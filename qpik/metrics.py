@@ -71,6 +71,12 @@ class Metrics:
     max_velocity_ratio: float | None = None
     orientation_error_max: float | None = None
     orientation_error_rms: float | None = None
+    follow: str = "trajectory"
+    path_completed: bool = False
+    completion_ratio: float = 0.0
+    contour_error_max: float | None = None
+    contour_error_rms: float | None = None
+    lag_max: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dictionary (NaN and infinities become None)."""
@@ -115,9 +121,17 @@ def swept_penetrations(traj: Trajectory) -> np.ndarray:
     return (swept.min(axis=1)[1:] < 0) & clear[1:] & clear[:-1]
 
 
+def _error(traj: Trajectory) -> np.ndarray:
+    """The error a sample is judged by, per sample [m]: the tracking error, or with follow=path the contour
+    error (the distance to the path, since the reference may wait)."""
+    if traj.follow == "path" and len(traj.contour_error) == len(traj.x):
+        return traj.contour_error
+    return traj.tracking_error
+
+
 def failing_samples(traj: Trajectory) -> np.ndarray:
     """Boolean mask over steps 1..completed: the samples that fail (see module docstring)."""
-    error = traj.tracking_error[1:]
+    error = _error(traj)[1:]
     clearance = traj.clearance_links[1:]
     status_fail = np.isin(traj.status, FAILING_STATUSES)
     return (clearance < 0) | swept_penetrations(traj) | (error > traj.tolerance) | status_fail
@@ -140,10 +154,30 @@ def _optional_stats(values: np.ndarray) -> tuple[float | None, float | None]:
     return float(v.max()), float(np.sqrt(np.mean(v**2)))
 
 
+def _path_completed(traj: Trajectory) -> bool:
+    """The reference's progress reached the end of the path (follow=path)."""
+    nominal = traj.nominal_steps or traj.steps
+    return bool(len(traj.progress) and traj.progress[-1] >= nominal - 1e-9)
+
+
+def _progress_at(traj: Trajectory, k: int) -> float:
+    """The reference's progress at sample k [samples] (k itself when not recorded)."""
+    return float(traj.progress[k]) if len(traj.progress) > k else float(k)
+
+
+def _lag_max(traj: Trajectory) -> float:
+    """max over samples of (k − s_k) dt [s]: how far the reference fell behind the clock (0 on the clock)."""
+    if traj.follow != "path" or len(traj.progress) < 2:
+        return 0.0
+    behind = np.arange(len(traj.progress)) - traj.progress
+    return float(behind.max() * traj.dt)
+
+
 def compute_metrics(traj: Trajectory) -> Metrics:
     """The metrics of a recorded run."""
     n = traj.completed_steps
-    error = traj.tracking_error[1:] if n else np.zeros(0)
+    error = _error(traj)[1:] if n else np.zeros(0)
+    tracking = traj.tracking_error[1:] if n else np.zeros(0)
     fails = failing_samples(traj) if n else np.zeros(0, dtype=bool)
     swept = swept_penetrations(traj) if n else np.zeros(0, dtype=bool)
     first = int(np.argmax(fails)) + 1 if fails.any() else None
@@ -161,10 +195,13 @@ def compute_metrics(traj: Trajectory) -> Metrics:
                 f"(swept clearance {per_link.min():.4f} m; both samples are clear)"
             )
         elif error[k - 1] > traj.tolerance:
-            reason = f"sample {k}: tracking error {error[k - 1]:.4g} m exceeds the tolerance {traj.tolerance:g} m"
+            what = "contour error" if traj.follow == "path" else "tracking error"
+            reason = f"sample {k}: {what} {error[k - 1]:.4g} m exceeds the tolerance {traj.tolerance:g} m"
         else:
             reason = f"sample {k}: controller status {traj.status[k - 1]}"
-    elif n < traj.steps:
+    elif traj.follow == "path" and not _path_completed(traj):
+        reason = traj.stop_reason or f"the path was not completed in {n} samples (progress {traj.progress[-1]:.1f})"
+    elif n < traj.steps and traj.follow != "path":
         reason = traj.stop_reason or f"stopped after {n} of {traj.steps} samples"
     done = first - 1 if first is not None else n
     dq = np.diff(traj.q, axis=0) if n else np.zeros((0, traj.q.shape[1]))
@@ -181,6 +218,8 @@ def compute_metrics(traj: Trajectory) -> Metrics:
     limited = ratio.size == n and n > 0 and bool(np.any(np.isfinite(ratio)))
     swept_all = traj.swept_clearance_per_link if traj.swept_clearance_per_link.size else traj.clearance_per_link
     orientation_max, orientation_rms = _optional_stats(traj.orientation_error[1:])
+    contour_max, contour_rms = _optional_stats(traj.contour_error[1:])
+
     return Metrics(
         scenario=traj.scenario,
         controller=traj.controller,
@@ -188,12 +227,12 @@ def compute_metrics(traj: Trajectory) -> Metrics:
         params=dict(traj.params),
         steps=traj.steps,
         completed_steps=n,
-        success=bool(n == traj.steps and first is None),
+        success=bool((_path_completed(traj) if traj.follow == "path" else n == traj.steps) and first is None),
         first_failure_step=first,
         failure_reason=reason,
-        arc_deg=float(done * traj.step_angle_deg),
-        tracking_error_max=float(error.max()) if n else 0.0,
-        tracking_error_rms=float(np.sqrt(np.mean(error**2))) if n else 0.0,
+        arc_deg=float(_progress_at(traj, done) * traj.step_angle_deg),
+        tracking_error_max=float(tracking.max()) if n else 0.0,
+        tracking_error_rms=float(np.sqrt(np.mean(tracking**2))) if n else 0.0,
         min_clearance_links=float(traj.clearance_links.min()),
         min_clearance_control_points=cp_min,
         penetration_steps=int(np.count_nonzero(traj.clearance_links[1:] < 0)),
@@ -214,4 +253,10 @@ def compute_metrics(traj: Trajectory) -> Metrics:
         max_velocity_ratio=float(np.nanmax(ratio)) if limited else None,
         orientation_error_max=orientation_max,
         orientation_error_rms=orientation_rms,
+        follow=traj.follow,
+        path_completed=_path_completed(traj) if traj.follow == "path" else bool(n == traj.steps),
+        completion_ratio=float(n / nominal) if (nominal := traj.nominal_steps or traj.steps) else 0.0,
+        contour_error_max=contour_max,
+        contour_error_rms=contour_rms,
+        lag_max=_lag_max(traj),
     )

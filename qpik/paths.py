@@ -178,6 +178,27 @@ class CirclePath:
         """Arc travelled after k samples [deg] (absolute value)."""
         return float(abs(np.degrees(k * self.step_angle)))
 
+    def at(self, s: float) -> tuple[np.ndarray, np.ndarray]:
+        """(position [m], rotation relative to the start) at progress s [samples, real]; at a whole s in
+        0..samples exactly the reference of that sample."""
+        if float(s).is_integer() and 0 <= s <= self.samples:
+            ref = self.reference(int(s))
+            return ref.position, ref.rotation
+        u, v = self.basis
+        delta = s * self.step_angle
+        alpha = self.start_angle + delta
+        p = self.center + self.radius * (np.cos(alpha) * u + np.sin(alpha) * v)
+        return p, (_rotation_about(self.normal, delta) if self.rotates else _IDENTITY)
+
+    def rate(self, s: float) -> tuple[np.ndarray, np.ndarray]:
+        """(dp/ds [m per sample], the reference's angular rate about world axes [rad per sample]) at s:
+        dp/ds = R Δα (−sin α · u + cos α · v), ω = Δα · normal when the orientation turns (else 0)."""
+        u, v = self.basis
+        step = self.step_angle
+        alpha = self.start_angle + s * step
+        dp = self.radius * step * (-np.sin(alpha) * u + np.cos(alpha) * v)
+        return dp, (step * self.normal if self.rotates else np.zeros(3))
+
 
 @dataclass(frozen=True)
 class WaypointsPath:
@@ -221,6 +242,26 @@ class WaypointsPath:
     def arc_deg(self, k: int) -> float:
         """Fraction of the path done after k samples, as degrees of a full turn."""
         return 360.0 * k / self.samples
+
+    def at(self, s: float) -> tuple[np.ndarray, np.ndarray]:
+        """(position [m], rotation relative to the start: the identity) at progress s [samples, real],
+        the polyline at arc length L s / samples (for a whole s, the reference of that sample)."""
+        cum = self._cumulative
+        arc = cum[-1] * s / self.samples
+        return np.array([np.interp(arc, cum, self.points[:, i]) for i in range(3)]), _IDENTITY
+
+    def rate(self, s: float) -> tuple[np.ndarray, np.ndarray]:
+        """(dp/ds [m per sample], angular rate 0) at s: the unit direction of the segment that s lies on
+        (the one ahead at a waypoint) times L / samples."""
+        cum = self._cumulative
+        arc = cum[-1] * s / self.samples
+        i = int(np.clip(np.searchsorted(cum, arc, side="right") - 1, 0, len(cum) - 2))
+        while i < len(cum) - 2 and cum[i + 1] - cum[i] <= 0.0:  # skip repeated waypoints
+            i += 1
+        segment = self.points[i + 1] - self.points[i]
+        length = float(np.linalg.norm(segment))
+        direction = segment / length if length > 0 else np.zeros(3)
+        return direction * (cum[-1] / self.samples), np.zeros(3)
 
 
 Path = CirclePath | WaypointsPath

@@ -34,6 +34,7 @@ class StepResult:
         conflicts: names of constraint rows that could not be met.
         info: scalar per-sample indicators (singular values, determinants, …), recorded by the simulation.
         message: a human-readable reason when status is not "ok".
+        aux: the auxiliary variables of tasks that own some (qpik.problem.aux), by task name.
     """
 
     dq: np.ndarray
@@ -43,6 +44,8 @@ class StepResult:
     conflicts: tuple[str, ...] = ()
     info: Mapping[str, float] = field(default_factory=dict)
     message: str = ""
+    #: the values of the tasks' auxiliary variables (a path's progress σ), by task name
+    aux: Mapping[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:

@@ -27,6 +27,7 @@ from qpik.exceptions import InputError, UnknownNameError
 from qpik.metrics import compute_metrics
 from qpik.presets import CONTROLLERS, controller_class
 from qpik.presets.base import Controller
+from qpik.presets.follow import FollowParams
 from qpik.scenarios import SCENARIO_PARAMS, load_scenario
 from qpik.scenarios.base import Scenario
 from qpik.simulation import Trajectory, simulate
@@ -112,12 +113,13 @@ def split_settings(pairs: Iterable[str]) -> dict[str, str]:
 
 
 def parameter_names(controller: str) -> set[str]:
-    """The parameter names of controller ``controller`` (its Params fields).
+    """The parameter names of controller ``controller`` (its Params fields, and FollowParams').
 
     Raises:
         UnknownNameError: not a controller name.
     """
-    return {f.name for f in dataclasses.fields(controller_class(controller).Params)}
+    own = {f.name for f in dataclasses.fields(controller_class(controller).Params)}
+    return own | {f.name for f in dataclasses.fields(FollowParams)}
 
 
 def uses_solver(controller: str) -> bool:

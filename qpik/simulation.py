@@ -205,9 +205,10 @@ def _velocity_ratios(model: pin.Model, qs: np.ndarray, dt: float) -> np.ndarray:
     return (np.abs(steps[:, limited]) / (v_max[limited] * dt)).max(axis=1)
 
 
-def _orientation_errors(scenario: Scenario, qs: np.ndarray, state: KinematicState) -> np.ndarray:
+def _orientation_errors(scenario: Scenario, qs: np.ndarray, state: KinematicState, progress: list[float]) -> np.ndarray:
     """The rotation part of the task error per sample [rad]: ‖log₃(R_ref R(q)ᵀ)‖ over the tracked rotation
-    rows (R_ref = the path's rotation composed with the start orientation); empty for position tasks."""
+    rows (R_ref = the path's rotation at the sample's progress composed with the start orientation); empty
+    for position tasks."""
     if scenario.task_type not in ("pose", "pose2d"):
         return np.zeros(0)
     task = scenario.task()  # its target: the pose at q0
@@ -215,8 +216,8 @@ def _orientation_errors(scenario: Scenario, qs: np.ndarray, state: KinematicStat
     skip = len(task.position_rows)
     out = np.empty(len(qs))
     for k, q in enumerate(qs):
-        reference = scenario.path.reference(k)
-        task.target_position, task.target_rotation = reference.position, reference.rotation @ rotation0
+        position, rotation = scenario.path.at(progress[k])
+        task.target_position, task.target_rotation = position, rotation @ rotation0
         state.update(q)
         out[k] = np.linalg.norm(task.error(state)[skip:])
     return out
@@ -233,6 +234,7 @@ class _Recorder:
         self.iterations: list[int] = []
         self.times: list[float] = []
         self.info: dict[str, list[float]] = {}
+        self.progress: list[float] = [0.0]
 
     def record(
         self, k: int, q: np.ndarray, reference: Reference, obstacles: tuple, result: StepResult, t: float
@@ -240,6 +242,7 @@ class _Recorder:
         """Sample ``k`` done: its configuration, reference, obstacles, the step's result and time [s]."""
         self.qs.append(q)  # a new read-only array per update
         self.refs.append(reference.position)
+        self.progress.append(float(k))
         self.scene_log.append(obstacles)
         self.statuses.append(result.status)
         self.iterations.append(result.iterations)
@@ -269,6 +272,7 @@ class _Recorder:
             statuses[(statuses == "ok") & (clearance[1:] < threshold)] = "below_safety"
         source = scenario.source
         model = scenario.robot.model
+        path_task = getattr(controller, "path_task", None)
         return Trajectory(
             scenario=scenario.name,
             controller=controller.name,
@@ -293,7 +297,12 @@ class _Recorder:
             stop_reason=stop_reason,
             swept_clearance_per_link=self.swept(measure, per_link_arr, scenario.dt),
             velocity_ratio=_velocity_ratios(model, q_arr, scenario.dt),
-            orientation_error=_orientation_errors(scenario, q_arr, measure.state),
+            orientation_error=_orientation_errors(scenario, q_arr, measure.state, self.progress),
+            follow="path" if path_task is not None else "trajectory",
+            nominal_steps=scenario.samples,
+            dt=scenario.dt,
+            progress=np.array(self.progress),
+            contour_error=path_distances(scenario.path, np.array(xs)),
         )
 
     def swept(self, measure: _Measurer, per_link: np.ndarray, dt: float) -> np.ndarray:
@@ -339,6 +348,9 @@ def simulate(
     """
     scenario = scenario or controller.scenario
     total = _sample_count(scenario, steps)
+    path_task = getattr(controller, "path_task", None)
+    if path_task is not None and steps is None:  # the reference may wait: up to the budget
+        total = math.ceil(controller.follow.budget * scenario.samples)
     model = scenario.robot.model
     state = KinematicState(scenario.robot, scenario.q0)
     measure = _Measurer(
@@ -371,13 +383,18 @@ def simulate(
                 log.error(stop_reason)
                 break
             record.record(k, state.q, reference, obstacles, result, t1 - t0)
+            if path_task is not None:
+                record.refs[-1] = path_task.reference_position()
+                record.progress[-1] = path_task.s
             bar.update(1)
             if callback is not None:
                 callback(state, k, obstacles)
             if progress and k % max(1, total // 10) == 0:
                 log.info("%s/%s: sample %d of %d", scenario.name, controller.name, k, total)
-            if stop_on_failure and _failing(scenario, measure, state, reference, obstacles, result):
+            if stop_on_failure and _failing(scenario, measure, state, record.refs[-1], obstacles, result):
                 stop_reason = f"step {k}: failure (stop_on_failure)"
+                break
+            if path_task is not None and path_task.completed:
                 break
     finally:
         bar.close()
@@ -410,14 +427,36 @@ def _failing(
     scenario: Scenario,
     measure: _Measurer,
     state: KinematicState,
-    reference: Reference,
+    reference: np.ndarray,
     obstacles: tuple,
     result: StepResult,
 ) -> bool:
     """True when the sample just done fails: a link penetrates, tracking beyond tolerance, or a failed step."""
     x, per_link, _ = measure(state.q, obstacles)
-    error = float(np.linalg.norm(reference.position - x))
+    error = float(np.linalg.norm(reference - x))
     return bool(per_link.min() < 0 or error > scenario.tolerance or result.status == "failed")
+
+
+#: points per path sample of the polyline that :func:`path_distances` measures against
+PATH_POLYLINE_DENSITY = 8
+
+
+def path_distances(path: Any, xs: np.ndarray) -> np.ndarray:
+    """The distance from each of ``xs`` (n, 3) to the path [m]: to the polyline through ``path.at(s)`` at
+    PATH_POLYLINE_DENSITY points per sample (chord error of a circle of radius R: R Δα²/(8·64))."""
+    if not len(xs):
+        return np.zeros(0)
+    s = np.linspace(0.0, float(path.samples), PATH_POLYLINE_DENSITY * int(path.samples) + 1)
+    points = np.array([path.at(v)[0] for v in s])
+    a, ab = points[:-1], np.diff(points, axis=0)
+    length2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300)
+    out = np.empty(len(xs))
+    for start in range(0, len(xs), 32):  # 32 points × the polyline at a time
+        x = xs[start : start + 32, None, :]
+        t = np.clip(np.einsum("nij,ij->ni", x - a, ab) / length2, 0.0, 1.0)
+        d = a + t[..., None] * ab - x
+        out[start : start + 32] = np.sqrt(np.einsum("nij,nij->ni", d, d).min(axis=1))
+    return out
 
 
 def set_obstacles(controller: Controller, obstacles: tuple) -> None:

@@ -61,6 +61,12 @@ class Trajectory:
             URDF velocity limit (completed,) (> 1: beyond the limits; nan without limits).
         orientation_error: ‖log₃(R_ref R(q)ᵀ)‖ of the tracked rotation rows per sample (completed + 1,) [rad]
             (pose: the full angle, pose2d: about z); empty for position tasks.
+        follow: "trajectory" (the reference of sample k is the path's point k) or "path" (the reference
+            waits: its progress is ``progress``; qpik.tasks.path).
+        dt: the sample time [s] (0 in files of older versions).
+        nominal_steps: the path's samples (the nominal duration; ``steps`` is the budget with follow=path).
+        progress: the reference's progress s per sample (completed + 1,) [samples]; empty before follow.
+        contour_error: the distance from x to the path per sample (completed + 1,) [m]; empty if not measured.
     """
 
     scenario: str
@@ -87,6 +93,11 @@ class Trajectory:
     swept_clearance_per_link: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     velocity_ratio: np.ndarray = field(default_factory=lambda: np.zeros(0))
     orientation_error: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    follow: str = "trajectory"
+    nominal_steps: int = 0
+    dt: float = 0.0
+    progress: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    contour_error: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def completed_steps(self) -> int:
@@ -122,9 +133,14 @@ ARRAYS = {
     "swept_clearance_per_link": None,
     "velocity_ratio": None,
     "orientation_error": None,
+    "progress": None,
+    "contour_error": None,
 }
 #: arrays that files of older versions may lack
-_OPTIONAL_ARRAYS = ("clearance_per_link", "swept_clearance_per_link", "velocity_ratio", "orientation_error")
+_OPTIONAL_ARRAYS = (
+    "clearance_per_link", "swept_clearance_per_link", "velocity_ratio", "orientation_error", "progress",
+    "contour_error",
+)  # fmt: skip
 
 #: the sidecar's keys and their JSON types (``settings`` may be absent in files of older versions)
 META: dict[str, tuple[type, ...]] = {
@@ -139,8 +155,11 @@ META: dict[str, tuple[type, ...]] = {
     "stop_reason": (str,),
     "scenario_ref": (str,),
     "settings": (dict,),
+    "follow": (str,),
+    "nominal_steps": (int,),
+    "dt": (int, float),
 }
-_OPTIONAL_META = ("settings",)
+_OPTIONAL_META = ("settings", "follow", "nominal_steps", "dt")
 
 
 def sidecar_path(path: str | Path) -> Path:

@@ -26,6 +26,8 @@ SUMMARY = json.loads((PUBLISHED / "summary.json").read_text())
 RUNS = json.loads((PUBLISHED / "runs.json").read_text())
 #: measured, not computed: they differ from run to run
 TIMING_KEYS = {"step_time_median_us", "step_time_p95_us"}
+#: keys a run gained after the campaign was published (path following): compared on reruns only
+NEWER_KEYS = {"follow", "path_completed", "completion_ratio", "contour_error_max", "contour_error_rms", "lag_max"}
 CONFIG = CampaignConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in SUMMARY["config"].items()})
 
 
@@ -59,7 +61,8 @@ def test_a_few_published_runs_are_the_same_today(controller):
     for index in FEW[:3]:
         published = next(r for r in RUNS if r["scene"] == index and r["controller"] == controller)
         row = run_scene(SceneTask(CONFIG, draw_scene(CONFIG, index), controller, {}, None, None))
-        today = {k: v for k, v in row.items() if k not in TIMING_KEYS}
+        assert row["follow"] == "trajectory" and row["path_completed"] == (row["completed_steps"] == row["steps"])
+        today = {k: v for k, v in row.items() if k not in TIMING_KEYS | NEWER_KEYS}
         assert _same({k: v for k, v in published.items() if k not in TIMING_KEYS}, today) == [], (index, controller)
 
 

@@ -19,9 +19,10 @@ from qpik.controllers.base import build_params
 from qpik.exceptions import InputError
 from qpik.geometry import Obstacle
 from qpik.paths import Reference
+from qpik.presets.follow import FollowParams, split_follow
 from qpik.result import StepResult
 from qpik.state import KinematicState
-from qpik.tasks import FrameTask
+from qpik.tasks import FrameTask, PathTask, Task
 
 
 class Method(Protocol):
@@ -66,17 +67,42 @@ class Controller(ABC):
     name: ClassVar[str]
     Params: ClassVar[type]
     uses_solver: ClassVar[bool] = False
+    #: the preset can follow the path with a progress variable (``follow = "path"``)
+    follows_paths: ClassVar[bool] = False
 
     def __init__(self, scenario: Any, params: Mapping[str, Any] | None = None, solver: str | None = None):
         self.scenario = scenario
         self.robot = scenario.robot
-        self.params = build_params(self.Params, dict(params or {}), f"controller {self.name!r}")
+        own, follow = split_follow(dict(params or {}))
+        self.params = build_params(self.Params, own, f"controller {self.name!r}")
+        self.follow: FollowParams = build_params(FollowParams, follow, f"controller {self.name!r}")
+        if self.follow.follow == "path" and not self.follows_paths:
+            raise InputError(
+                f"controller {self.name!r} tracks the clock; follow=path needs a QP preset (qp, hqp), whose "
+                "step has room for the progress variable"
+            )
+        if self.follow.follow == "path" and getattr(self.params, "weights", ()):
+            raise InputError("weights do not apply with follow=path; the path task has contour_weight and lag_weight")
+        if self.follow.follow == "path" and getattr(self.params, "kinematics", "auto") == "planar":
+            raise InputError("kinematics=planar cannot follow a path: the fused planar path has no progress column")
         if solver is not None and not self.uses_solver:
             raise InputError(f"controller {self.name!r} uses no QP solver, so --solver {solver!r} does not apply")
         self.solver_name: str | None = solver
         self.task = scenario_task(scenario)
         self.target = ReferenceTarget(self.task, scenario.q0)
+        #: the path task when following the path (None: the clock's reference, through ``task``)
+        self.path_task: PathTask | None = None
+        if self.follow.follow == "path":
+            self.path_task = PathTask(
+                scenario.robot, scenario.end_effector, scenario.path, rows=scenario.task_type,
+                start_rotation=self.target.rotation0, name=self.task.name, **self.follow.path_params(),
+            )  # fmt: skip
         self.method: Method = self.build()
+
+    @property
+    def tracking(self) -> Task:
+        """The end-effector task a preset puts in its problem: the path task, or the clock's frame task."""
+        return self.path_task if self.path_task is not None else self.task
 
     @abstractmethod
     def build(self) -> Method:
@@ -95,6 +121,10 @@ class Controller(ABC):
             )
         if not isinstance(state, KinematicState):
             raise InputError(f"controller {self.name!r}: step needs a KinematicState, got {type(state).__name__}")
+        if self.path_task is not None:
+            result = self.path_task.step(self.method, state, self.scenario.dt)
+            self.path_task.advance(result)
+            return result
         self.target.set(reference)
         return self.method.solve(state, self.scenario.dt)
 
@@ -105,7 +135,9 @@ class Controller(ABC):
             setter(obstacles)
 
     def reset(self, state: KinematicState) -> None:
-        """Called once before the first step, at q0 (warm starts, ramps)."""
+        """Called once before the first step, at q0 (warm starts, ramps, the path's progress)."""
+        if self.path_task is not None:
+            self.path_task.reset()
         reset = getattr(self.method, "reset", None)
         if reset is not None:
             reset(state)

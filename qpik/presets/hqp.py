@@ -105,6 +105,7 @@ class HQPController(Controller):
     name = "hqp"
     Params = HQPParams
     uses_solver = True
+    follows_paths = True
 
     def build(self) -> Problem:
         sc, p = self.scenario, self.params
@@ -124,7 +125,7 @@ class HQPController(Controller):
                 elif item == "velocity_limits":
                     constraints.append(VelocityLimits(sc.robot, p.velocity_scale))
                 elif item == "tracking":
-                    tasks.append(self.task)
+                    tasks.append(self.tracking)
                 elif item == "posture":
                     tasks.append(PostureTask(sc.robot, sc.q0, gain=p.posture_gain))
                 else:

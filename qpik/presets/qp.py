@@ -159,12 +159,13 @@ class QPController(Controller):
     name = "qp"
     Params = QPParams
     uses_solver = True
+    follows_paths = True
 
     def build(self) -> Problem:
         sc, p = self.scenario, self.params
         self.solver_name = check_solver(self.solver_name)
         set_weights(self.task, p.weights)
-        tasks: list[Task] = [self.task]
+        tasks: list[Task] = [self.tracking]
         if p.posture > 0:
             tasks.append(PostureTask(sc.robot, sc.q0, weight=p.posture, gain=p.posture_gain))
         if p.potential > 0:

@@ -525,7 +525,7 @@ class Cascade:
         trial = self._trial
         if trial is None:
             trial = self._trial = KinematicState(state.robot)
-        trial.update(pin.integrate(state.model, state.q, x))
+        trial.update(pin.integrate(state.model, state.q, x[: state.model.nv]))
         out = []
         for k in levels:
             block = self.plans[k].terms.rows

@@ -7,18 +7,22 @@ One level is the weighted QP of :mod:`qpik.problem.weighted`; two or more are th
 :mod:`qpik.problem.cascade`, with inequalities at any level. The layout (sizes, buffers, the persistent
 solver workspaces) is made at the first solve, when every constraint has said how many rows of which
 kind it gives; it is made again only when a resizable constraint (a damper whose obstacles were added or
-removed) changes its row count. :meth:`Problem.inspect` returns what a level hands the solver.
+removed) changes its row count. :meth:`Problem.inspect` returns what a level hands the solver. Tasks
+that own variables beside Δq (a path's progress) are laid out by :mod:`qpik.problem.aux`; their values
+come back in ``StepResult.aux``.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
 from qpik.constraints.base import Constraint
 from qpik.exceptions import InputError
+from qpik.problem.aux import aux_tasks, padded_levels
 from qpik.problem.cascade import Cascade, LevelQP
 from qpik.problem.level import Level
 from qpik.problem.terms import LevelTerms
@@ -92,6 +96,8 @@ class Problem:
         self._reads_only_q = False
         self._model = robot.model
         self._resizable: list[tuple[Constraint, int]] = []
+        #: each auxiliary task's slice of x = [Δq; a] (empty: x = Δq; qpik.problem.aux)
+        self._aux: dict[str, slice] = {}
         self._counts: tuple[int, ...] = ()
         #: try the fused planar evaluator of qpik.planar at layout (False: every term evaluates itself)
         self.fuse = True
@@ -128,9 +134,13 @@ class Problem:
     # ----------------------------------------------------------------- layout
     def _lay_out(self, state: KinematicState, dt: float) -> WeightedLevel | Cascade:
         self._check_terms()
-        fused = fused_evaluator(self, state, dt, self.require_fused) if self.fuse else None
+        levels, nx = self.levels, self.robot.nv
+        self._aux = {}
+        if aux_tasks(levels):  # x = [Δq; a]: the terms padded, on the general path
+            levels, self._aux, nx = padded_levels(levels, self.robot.nv)
+        fused = fused_evaluator(self, state, dt, self.require_fused) if self.fuse and not self._aux else None
         sources = fused.sources if fused is not None else {}
-        terms = [LevelTerms(level, k, self.robot.nv, state, dt, sources) for k, level in enumerate(self.levels)]
+        terms = [LevelTerms(level, k, nx, state, dt, sources) for k, level in enumerate(levels)]
         self._counts = self._row_counts()
         layout: WeightedLevel | Cascade
         if len(terms) == 1:
@@ -222,6 +232,10 @@ class Problem:
         if self.fused is not None and isinstance(layout, Cascade):
             self.fused.evaluate(state, dt)
         result = layout.solve(state, dt)
+        if self._aux:
+            x = result.dq
+            aux = {name: x[rows].copy() for name, rows in self._aux.items()}
+            result = replace(result, dq=x[: self.robot.nv].copy(), aux=aux)
         dq = result.dq
         if not all_finite(dq):
             return StepResult(np.zeros(self.robot.nv), "failed", result.iterations, message=self._nonfinite(state, dt))

@@ -8,7 +8,8 @@
 
 from qpik.tasks.base import Task
 from qpik.tasks.frame import ROWS, FrameTask
+from qpik.tasks.path import PathTask
 from qpik.tasks.posture import PostureTask
 from qpik.tasks.potential import DistancePotentialTask
 
-__all__ = ["ROWS", "DistancePotentialTask", "FrameTask", "PostureTask", "Task"]
+__all__ = ["ROWS", "DistancePotentialTask", "FrameTask", "PathTask", "PostureTask", "Task"]

@@ -1,0 +1,213 @@
+"""PathTask: follow a path with a progress variable, so that the reference waits while the arm is held off.
+
+Trajectory tracking asks x(q_k) = x_ref(k) whatever happened before. Path following (shared THEORY §7) lets
+the progress s [samples of the nominal schedule, real] move with the arm: the decision vector gains one
+variable σ beside Δq, the deviation of this cycle's progress from its goal,
+
+    s_goal = min(k, s + κ, s_end),     s_new = s_goal + σ,     s − s_goal ≤ σ ≤ 0
+
+(k the cycle: on schedule s_goal = s + 1; behind it the reference catches up at most κ samples per
+cycle; it never goes back, and it falls at most ``max_lag`` behind the clock: an obstacle that sits on the
+path holds the hand in front of it for good, and only a reference that moves on draws the hand around).
+With e = x_ref(s_goal) − x(q) and t = dx_ref/ds at s_goal [m or rad per sample], the rows are, to
+first order, J Δq − t σ = e. The residual r = J Δq − t σ − e is split into its part along the path,
+r_l = t̂t̂ᵀ r (lag), and across it, r_c = r − r_l (contour), and the task's cost is
+
+    ½ w_c ‖r_c‖² + ½ w_l ‖r_l‖² + ½ w_p ‖t‖² σ²
+
+(``contour_weight``, ``lag_weight`` [1]; ``progress_weight`` [1]: a sample of progress given up costs
+w_p times the lag it removes, so w_p < 1 lets the reference wait). The variable the problem holds is
+μ = ‖t‖ σ, the reference's move along the path [m or rad], so that its column is the unit tangent and the
+problem's damping ½λμ² stays small against w_p. The rows are written pre-weighted:
+W^{1/2} = √w_c (I − t̂t̂ᵀ) + √w_l t̂t̂ᵀ, then J Δq − t̂ μ = e, plus the row √w_p μ = 0.
+
+A cycle (:meth:`PathTask.step`) first solves with σ = 0, the clock's step: while its predicted lag
+|t̂ᵀ(e − J Δq)| stays within ``lag_tolerance`` [m] the step is exactly the trajectory run's (with
+w_c = w_l = 1 the rows are the frame task's). Otherwise it solves again with σ free, and the reference
+waits. :meth:`advance` then moves s to s_goal + σ. A problem with a PathTask is solved on the general
+path (the fused planar evaluator does not carry the progress column).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from qpik.exceptions import InputError
+from qpik.tasks.base import Task
+from qpik.tasks.frame import FrameTask
+
+if TYPE_CHECKING:
+    from qpik.result import StepResult
+    from qpik.robot import Robot
+    from qpik.state import KinematicState
+
+
+def _positive(value: float, name: str, lower: float = 0.0, strict: bool = True) -> float:
+    """A finite number above ``lower`` (or at least it when not ``strict``)."""
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
+    if not ok or (value <= lower if strict else value < lower):
+        raise InputError(f"path task: {name} must be a finite number {'>' if strict else '≥'} {lower}, got {value!r}")
+    return float(value)
+
+
+class PathTask(Task):
+    """A frame follows ``path`` with a progress variable (module doc).
+
+    Args:
+        robot: the robot.
+        frame: the frame that follows the path.
+        path: a path of :mod:`qpik.paths` (``at(s)``, ``rate(s)``, ``samples``).
+        rows: the frame's rows, as for :class:`FrameTask` ("position", "pose", "position2d", …).
+        start_rotation: the frame's world rotation at the start, which the path's relative rotation turns
+            (needed for rows with orientation).
+        contour_weight, lag_weight: w_c, w_l [1].
+        progress_weight: w_p [1].
+        catch_up: κ, most samples of progress per cycle (≥ 1) [samples].
+        lag_tolerance: predicted lag [m or rad] up to which the clock's step is kept.
+        max_lag: most time the reference may fall behind the clock [s] (an obstacle on the path holds the
+            hand in front of it for good: past max_lag the reference moves on and draws the hand around).
+        name: the task's name (default: the frame task's).
+
+    Attributes:
+        s: the progress [samples], 0 at the start; ``s_end`` = path.samples.
+        cycle: the control cycles begun so far (k).
+    """
+
+    aux_dim = 1
+
+    def __init__(
+        self,
+        robot: Robot,
+        frame: str,
+        path: Any,
+        rows: str | Any = "position",
+        start_rotation: np.ndarray | None = None,
+        contour_weight: float = 1.0,
+        lag_weight: float = 1.0,
+        progress_weight: float = 0.1,
+        catch_up: float = 2.0,
+        lag_tolerance: float = 1e-3,
+        max_lag: float = 1.0,
+        name: str | None = None,
+    ):
+        if not (callable(getattr(path, "at", None)) and callable(getattr(path, "rate", None))):
+            raise InputError(f"path task: the path must have at(s) and rate(s) (qpik.paths), got {type(path).__name__}")
+        self.frame_task = FrameTask(robot, frame, rows=rows, name=name)
+        self.robot = robot
+        self.path = path
+        self.name = self.frame_task.name
+        self.dim = self.frame_task.dim + 1
+        self.s_end = float(path.samples)
+        self.contour_weight = _positive(contour_weight, "contour_weight")
+        self.lag_weight = _positive(lag_weight, "lag_weight")
+        self.progress_weight = _positive(progress_weight, "progress_weight")
+        self.catch_up = _positive(catch_up, "catch_up", 1.0, strict=False)
+        self.lag_tolerance = _positive(lag_tolerance, "lag_tolerance", strict=False)
+        self.max_lag = _positive(max_lag, "max_lag", strict=False)
+        self._max_behind = self.max_lag / float(path.dt)  # [samples]
+        ft = self.frame_task
+        if ft.rotation_rows.size and start_rotation is None:
+            raise InputError(f"path task {self.name!r}: rows with orientation need start_rotation")
+        self.start_rotation = None if start_rotation is None else np.array(start_rotation, dtype=float)
+        self._rows = np.concatenate([ft.position_rows, 3 + ft.rotation_rows])  # into [x y z ωx ωy ωz]
+        self.reset()
+
+    # ----------------------------------------------------------------- progress
+    def reset(self) -> None:
+        """Back to the start of the path (s = 0, cycle 0)."""
+        self.s = 0.0
+        self.cycle = 0
+        self.goal = 0.0
+        self.free = False
+        self._t = np.zeros(self.dim - 1)
+        self._unit = self._t
+        self._norm = 0.0
+        self._sqrt_w = np.eye(self.dim - 1)
+        self._aim(0.0)
+
+    @property
+    def completed(self) -> bool:
+        """The progress reached the end of the path."""
+        return self.s >= self.s_end - 1e-9
+
+    def _aim(self, goal: float) -> None:
+        """The frame's target at progress ``goal``, the tangent t and the weighting W^{1/2} there."""
+        self.goal = goal
+        position, rotation = self.path.at(goal)
+        if self.start_rotation is not None:
+            self.frame_task.set_target(position=position, rotation=rotation @ self.start_rotation)
+        else:
+            self.frame_task.set_target(position=position)
+        dp, omega = self.path.rate(goal)
+        t = np.concatenate([dp, omega])[self._rows]
+        self._t = t
+        norm = self._norm = float(np.linalg.norm(t))
+        self._unit = t / norm if norm > 0 else t
+        if self.contour_weight == self.lag_weight or norm == 0.0:  # exactly the frame task's rows when w_c = w_l
+            self._sqrt_w = np.sqrt(self.contour_weight) * np.eye(len(t))
+            return
+        along = np.outer(t, t) / norm**2
+        self._sqrt_w = np.sqrt(self.contour_weight) * (np.eye(len(t)) - along) + np.sqrt(self.lag_weight) * along
+
+    def begin(self) -> None:
+        """Start control cycle k + 1: the goal min(k + 1, s + κ, s_end), σ held at 0 (the clock's step)."""
+        self.cycle += 1
+        self.free = False
+        self._aim(min(float(self.cycle), self.s + self.catch_up, self.s_end))
+
+    def aux_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) of μ = ‖t‖ σ [m or rad]: [0, 0] for the clock's step, once free
+        [‖t‖ (max(s, k − max_lag/dt) − s_goal), 0]: never back, never more than max_lag behind the clock."""
+        if not self.free:
+            return np.zeros(1), np.zeros(1)
+        lowest = max(self.s, self.cycle - self._max_behind)
+        return np.array([self._norm * min(lowest - self.goal, 0.0)]), np.zeros(1)
+
+    def predicted_lag(self, state: KinematicState, dq: np.ndarray) -> float:
+        """|t̂ᵀ(e − J Δq)|: the error the clock's step leaves along the path, to first order [m or rad]."""
+        if self._norm == 0.0:
+            return 0.0
+        ft = self.frame_task
+        return abs(float(self._unit @ (ft.error(state) - ft.jacobian(state) @ dq)))
+
+    def step(self, problem: Any, state: KinematicState, dt: float) -> StepResult:
+        """One control cycle of ``problem`` (which holds this task): the clock's step, or the step with the
+        progress free when the clock's leaves more than ``lag_tolerance`` of lag (module doc)."""
+        self.begin()
+        result = problem.solve(state, dt)
+        if result.status != "failed" and self.predicted_lag(state, result.dq) <= self.lag_tolerance:
+            return result
+        self.free = True
+        return problem.solve(state, dt)
+
+    def sigma(self, result: StepResult) -> float:
+        """The step's progress deviation σ = μ / ‖t‖ [samples] (0 on the clock's step)."""
+        if not self.free or self._norm == 0.0 or not result.aux:
+            return 0.0
+        return float(result.aux.get(self.name, np.zeros(1))[0]) / self._norm
+
+    def advance(self, result: StepResult) -> float:
+        """Move the progress by the step's σ: s ← clip(s_goal + σ, s, s_end); returns the new s [samples]."""
+        self.s = float(np.clip(self.goal + self.sigma(result), self.s, self.s_end))
+        return self.s
+
+    def reference_position(self) -> np.ndarray:
+        """The path's point at the current progress s [m]."""
+        return self.path.at(self.s)[0]
+
+    # ----------------------------------------------------------------- rows
+    def error(self, state: KinematicState) -> np.ndarray:
+        """[W^{1/2} e; 0] with e = x_ref(s_goal) − x(q) (dim,)."""
+        return np.concatenate([self._sqrt_w @ self.frame_task.error(state), [0.0]])
+
+    def jacobian(self, state: KinematicState) -> np.ndarray:
+        """[[W^{1/2} J, −W^{1/2} t̂], [0, √w_p]], shape (dim, nv + 1): Δq's columns, then μ's."""
+        J = self.frame_task.jacobian(state)
+        out = np.zeros((self.dim, J.shape[1] + 1))
+        out[:-1, :-1] = self._sqrt_w @ J
+        if self._norm > 0.0:
+            out[:-1, -1] = -(self._sqrt_w @ self._unit)
+            out[-1, -1] = np.sqrt(self.progress_weight)
+        return out

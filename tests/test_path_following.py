@@ -1,0 +1,137 @@
+"""Path following: the path task's progress variable, in a user's loop and in the presets."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from qpik import KinematicState, Level, Problem, Robot
+from qpik.constraints import Constraint, Inequality, JointPositionLimits, VelocityLimits
+from qpik.exceptions import InputError
+from qpik.metrics import compute_metrics
+from qpik.paths import CirclePath, WaypointsPath
+from qpik.robot import builtin_urdf
+from qpik.runs import prepare_run
+from qpik.simulation import path_distances, simulate
+from qpik.tasks import FrameTask, PathTask
+
+PLANAR = Robot.from_urdf(builtin_urdf("planar4.urdf"))
+Q0 = np.radians([30.0, 30.0, 60.0, 30.0])
+DT = 0.01
+
+
+def _start():
+    return KinematicState(PLANAR, Q0).frame_placement(PLANAR.frame_id("M_E")).translation.copy()
+
+
+class Freeze(Constraint):
+    """Δq = 0 during the cycles ``blocked`` (a user's constraint that holds the arm still)."""
+
+    def __init__(self, blocked):
+        self.blocked, self.cycle = blocked, 0
+        self.names = tuple(f"freeze:{i}:{s}" for s in ("up", "down") for i in range(4))
+
+    def evaluate(self, state, dt):
+        G = np.vstack([np.eye(4), -np.eye(4)])
+        h = np.zeros(8) if self.cycle in self.blocked else np.full(8, np.inf)
+        return Inequality(G, h, self.names)
+
+
+@pytest.mark.parametrize(
+    "path",
+    [
+        CirclePath(center=[1.0, 2.0, 0.5], radius=0.7, normal=[0.2, 0.3, 1.0], samples=90, rotates=True),
+        WaypointsPath(points=[[0, 0, 0], [1, 0, 0], [1, 1, 0.5]], samples=50),
+    ],
+)
+def test_the_path_derivatives_match_finite_differences(path):
+    for s in (0.3, 7.7, 21.4, path.samples - 0.6):
+        h = 1e-6
+        dp = (path.at(s + h)[0] - path.at(s - h)[0]) / (2 * h)
+        R1, R0 = path.at(s + h)[1], path.at(s - h)[1]
+        omega = pin.log3(R1 @ R0.T) / (2 * h)
+        dp_exact, omega_exact = path.rate(s)
+        np.testing.assert_allclose(dp, dp_exact, atol=1e-7)
+        np.testing.assert_allclose(omega, omega_exact, atol=1e-7)
+    for k in (0, 1, path.samples // 2, path.samples):  # a whole progress is the sample's reference, exactly
+        assert np.array_equal(path.at(float(k))[0], path.reference(k).position)
+
+
+def test_with_nothing_in_the_way_the_path_run_is_the_trajectory_run():
+    path = CirclePath(center=[2 * np.sqrt(3), 2.0, 0.0], radius=2.0, samples=120, arc=np.pi / 2)
+    for kind in ("weighted", "cascade"):
+        tool, follow = FrameTask(PLANAR, "M_E", rows="position2d"), PathTask(PLANAR, "M_E", path, rows="position2d")
+
+        def levels(task, kind=kind):
+            limits = [JointPositionLimits(PLANAR), VelocityLimits(PLANAR)]
+            if kind == "weighted":
+                return [Level(tasks=[task], constraints=limits)]
+            return [Level(constraints=limits), Level(tasks=[task])]
+
+        clock, along = Problem(PLANAR, levels(tool)), Problem(PLANAR, levels(follow))
+        a, b = KinematicState(PLANAR, Q0), KinematicState(PLANAR, Q0)
+        for k in range(1, path.samples + 1):
+            tool.set_target(position=path.reference(k).position)
+            ra = clock.solve(a, DT)
+            rb = follow.step(along, b, DT)
+            assert not follow.free and follow.sigma(rb) == 0.0  # the clock's step
+            assert abs(rb.aux[follow.name][0]) < 1e-15
+            follow.advance(rb)
+            a.update(pin.integrate(PLANAR.model, a.q, ra.dq))
+            b.update(pin.integrate(PLANAR.model, b.q, rb.dq))
+            np.testing.assert_allclose(b.q, a.q, atol=1e-9)
+        assert follow.completed and follow.s == path.samples
+
+
+def test_a_blocked_arm_makes_the_reference_wait_and_the_run_still_completes():
+    start = _start()
+    path = WaypointsPath(points=[start, start + np.array([-0.6, 0.4, 0.0])], samples=60)
+    follow = PathTask(PLANAR, "M_E", path, rows="position2d")
+    freeze = Freeze(blocked=range(15, 35))
+    problem = Problem(PLANAR, [Level(tasks=[follow], constraints=[freeze, VelocityLimits(PLANAR)])])
+    state = KinematicState(PLANAR, Q0)
+    behind, cycles, xs = 0.0, 0, []
+    while not follow.completed and cycles < 2 * path.samples:
+        cycles += 1
+        freeze.cycle = cycles
+        s_before = follow.s
+        result = follow.step(problem, state, DT)
+        mu, sigma = float(result.aux[follow.name][0]), follow.sigma(result)
+        lower, upper = follow.aux_bounds()
+        assert lower[0] - 1e-12 <= mu <= upper[0] + 1e-12  # the progress within its bounds
+        assert s_before - 1e-12 <= follow.goal + sigma <= s_before + follow.catch_up + 1e-12
+        follow.advance(result)
+        assert follow.s >= s_before  # never back
+        behind = max(behind, cycles - follow.s)
+        state.update(pin.integrate(PLANAR.model, state.q, result.dq))
+        xs.append(state.frame_placement(PLANAR.frame_id("M_E")).translation.copy())
+    assert follow.completed and cycles < 2 * path.samples
+    assert behind > 10  # held still for 20 cycles, the reference waited
+    assert cycles >= path.samples  # caught up (at most κ = 2 samples per cycle) after the wait
+    assert path_distances(path, np.array(xs)).max() < 2e-3  # the hand stayed on the path
+
+
+def test_the_presets_follow_the_path_on_the_paper_scene_as_they_track_it():
+    runs = {}
+    for follow in ("trajectory", "path"):
+        scenario, controller = prepare_run("paper", "qp", None, {"follow": follow})
+        runs[follow] = compute_metrics(simulate(controller, scenario)).to_dict()
+    a, b = runs["trajectory"], runs["path"]
+    assert b["follow"] == "path" and b["path_completed"] and b["completion_ratio"] == 1.0 and b["lag_max"] == 0.0
+    assert abs(a["joint_path_length"] - b["joint_path_length"]) < 1e-9
+    assert b["contour_error_max"] <= b["tracking_error_max"] + 1e-12  # the distance to the path, not to a point
+    assert a["follow"] == "trajectory" and a["path_completed"]
+
+
+def test_follow_path_is_refused_where_it_does_not_apply():
+    with pytest.raises(InputError, match="tracks the clock"):
+        prepare_run("paper", "gpm", None, {"follow": "path"})
+    with pytest.raises(InputError, match="follow mode"):
+        prepare_run("paper", "qp", None, {"follow": "spline"})
+    with pytest.raises(InputError, match="kinematics=planar"):
+        prepare_run("paper", "qp", None, {"follow": "path", "kinematics": "planar"})
+    with pytest.raises(InputError, match="catch_up"):
+        prepare_run("paper", "hqp", None, {"follow": "path", "catch_up": "0.5"})
+    with pytest.raises(InputError, match="start_rotation"):
+        PathTask(PLANAR, "M_E", WaypointsPath(points=[[0, 0, 0], [1, 0, 0]]), rows="pose")
