@@ -1,6 +1,7 @@
 """Randomised benchmark on the Panda: seeded circle targets with a sphere near the path, per controller.
 
 Run:  python experiments/panda_campaign.py --problems 200 --seed 7 --workers 2 [--out DIR]
+      python experiments/panda_campaign.py --problems 200 --seed 7 --controllers qp,hqp --follow trajectory,path
       python experiments/panda_campaign.py --builtin     (the figures of panda-sphere and ur5-box)
 
 The problems (the Panda at q0 holding its hand's orientation along a random circle, a random sphere
@@ -11,7 +12,11 @@ Every controller gets the scene's settings where it has the parameter: d_s = 0.0
 done, no body penetrates, no step fails and the tracking error stays within 0.12 m (the path may
 cross the sphere, so the hand must leave it). Also counted: "safe", every body at least d_s − 1e-3 m
 from the sphere and from the other links at every sample, and the tracking error where the path is
-farther than d_infl from the sphere ("far tracking"). Rates come with 95% Wilson intervals
+farther than d_infl from the sphere ("far tracking"). With ``--follow path`` (qp, hqp) the reference waits
+while the hand is held (qpik.tasks.path): a run then succeeds when the path is completed within the budget
+(2× the nominal samples), nothing penetrates, no step fails and the contour error (the distance to the path)
+stays within 0.12 m; "far" is then the contour error where the moving reference is farther than d_infl from
+the sphere, and the completion ratio (samples used / nominal samples) is reported. Rates come with 95% Wilson intervals
 (:func:`qpik.studies.campaign.statistics.wilson_interval`), metrics with medians over all runs of a controller.
 """
 
@@ -46,11 +51,13 @@ MEDIAN_KEYS = (
 )
 
 
-def run_one(task: tuple[Problem, str]) -> dict[str, Any]:
+def run_one(task: tuple[Problem, str, str]) -> dict[str, Any]:
     """Run one controller on one problem: the DESIGN §2 metrics plus the campaign's own figures."""
-    problem, name = task
+    problem, name, follow = task
     scene = problem_scenario(problem)
-    params = {k: v for k, v in SETTINGS.items() if k in parameter_names(name)}
+    params: dict[str, Any] = {k: v for k, v in SETTINGS.items() if k in parameter_names(name)}
+    if follow != "trajectory":
+        params["follow"] = follow
     traj, row = execute(PreparedRun(scene, build_controller(scene, name, params, None)))
     sphere = scene.obstacles[0]
     model = CoalDistanceModel(scene.robot, scene.obstacles)
@@ -60,28 +67,33 @@ def run_one(task: tuple[Problem, str]) -> dict[str, Any]:
         state.update(q)
         obstacle.append(model.evaluate(state, with_rows=False).d.min())
     far = sphere.segment_distance(traj.x_ref, traj.x_ref).d > SETTINGS["d_infl"]
-    error = traj.tracking_error
+    error = traj.contour_error if follow == "path" else traj.tracking_error
     row.update(
         problem=problem.index,
         min_clearance_obstacle=float(min(obstacle)),
         far_samples=int(far.sum()),
         far_tracking_error_max=float(error[far].max()) if far.any() else None,
-        safe=bool(traj.completed_steps == traj.steps and traj.clearance_links.min() >= SETTINGS["d_s"] - 1e-3),
+        safe=bool(
+            (row["path_completed"] if follow == "path" else traj.completed_steps == traj.steps)
+            and traj.clearance_links.min() >= SETTINGS["d_s"] - 1e-3
+        ),
+        run=f"{name}/{follow}" if follow != "trajectory" else name,
     )
     return row
 
 
-def failed(task: tuple[Problem, str], message: str) -> dict[str, Any]:
+def failed(task: tuple[Problem, str, str], message: str) -> dict[str, Any]:
     """The row of a run that raised (one problem must not lose the campaign)."""
-    problem, name = task
-    return {"problem": problem.index, "controller": name, "error": message}
+    problem, name, follow = task
+    return {"problem": problem.index, "controller": name, "run": name if follow == "trajectory" else f"{name}/{follow}",
+            "error": message}  # fmt: skip
 
 
 def summarise(rows: list[dict[str, Any]], controllers: list[str]) -> list[dict[str, Any]]:
     """Per controller: success and safe rates with 95% Wilson intervals, medians of MEDIAN_KEYS."""
     out = []
     for name in controllers:
-        mine = [r for r in rows if r["controller"] == name]
+        mine = [r for r in rows if r["run"] == name]
         n = len(mine)
         ok = sum(1 for r in mine if r.get("success"))
         safe = sum(1 for r in mine if r.get("safe"))
@@ -100,9 +112,17 @@ def summarise(rows: list[dict[str, Any]], controllers: list[str]) -> list[dict[s
                 "far_within_2mm": far_ok,
                 "far_wilson_95": wilson_interval(far_ok, len(far)),
                 "medians": {k: median(r.get(k) for r in mine) for k in MEDIAN_KEYS},
+                "completion_ratio_median": median(r.get("completion_ratio") for r in mine),
+                "completion_ratio_p90": _percentile([r.get("completion_ratio") for r in mine], 90),
             }
         )
     return out
+
+
+def _percentile(values: list[Any], p: float) -> float | None:
+    """The p-th percentile of the numbers among ``values`` (None when there are none)."""
+    numbers = [float(v) for v in values if isinstance(v, (int, float))]
+    return float(np.percentile(numbers, p)) if numbers else None
 
 
 def markdown(summary: list[dict[str, Any]]) -> str:
@@ -114,8 +134,8 @@ def markdown(summary: list[dict[str, Any]]) -> str:
 
     lines = [
         "| controller | success (95% CI) | safe (95% CI) | far tracking ≤ 2 mm (95% CI) | median max error [mm] "
-        "| median far error [mm] | median min clearance [mm] | median step [µs] |",
-        "|---|---|---|---|---|---|---|---|",
+        "| median far error [mm] | median min clearance [mm] | median step [µs] | completion ratio median / p90 |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for s in summary:
         m = s["medians"]
@@ -124,7 +144,8 @@ def markdown(summary: list[dict[str, Any]]) -> str:
             f"| {rate(s['safe'], s['runs'], s['safe_wilson_95'])} "
             f"| {rate(s['far_within_2mm'], s['far_runs'], s['far_wilson_95'])} "
             f"| {mm(m['tracking_error_max'])} | {mm(m['far_tracking_error_max'])} "
-            f"| {mm(m['min_clearance_links'])} | {m['step_time_median_us']:.0f} |"
+            f"| {mm(m['min_clearance_links'])} | {m['step_time_median_us']:.0f} "
+            f"| {s['completion_ratio_median']:.2f} / {s['completion_ratio_p90']:.2f} |"
         )
     return "\n".join(lines)
 
@@ -172,6 +193,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=7)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--controllers", default="pinv,gpm,ejm-newton,qp,hqp")
+    parser.add_argument("--follow", default="trajectory", help="trajectory, path or both (comma-separated)")
     parser.add_argument("--out", type=Path, help="write problems.json, runs.json, summary.json, summary.md")
     parser.add_argument("--builtin", action="store_true", help="only print the panda-sphere and ur5-box figures")
     args = parser.parse_args()
@@ -182,7 +204,9 @@ def main() -> None:
         return
     t0 = time.perf_counter()
     problems = [draw(args.seed, i) for i in range(args.problems)]
-    tasks = [(p, c) for p in problems for c in controllers]
+    modes = [f.strip() for f in args.follow.split(",") if f.strip()]
+    tasks = [(p, c, f) for p in problems for c in controllers for f in modes]
+    controllers = [c if f == "trajectory" else f"{c}/{f}" for c in controllers for f in modes]
     batch = run_tasks(run_one, tasks, failure=failed, workers=args.workers, progress=True, label="panda campaign")
     rows = [r for r in batch.results if r is not None]
     summary = summarise(rows, controllers)
@@ -192,7 +216,7 @@ def main() -> None:
         f"{args.problems} problems (seed {args.seed}), {len(controllers)} controllers, "
         f"{args.workers} workers: {wall:.0f} s; draws per problem: mean "
         f"{np.mean([p.draws for p in problems]):.2f}; far samples per problem: median "
-        f"{np.median([r.get('far_samples', 0) for r in rows if r['controller'] == controllers[0]]):.0f}"
+        f"{np.median([r.get('far_samples', 0) for r in rows if r['run'] == controllers[0]]):.0f}"
     )
     print(table)
     if args.out:
