@@ -11,6 +11,7 @@ are measured in the xy-plane and its normal has no z component.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import ClassVar
@@ -47,6 +48,9 @@ class PrimitiveDistance:
 MAX_COORDINATE = 1e6
 #: largest obstacle speed [m/s] (per axis)
 MAX_SPEED = 1e6
+#: the fields that say where an obstacle is and how it moves, not what it is (its position, orientation and
+#: velocity): obstacles that differ only in these are the same obstacles, moved (:attr:`Obstacle.shape_key`)
+POSE_FIELDS = frozenset({"center", "rpy", "axis", "offset", "velocity"})
 
 
 def _finite_vector(value, size: int, what: str, bound: float = MAX_COORDINATE, unit: str = "m") -> np.ndarray:
@@ -114,6 +118,21 @@ class Obstacle(ABC):
     """Base class: a named obstacle; shapes carry their geometry and a constant velocity [m/s]."""
 
     name: str
+
+    @functools.cached_property
+    def shape_key(self) -> tuple:
+        """What the obstacle is, apart from where it is and how it moves: its type, its name and every field
+        but :data:`POSE_FIELDS` (a sphere's radius, a box's size, a half-space's normal).
+
+        Distance models keep their pairs and row names while the keys of their obstacles stay equal, in
+        order, and only re-place the obstacles. Computed once per obstacle (obstacles are frozen).
+        """
+        shape = (
+            np.asarray(getattr(self, f.name)).tobytes()
+            for f in dataclasses.fields(self)
+            if f.name != "name" and f.name not in POSE_FIELDS
+        )
+        return (type(self), self.name, *shape)
 
     @abstractmethod
     def segment_distance(self, a: np.ndarray, b: np.ndarray) -> PrimitiveDistance:
