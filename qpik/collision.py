@@ -54,6 +54,8 @@ ACTIVATION_DISTANCE = 0.3
 #: largest number of pairs measured by the direct sphere path (every pair by coal, no bounding spheres)
 SPHERE_PATH_PAIRS = 64
 _CIRCLE_LENGTH = 100.0  # a planar circle is an infinite z-cylinder: a cylinder this long [m]
+_IDENTITY = np.eye(3)
+_IDENTITY.setflags(write=False)
 
 
 # --------------------------------------------------------------------------- robot geometry
@@ -208,23 +210,45 @@ def obstacle_shape(obstacle: Obstacle) -> tuple[coal.CollisionGeometry, pin.SE3]
         InputError: an obstacle type coal cannot measure.
     """
     if isinstance(obstacle, Shape3D):
-        return obstacle.coal_shape(), obstacle.placement()
-    if isinstance(obstacle, Sphere):
-        return coal.Sphere(obstacle.radius), pin.SE3(np.eye(3), obstacle.center)
+        shape = obstacle.coal_shape()
+    elif isinstance(obstacle, Sphere):
+        shape = coal.Sphere(obstacle.radius)
+    elif isinstance(obstacle, Circle):
+        shape = coal.Cylinder(obstacle.radius, _CIRCLE_LENGTH)
+    else:
+        raise InputError(f"obstacle {obstacle.name!r} of type {type(obstacle).__name__} has no coal shape")
+    return shape, obstacle_placement(obstacle)
+
+
+def obstacle_placement(obstacle: Obstacle) -> pin.SE3:
+    """The placement in the world of an obstacle's coal shape (:func:`obstacle_shape`), translation [m]."""
+    if isinstance(obstacle, Shape3D):
+        return obstacle.placement()
     if isinstance(obstacle, Circle):
-        return coal.Cylinder(obstacle.radius, _CIRCLE_LENGTH), pin.SE3(np.eye(3), obstacle.center3)
-    raise InputError(f"obstacle {obstacle.name!r} of type {type(obstacle).__name__} has no coal shape")
+        return pin.SE3(_IDENTITY, obstacle.center3)
+    return pin.SE3(_IDENTITY, cast(Any, obstacle).center)
 
 
-def _shape_key(obstacle: Obstacle) -> tuple:
-    """What fixes an obstacle's coal shape (everything but its position and velocity)."""
-    skip = {"name", "center", "velocity", "offset"}
-    return (
-        type(obstacle),
-        *tuple(
-            np.asarray(getattr(obstacle, f.name)).tobytes() for f in dataclasses.fields(obstacle) if f.name not in skip
-        ),
-    )
+def _unbounded(obstacle: Obstacle) -> bool:
+    """The obstacle has no bounding sphere (a half-space): the broadphase measures its exact gap."""
+    return isinstance(obstacle, Shape3D) and np.isinf(obstacle.bounding_radius)
+
+
+def _bounding_center(obstacle: Obstacle) -> np.ndarray:
+    """Centre [m] of an obstacle's bounding sphere in the broadphase (zero for a half-space, whose gap is exact)."""
+    if _unbounded(obstacle):
+        return np.zeros(3)
+    if isinstance(obstacle, Shape3D):
+        return obstacle.bounding_center
+    if isinstance(obstacle, Circle):
+        return obstacle.center3
+    return cast(Any, obstacle).center
+
+
+def _sphere_block(center: np.ndarray) -> np.ndarray:
+    """B_c = [I₃ | [c]×ᵀ] (3×6) of a sphere centred at ``center`` [m] (:meth:`CoalDistanceModel._place_spheres`)."""
+    cx, cy, cz = center.tolist()
+    return np.array([[1.0, 0.0, 0.0, 0.0, cz, -cy], [0.0, 1.0, 0.0, -cz, 0.0, cx], [0.0, 0.0, 1.0, cy, -cx, 0.0]])
 
 
 def _bounding_gap(obstacle: Any, centers: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -335,8 +359,42 @@ class CoalDistanceModel:
         self.set_obstacles(obstacles)
 
     # ----------------------------------------------------------------- building
+    def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
+        """Place the obstacles.
+
+        The same obstacles, moved (equal :attr:`~qpik.geometry.Obstacle.shape_key`, in the same order: types,
+        names and shapes), keep the geometry model, the pairs and their names; only what their positions and
+        velocities fix is updated (:meth:`_place`). Other obstacles (added, removed, renamed, reshaped)
+        rebuild everything (:meth:`_build`) first.
+        """
+        obstacles = list(obstacles)
+        keys = [o.shape_key for o in obstacles]
+        self.obstacles = obstacles
+        if keys != self._keys:
+            self._keys = keys
+            self._build()
+        self._place()
+
     def _build(self) -> None:
-        """(Re)build the geometry model: robot geometries, then one per obstacle; pairs in set order."""
+        """What the obstacles' kinds, names and shapes fix: the geometry model, the pairs and their names, the
+        constants of the broadphase and of the sphere path."""
+        self._build_geometry()
+        self._build_pairs()
+        self._prepare_broadphase()
+        self._prepare_sphere_path()
+
+    def _place(self) -> None:
+        """What the obstacles' positions and velocities fix: the coal placements, the broadphase centres and
+        offsets, the sphere path's centres, the pairs' obstacle velocities."""
+        for o, g in zip(self.obstacles, self._obstacle_geoms, strict=True):
+            self._gmodel.geometryObjects[g].placement = obstacle_placement(o)
+        self._place_broadphase()
+        if self._sphere_path:
+            self._place_spheres()
+        self._place_velocities()
+
+    def _build_geometry(self) -> None:
+        """The geometry model: robot geometries, then one per obstacle; pairs in set order."""
         gm = self._robot_gmodel.copy()
         self._obstacle_geoms = []
         for o in self.obstacles:
@@ -356,34 +414,28 @@ class CoalDistanceModel:
             req.gjk_tolerance = self.gjk_tolerance
         self._results = list(self._gdata.distanceResults)
 
-    def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
-        """Place the obstacles (moved ones are re-placed; new, removed or reshaped ones rebuild the pairs)."""
-        obstacles = list(obstacles)
-        keys = [_shape_key(o) for o in obstacles]
-        rebuild = keys != self._keys
-        self.obstacles = obstacles
-        self._keys = keys
-        if rebuild:
-            self._build()
-        else:
-            for o, g in zip(obstacles, self._obstacle_geoms, strict=True):
-                self._gmodel.geometryObjects[g].placement = obstacle_shape(o)[1]
-        n_o, n_b = len(obstacles), len(self._obstacle_bodies)
+    def _build_pairs(self) -> None:
+        """Pair names "body/obstacle" (obstacle-major) then "body/body", and each pair's bodies (B: −1 for an
+        obstacle)."""
+        n_o, n_b = len(self.obstacles), len(self._obstacle_bodies)
         body = [self.body_names[b] for b in self._obstacle_bodies]
-        self.names = tuple(f"{b}/{o.name}" for o in obstacles for b in body) + tuple(
+        self.names = tuple(f"{b}/{o.name}" for o in self.obstacles for b in body) + tuple(
             f"{self.body_names[a]}/{self.body_names[b]}" for a, b in zip(self._self_a, self._self_b, strict=True)
         )
         self._pair_a = np.concatenate([np.tile(self._obstacle_bodies, n_o), self._self_a]).astype(int)
         self._pair_b = np.concatenate([np.full(n_o * n_b, -1), self._self_b]).astype(int)
         self._n_obstacle_pairs = n_o * n_b
+        self._pair_a.setflags(write=False)
+
+    def _place_velocities(self) -> None:
+        """Each pair's obstacle velocity (P, 3) [m/s], zero for self pairs (read-only: DistanceSets share it)."""
+        n_b = len(self._obstacle_bodies)
         velocity = np.zeros((len(self.names), 3))
-        for k, o in enumerate(obstacles):
+        for k, o in enumerate(self.obstacles):
             velocity[k * n_b : (k + 1) * n_b] = obstacle_velocity3(o)
         velocity.setflags(write=False)
         self._velocity = velocity
         self._moving = bool(np.any(velocity))
-        self._pair_a.setflags(write=False)
-        self._prepare_broadphase()
 
     def joint_extents(self) -> dict[int, float]:
         """Joint → largest distance from the joint's origin to the bounding spheres of its measured bodies [m]."""
@@ -419,47 +471,46 @@ class CoalDistanceModel:
 
     # ----------------------------------------------------------------- evaluation
     def _prepare_broadphase(self) -> None:
-        """Per-pair constants of the bounding-sphere test (rebuilt when obstacles change)."""
-        n_o, n_b, P = len(self.obstacles), len(self._obstacle_bodies), len(self.names)
-        self._cb = np.zeros((P, 3))  # centre of the other sphere (obstacles; self pairs: filled per call)
+        """Per-pair constants of the bounding-sphere test that the obstacles' kinds and shapes fix: the radii [m],
+        the planar masks, which pairs are on half-spaces and their normals (centres: :meth:`_place_broadphase`)."""
+        n_b, P = len(self._obstacle_bodies), len(self.names)
+        self._cb = np.zeros((P, 3))  # centre of the other sphere (obstacles: _place_broadphase; self pairs: per call)
         self._rb = np.zeros(P)
         self._mask = np.ones((P, 3))
-        half: list[int] = []
-        half_n: list[np.ndarray] = []
-        half_off: list[float] = []
         o: Any
+        self._half_obstacles = [k for k, o in enumerate(self.obstacles) if _unbounded(o)]
         for k, o in enumerate(self.obstacles):
             s = slice(k * n_b, (k + 1) * n_b)
-            if isinstance(o, Shape3D) and np.isinf(o.bounding_radius):
-                half.extend(range(k * n_b, (k + 1) * n_b))
-                half_n.extend([cast(Any, o).normal] * n_b)  # unbounded: a half-space
-                half_off.extend([cast(Any, o).offset] * n_b)
-            elif isinstance(o, Circle):
-                self._cb[s] = o.center3
+            if _unbounded(o):
+                continue  # a half-space: its gap is exact (rb = 0)
+            if isinstance(o, Circle):
                 self._rb[s] = o.radius
                 self._mask[s, 2] = 0.0
             elif isinstance(o, Shape3D):
-                self._cb[s] = o.bounding_center
                 self._rb[s] = o.bounding_radius
             else:
-                self._cb[s] = o.center
                 self._rb[s] = o.radius
-        self._rb[n_o * n_b :] = self._radii[self._self_b]
+        self._rb[self._n_obstacle_pairs :] = self._radii[self._self_b]
         self._ra = self._radii[self._pair_a]
         self._rab = self._ra + self._rb
         self._planar = bool(np.any(self._mask != 1.0))
-        self._half = np.array(half, dtype=np.int64)
-        self._half_n = np.array(half_n).reshape(-1, 3)
-        self._half_off = np.array(half_off)
-        self._rb[self._half] = 0.0
-        self._rab = self._ra + self._rb
+        halves: list[Any] = [self.obstacles[k] for k in self._half_obstacles]
+        self._half = np.array([i for k in self._half_obstacles for i in range(k * n_b, (k + 1) * n_b)], dtype=np.int64)
+        self._half_n = np.array([o.normal for o in halves for _ in range(n_b)]).reshape(-1, 3)
         self._support_a = self._support[self._body_joint[self._pair_a]]
         self._self_rows = np.flatnonzero(self._pair_b >= 0)
         self._support_b = self._support[self._body_joint[self._pair_b[self._self_rows]]]
-        self._prepare_sphere_path()
+
+    def _place_broadphase(self) -> None:
+        """The obstacles' bounding-sphere centres (in ``_cb``) and the half-spaces' offsets per pair [m]."""
+        n_b = len(self._obstacle_bodies)
+        for k, o in enumerate(self.obstacles):
+            self._cb[k * n_b : (k + 1) * n_b] = _bounding_center(o)
+        self._half_off = np.repeat([cast(Any, self.obstacles[k]).offset for k in self._half_obstacles], n_b)
 
     def _prepare_sphere_path(self) -> None:
-        """Constants of the direct path: every obstacle a sphere, no self pairs, at most SPHERE_PATH_PAIRS.
+        """Whether the direct path applies (every obstacle a sphere, no self pairs, at most SPHERE_PATH_PAIRS
+        pairs) and its radii (centres: :meth:`_place_spheres`).
 
         For a sphere of centre c and radius r outside of which lies the robot body's nearest point p
         (d > −r), p = c + (r + d) n, so n = (p − c)/(r + d) and p × n = c × n: a pair's row is
@@ -471,23 +522,21 @@ class CoalDistanceModel:
         if not self._sphere_path:
             return
         n_b = len(self._obstacle_bodies)
-        spheres_: list[Any] = list(self.obstacles)
-        self._sp_c = np.repeat(np.array([o.center for o in spheres_], dtype=np.float64).reshape(-1, 3), n_b, axis=0)
-        self._sp_r = np.repeat(np.array([o.radius for o in spheres_], dtype=np.float64), n_b)
+        self._sp_r = np.repeat(np.array([cast(Any, o).radius for o in self.obstacles], dtype=np.float64), n_b)
         self._sp_r_col = self._sp_r[:, None].copy()
         self._sp_inside = 1e-9 - float(self._sp_r.min())  # d ≤ this: a centre may be inside a body
-        blocks = []
-        for k, o in enumerate(spheres_):
-            cx, cy, cz = (float(v) for v in o.center)
-            skew_t = np.array([[0.0, cz, -cy], [-cz, 0.0, cx], [cy, -cx, 0.0]])  # [c]×ᵀ
-            blocks.append((slice(k * n_b, (k + 1) * n_b), np.concatenate((np.eye(3), skew_t), axis=1)))
-        self._sp_blocks = blocks
-        o = spheres_[0]
-        self._sp_single = (
-            (np.array(o.center, dtype=np.float64).reshape(3), float(o.radius), blocks[0][1])
-            if len(blocks) == 1
-            else None
-        )
+
+    def _place_spheres(self) -> None:
+        """The sphere path's centres [m]: each sphere's block B_c with its pairs' rows, and either the one sphere
+        (centre, radius, B_c) or the centres repeated per pair (P, 3)."""
+        n_b = len(self._obstacle_bodies)
+        centers = [np.array(cast(Any, o).center, dtype=np.float64) for o in self.obstacles]
+        self._sp_blocks = [(slice(k * n_b, (k + 1) * n_b), _sphere_block(c)) for k, c in enumerate(centers)]
+        if len(centers) == 1:
+            self._sp_single: tuple | None = (centers[0], float(self._sp_r[0]), self._sp_blocks[0][1])
+        else:
+            self._sp_single = None
+            self._sp_c = np.repeat(np.array(centers), n_b, axis=0)
 
     def _world_centers(self, state: KinematicState) -> np.ndarray:
         H = state.joint_transforms(self._joint_key)[self._joint_slot]
