@@ -92,15 +92,24 @@ class DistanceModel:
         self._a = np.array([[*s.a, 1.0] for s in self.segments]).reshape(-1, 4)
         self._b = np.array([[*s.b, 1.0] for s in self.segments]).reshape(-1, 4)
         self.body_names = tuple(s.name for s in self.segments)
+        self._obstacle_names: list[str] | None = None
         self.set_obstacles(obstacles)
 
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
-        """Replace the obstacles (same number and names keep the pair order)."""
+        """Replace the obstacles. The pairs depend only on the obstacles' names (each evaluation reads their
+        shapes and positions): the same names in the same order keep the pair names and arrays."""
         self.obstacles = list(obstacles)
+        names = [o.name for o in self.obstacles]
+        if names != self._obstacle_names:
+            self._obstacle_names = names
+            self._build_pairs()
+        self._velocity_cache: np.ndarray | None = None
+
+    def _build_pairs(self) -> None:
+        """Pair names "segment/obstacle" (obstacle-major), each pair's joint and segment index."""
         self.names = tuple(f"{s.name}/{o.name}" for o in self.obstacles for s in self.segments)
         self._pair_joints = np.tile(self._joints, len(self.obstacles))
         self._pair_bodies = np.tile(np.arange(len(self.segments)), len(self.obstacles))
-        self._velocity_cache: np.ndarray | None = None
 
     def _velocities(self) -> np.ndarray:
         if self._velocity_cache is None:
