@@ -29,7 +29,7 @@ import numpy as np
 import pinocchio as pin
 
 from qpik.constraints.base import Constraint, Inequality
-from qpik.distances import DistanceModel, link_segments
+from qpik.distances import DistanceModel, link_segments, obstacle_velocity3
 from qpik.exceptions import InputError, UnknownNameError
 from qpik.geometry import Circle, Obstacle, Sphere
 from qpik.kernels import distance as _dk
@@ -106,6 +106,7 @@ class _RoundPairs:
                     support[k, jm.idx_v : jm.idx_v + jm.nv] = 1.0
         self._support = support
         self.native = _dk is not None
+        self._keys: list[tuple] | None = None
         self.set_obstacles(model.obstacles)
 
     @staticmethod
@@ -113,29 +114,44 @@ class _RoundPairs:
         return type(model) is DistanceModel and all(type(o) in (Circle, Sphere) for o in model.obstacles)
 
     def set_obstacles(self, obstacles) -> None:
+        """Take the obstacles (circles and spheres). The same obstacles, moved (equal
+        :attr:`~qpik.geometry.Obstacle.shape_key`, in order), only update their centres and velocities."""
+        keys = [o.shape_key for o in obstacles]
+        if keys != self._keys:
+            self._keys = keys
+            self._layout(obstacles)
+        self._place(obstacles)
+
+    def _layout(self, obstacles) -> None:
+        """What the obstacles' count, kinds and radii fix: radii [m], xy masks, supports, the compiled kernel's
+        constants (centres: :meth:`_place`) and output buffers."""
         O = len(obstacles)  # noqa: E741
-        self.count = O * len(self.joints)
-        self._c = np.array([o.center3 for o in obstacles]).reshape(O, 1, 3)
+        K, nv = len(self.joints), self._support.shape[1]
+        P = O * K
+        self.count = P
         self._r = np.array([o.radius for o in obstacles]).reshape(O, 1)
         self._m = np.array([[1.0, 1.0, 0.0] if type(o) is Circle else [1.0, 1.0, 1.0] for o in obstacles])
         self._m = self._m.reshape(O, 1, 3)
-        vel = np.zeros((O, 3))
-        for i, o in enumerate(obstacles):
-            v = np.asarray(o.velocity, dtype=float).reshape(-1)
-            vel[i, : v.size] = v[:3]
-        self.velocity = np.repeat(vel, len(self.joints), axis=0)
-        self.moving = bool(np.any(vel))
         self._support_all = np.tile(self._support, (O, 1))
-        # the compiled kernel's constants and outputs: [K, O, per segment (joint, a, u), per obstacle (c, r, m_z)]
-        K, P, nv = len(self.joints), O * len(self.joints), self._support.shape[1]
+        # the compiled kernel's constants: [K, O, per segment (joint, a, u), per obstacle (c, r, m_z)]
         consts = [float(K), float(O)]
         for j, (a, u) in zip(self.joints, ((self._L[k, :3, 0], self._L[k, :3, 1]) for k in range(K)), strict=True):
             consts += [float(j), *a.tolist(), *u.tolist()]
         for o in obstacles:
-            consts += [*o.center3.tolist(), float(o.radius), 0.0 if type(o) is Circle else 1.0]
+            consts += [0.0, 0.0, 0.0, float(o.radius), 0.0 if type(o) is Circle else 1.0]
         self._consts = np.array(consts)
+        self._const_centers = self._consts[2 + 7 * K :].reshape(O, 5)[:, :3]  # a view: _place writes the c's
         self._shapes = (P, (P, 3), (P, nv))
         self._buffers = (np.empty(P), np.empty((P, 3)), np.empty((P, nv)), np.empty((P, 3)))
+
+    def _place(self, obstacles) -> None:
+        """The centres (O, 1, 3) [m], in the kernel's constants too, and the pairs' obstacle velocities (P, 3) [m/s]."""
+        O = len(obstacles)  # noqa: E741
+        self._c = np.array([o.center3 for o in obstacles]).reshape(O, 1, 3)
+        self._const_centers[:] = self._c[:, 0]
+        vel = np.array([obstacle_velocity3(o) for o in obstacles]).reshape(O, 3)
+        self.velocity = np.repeat(vel, len(self.joints), axis=0)
+        self.moving = bool(np.any(vel))
 
     def evaluate(self, state: KinematicState, fresh: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(d (P,), normals (P, 3), rows (P, nv)), obstacle-major like DistanceModel.names; with ``fresh`` off,
@@ -248,18 +264,23 @@ class VelocityDamper(Constraint):
         self._lean = hasattr(distances, "damper_terms")
         self._warned_inside = False
         self._warned_fast: set[str] = set()
-        self._refresh()
+        self._name_rows(self._distance_pair_names())
+        self._speeds = _speeds(self.distances.obstacles)
         #: distances [m] of the last evaluate (for diagnosis)
         self.last_d = np.full(len(self.names), np.inf)
 
-    def _refresh(self) -> None:
-        """Row names, per-row safety distances and the obstacles' speeds, after the obstacles changed."""
+    def _distance_pair_names(self) -> tuple[str, ...]:
+        """The distance model's pair names ("body/obstacle", then the self pairs "body/body")."""
         pair_names = getattr(self.distances, "names", None)
         if pair_names is None:
             body = tuple(self.distances.body_names)
             pair_names = tuple(f"{b}/{o.name}" for o in self.distances.obstacles for b in body)
-        self.pair_names = tuple(pair_names)
-        self.names = tuple(f"{self.prefix}:{n}" for n in self.pair_names)
+        return tuple(pair_names)
+
+    def _name_rows(self, pair_names: tuple[str, ...]) -> None:
+        """Row names, per-row safety distances [m] and gains for the pairs ``pair_names``."""
+        self.pair_names = pair_names
+        self.names = tuple(f"{self.prefix}:{n}" for n in pair_names)
         n_self = len(getattr(self.distances, "self_pairs", ()))
         d_s = np.full(len(self.names), self.d_s)
         if n_self:
@@ -267,7 +288,6 @@ class VelocityDamper(Constraint):
         self._d_s_rows = d_s
         self._uniform = not n_self or self.d_s_self == self.d_s
         self._gain_rows = self.xi / (self.d_infl - d_s)
-        self._speeds = {o.name: float(np.linalg.norm(getattr(o, "velocity", 0.0))) for o in self.distances.obstacles}
 
     @property
     def obstacles(self) -> list[Obstacle]:
@@ -276,6 +296,10 @@ class VelocityDamper(Constraint):
 
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
         """Move the obstacles (same or new set; the row names follow). Accepts a list of shapes with distinct names.
+
+        The same obstacles, moved (same kinds, names and shapes in the same order: equal
+        :attr:`~qpik.geometry.Obstacle.shape_key`), keep the rows and their names; the distance model then
+        updates only the placements and velocities, which a control loop may do every cycle.
 
         Raises:
             InputError: not a list of obstacles, or two with one name.
@@ -286,7 +310,10 @@ class VelocityDamper(Constraint):
                 self._fast.set_obstacles(self.distances.obstacles)
             else:
                 self._fast = None
-        self._refresh()
+        pair_names = self._distance_pair_names()
+        if pair_names != self.pair_names:  # added, removed or renamed obstacles: the rows follow
+            self._name_rows(pair_names)
+        self._speeds = _speeds(self.distances.obstacles)
         if len(self.last_d) != len(self.names):
             self.last_d = np.full(len(self.names), np.inf)
 
@@ -347,6 +374,11 @@ class VelocityDamper(Constraint):
                     speed * dt,
                     margin,
                 )
+
+
+def _speeds(obstacles: Sequence[Obstacle]) -> dict[str, float]:
+    """Each obstacle's speed ‖v‖ [m/s], by name."""
+    return {o.name: float(np.linalg.norm(getattr(o, "velocity", 0.0))) for o in obstacles}
 
 
 def _distance_model(
