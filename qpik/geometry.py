@@ -93,6 +93,20 @@ def _positive(value, what: str, bound: float = MAX_COORDINATE) -> float:
     return x
 
 
+def _unit_vector(value, what: str) -> np.ndarray:
+    """``value`` (3 finite numbers, not all zero) divided by its length. A vector of unit length already (to
+    1e-15) is kept bit for bit, so that a moved copy (``dataclasses.replace``) keeps its :attr:`Obstacle.shape_key`.
+
+    Raises:
+        InputError: not 3 finite numbers, or a zero vector.
+    """
+    v = _finite_vector(value, 3, what)
+    norm = float(np.linalg.norm(v))
+    if norm < 1e-12:
+        raise InputError(f"{what} must be a non-zero vector, got {v.tolist()}")
+    return v if abs(norm - 1.0) <= 1e-15 else v / norm
+
+
 def _velocity(value, size: int, what: str) -> np.ndarray:
     """A validated obstacle velocity (``size`` entries, each at most MAX_SPEED in magnitude) [m/s]."""
     return _finite_vector(value, size, f"{what} velocity", MAX_SPEED, "m/s")
@@ -360,10 +374,7 @@ class Capsule(Shape3D):
     def __post_init__(self):
         kind = type(self).__name__.lower()
         object.__setattr__(self, "center", _finite_vector(self.center, 3, f"{kind} {self.name!r} center"))
-        axis = _finite_vector(self.axis, 3, f"{kind} {self.name!r} axis")
-        if np.linalg.norm(axis) < 1e-12:
-            raise InputError(f"{kind} {self.name!r} axis must be a non-zero vector, got {axis.tolist()}")
-        object.__setattr__(self, "axis", axis / np.linalg.norm(axis))
+        object.__setattr__(self, "axis", _unit_vector(self.axis, f"{kind} {self.name!r} axis"))
         object.__setattr__(self, "length", _positive(self.length, f"{kind} {self.name!r} length"))
         object.__setattr__(self, "radius", _positive(self.radius, f"{kind} {self.name!r} radius"))
         object.__setattr__(self, "velocity", _velocity(self.velocity, 3, f"{kind} {self.name!r}"))
@@ -406,10 +417,7 @@ class HalfSpace(Shape3D):
     velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     def __post_init__(self):
-        n = _finite_vector(self.normal, 3, f"half-space {self.name!r} normal")
-        if np.linalg.norm(n) < 1e-12:
-            raise InputError(f"half-space {self.name!r} normal must be a non-zero vector, got {n.tolist()}")
-        object.__setattr__(self, "normal", n / np.linalg.norm(n))
+        object.__setattr__(self, "normal", _unit_vector(self.normal, f"half-space {self.name!r} normal"))
         try:
             offset = float(self.offset)
         except (TypeError, ValueError):
