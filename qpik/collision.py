@@ -435,7 +435,7 @@ class CoalDistanceModel:
             velocity[k * n_b : (k + 1) * n_b] = obstacle_velocity3(o)
         velocity.setflags(write=False)
         self._velocity = velocity
-        self._moving = bool(np.any(velocity))
+        self._moving = bool(velocity.any())
 
     def joint_extents(self) -> dict[int, float]:
         """Joint → largest distance from the joint's origin to the bounding spheres of its measured bodies [m]."""
@@ -497,6 +497,7 @@ class CoalDistanceModel:
         halves: list[Any] = [self.obstacles[k] for k in self._half_obstacles]
         self._half = np.array([i for k in self._half_obstacles for i in range(k * n_b, (k + 1) * n_b)], dtype=np.int64)
         self._half_n = np.array([o.normal for o in halves for _ in range(n_b)]).reshape(-1, 3)
+        self._half_off = np.zeros(0)  # their offsets: _place_broadphase
         self._support_a = self._support[self._body_joint[self._pair_a]]
         self._self_rows = np.flatnonzero(self._pair_b >= 0)
         self._support_b = self._support[self._body_joint[self._pair_b[self._self_rows]]]
@@ -506,7 +507,8 @@ class CoalDistanceModel:
         n_b = len(self._obstacle_bodies)
         for k, o in enumerate(self.obstacles):
             self._cb[k * n_b : (k + 1) * n_b] = _bounding_center(o)
-        self._half_off = np.repeat([cast(Any, self.obstacles[k]).offset for k in self._half_obstacles], n_b)
+        if self._half_obstacles:
+            self._half_off = np.repeat([cast(Any, self.obstacles[k]).offset for k in self._half_obstacles], n_b)
 
     def _prepare_sphere_path(self) -> None:
         """Whether the direct path applies (every obstacle a sphere, no self pairs, at most SPHERE_PATH_PAIRS

@@ -378,7 +378,7 @@ class VelocityDamper(Constraint):
 
 def _speeds(obstacles: Sequence[Obstacle]) -> dict[str, float]:
     """Each obstacle's speed ‖v‖ [m/s], by name."""
-    return {o.name: float(np.linalg.norm(getattr(o, "velocity", 0.0))) for o in obstacles}
+    return {o.name: math.hypot(*obstacle_velocity3(o).tolist()) for o in obstacles}
 
 
 def _distance_model(
