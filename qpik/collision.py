@@ -529,8 +529,8 @@ class CoalDistanceModel:
         self._sp_inside = 1e-9 - float(self._sp_r.min())  # d ≤ this: a centre may be inside a body
 
     def _place_spheres(self) -> None:
-        """The sphere path's centres [m]: each sphere's block B_c with its pairs' rows, and either the one sphere
-        (centre, radius, B_c) or the centres repeated per pair (P, 3)."""
+        """The sphere path's centres [m]: each sphere's pairs (a slice) with its block B_c, and either the one
+        sphere (centre, radius, B_c) or the centres repeated per pair (P, 3)."""
         n_b = len(self._obstacle_bodies)
         centers = [np.array(cast(Any, o).center, dtype=np.float64) for o in self.obstacles]
         self._sp_blocks = [(slice(k * n_b, (k + 1) * n_b), _sphere_block(c)) for k, c in enumerate(centers)]

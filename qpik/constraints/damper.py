@@ -151,7 +151,7 @@ class _RoundPairs:
         self._const_centers[:] = self._c[:, 0]
         vel = np.array([obstacle_velocity3(o) for o in obstacles]).reshape(O, 3)
         self.velocity = np.repeat(vel, len(self.joints), axis=0)
-        self.moving = bool(np.any(vel))
+        self.moving = bool(vel.any())
 
     def evaluate(self, state: KinematicState, fresh: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(d (P,), normals (P, 3), rows (P, nv)), obstacle-major like DistanceModel.names; with ``fresh`` off,
