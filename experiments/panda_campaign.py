@@ -16,7 +16,9 @@ farther than d_infl from the sphere ("far tracking"). With ``--follow path`` (qp
 while the hand is held (qpik.tasks.path): a run then succeeds when the path is completed within the budget
 (2× the nominal samples), nothing penetrates, no step fails and the contour error (the distance to the path)
 stays within 0.12 m; "far" is then the contour error where the moving reference is farther than d_infl from
-the sphere, and the completion ratio (samples used / nominal samples) is reported. Rates come with 95% Wilson intervals
+the sphere, and the completion ratio (samples used / nominal samples) is reported. "Completed": the path
+done within the budget, no penetration, no failed step (success without the 0.12 m tolerance). Rates come
+with 95% Wilson intervals
 (:func:`qpik.studies.campaign.statistics.wilson_interval`), metrics with medians over all runs of a controller.
 """
 
@@ -96,6 +98,7 @@ def summarise(rows: list[dict[str, Any]], controllers: list[str]) -> list[dict[s
         mine = [r for r in rows if r["run"] == name]
         n = len(mine)
         ok = sum(1 for r in mine if r.get("success"))
+        completed = sum(1 for r in mine if _completed(r))
         safe = sum(1 for r in mine if r.get("safe"))
         far = [r for r in mine if r.get("far_tracking_error_max") is not None]
         far_ok = sum(1 for r in far if r["far_tracking_error_max"] <= 2e-3)
@@ -106,6 +109,8 @@ def summarise(rows: list[dict[str, Any]], controllers: list[str]) -> list[dict[s
                 "errors": sum(1 for r in mine if "error" in r),
                 "successes": ok,
                 "success_wilson_95": wilson_interval(ok, n),
+                "completed": completed,
+                "completed_wilson_95": wilson_interval(completed, n),
                 "safe": safe,
                 "safe_wilson_95": wilson_interval(safe, n),
                 "far_runs": len(far),
@@ -117,6 +122,16 @@ def summarise(rows: list[dict[str, Any]], controllers: list[str]) -> list[dict[s
             }
         )
     return out
+
+
+def _completed(row: dict[str, Any]) -> bool:
+    """The path was completed within the budget (every sample for follow=trajectory), nothing penetrated
+    (at the samples or between them), no step failed: success without the tracking or contour tolerance."""
+    statuses = row.get("statuses") or {}
+    return bool(
+        row.get("path_completed") and row.get("penetration_steps") == 0 and row.get("swept_penetration_steps") == 0
+        and not statuses.get("failed")
+    )  # fmt: skip
 
 
 def _percentile(values: list[Any], p: float) -> float | None:
@@ -133,14 +148,16 @@ def markdown(summary: list[dict[str, Any]]) -> str:
         return "–" if v is None else f"{v * 1e3:.1f}"
 
     lines = [
-        "| controller | success (95% CI) | safe (95% CI) | far tracking ≤ 2 mm (95% CI) | median max error [mm] "
+        "| controller | success (95% CI) | completed (95% CI) | safe (95% CI) | far tracking ≤ 2 mm (95% CI) "
+        "| median max error [mm] "
         "| median far error [mm] | median min clearance [mm] | median step [µs] | completion ratio median / p90 |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for s in summary:
         m = s["medians"]
         lines.append(
             f"| {s['controller']} | {rate(s['successes'], s['runs'], s['success_wilson_95'])} "
+            f"| {rate(s['completed'], s['runs'], s['completed_wilson_95'])} "
             f"| {rate(s['safe'], s['runs'], s['safe_wilson_95'])} "
             f"| {rate(s['far_within_2mm'], s['far_runs'], s['far_wilson_95'])} "
             f"| {mm(m['tracking_error_max'])} | {mm(m['far_tracking_error_max'])} "

@@ -150,12 +150,17 @@ class CirclePath:
 
     @property
     def basis(self) -> tuple[np.ndarray, np.ndarray]:
-        """The in-plane unit vectors (u, v)."""
+        """The in-plane unit vectors (u, v) (computed once)."""
+        cached = self.__dict__.get("_basis")
+        if cached is not None:
+            return cached
         n = self.normal
         x = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
         u = x - (x @ n) * n
         u /= np.linalg.norm(u)
-        return u, np.cross(n, u)
+        basis = (u, np.cross(n, u))
+        object.__setattr__(self, "_basis", basis)
+        return basis
 
     @property
     def step_angle(self) -> float:

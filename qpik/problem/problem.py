@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import replace
 
 import numpy as np
 
@@ -235,7 +234,8 @@ class Problem:
         if self._aux:
             x = result.dq
             aux = {name: x[rows].copy() for name, rows in self._aux.items()}
-            result = replace(result, dq=x[: self.robot.nv].copy(), aux=aux)
+            result = StepResult(x[: self.robot.nv].copy(), result.status, result.iterations, result.residuals,
+                                result.conflicts, result.info, result.message, aux)  # fmt: skip
         dq = result.dq
         if not all_finite(dq):
             return StepResult(np.zeros(self.robot.nv), "failed", result.iterations, message=self._nonfinite(state, dt))

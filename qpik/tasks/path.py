@@ -21,11 +21,12 @@ w_p times the lag it removes, so w_p < 1 lets the reference wait). The variable 
 problem's damping ½λμ² stays small against w_p. The rows are written pre-weighted:
 W^{1/2} = √w_c (I − t̂t̂ᵀ) + √w_l t̂t̂ᵀ, then J Δq − t̂ μ = e, plus the row √w_p μ = 0.
 
-A cycle (:meth:`PathTask.step`) first solves with σ = 0, the clock's step: while its predicted lag
-|t̂ᵀ(e − J Δq)| stays within ``lag_tolerance`` [m] the step is exactly the trajectory run's (with
+A cycle (:meth:`PathTask.step`) on schedule first solves with σ = 0, the clock's step: while its predicted
+lag |t̂ᵀ(e − J Δq)| stays within ``lag_tolerance`` [m] the step is exactly the trajectory run's (with
 w_c = w_l = 1 the rows are the frame task's). Otherwise it solves again with σ free, and the reference
-waits. :meth:`advance` then moves s to s_goal + σ. A problem with a PathTask is solved on the general
-path (the fused planar evaluator does not carry the progress column).
+waits; behind the schedule (waiting, or catching up) it solves with σ free at once. :meth:`advance` then
+moves s to s_goal + σ. A problem with a PathTask is solved on the general path (the fused planar evaluator
+does not carry the progress column).
 """
 
 from __future__ import annotations
@@ -176,10 +177,11 @@ class PathTask(Task):
         """One control cycle of ``problem`` (which holds this task): the clock's step, or the step with the
         progress free when the clock's leaves more than ``lag_tolerance`` of lag (module doc)."""
         self.begin()
-        result = problem.solve(state, dt)
-        if result.status != "failed" and self.predicted_lag(state, result.dq) <= self.lag_tolerance:
-            return result
-        self.free = True
+        if self.goal <= self.s + 1.0 + 1e-9:  # on schedule: the clock's step first
+            result = problem.solve(state, dt)
+            if result.status != "failed" and self.predicted_lag(state, result.dq) <= self.lag_tolerance:
+                return result
+        self.free = True  # behind the schedule (waiting or catching up), or the clock's step lags
         return problem.solve(state, dt)
 
     def sigma(self, result: StepResult) -> float:

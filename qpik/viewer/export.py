@@ -61,9 +61,13 @@ def animation(scene: Scene, trajectories: Sequence[Trajectory], fps: float, max_
             for node, pose in scene.obstacle_poses(obstacles):
                 key(node, pose, None)
         for arm, traj, state, pieces in zip(scene.arms, trajectories, states, chunks, strict=True):
-            state.update(traj.q[min(k, len(traj.q) - 1)])
+            sample = min(k, len(traj.q) - 1)
+            state.update(traj.q[sample])
             for node, T, visible in arm.poses(state, obstacles):
                 key(node, T, visible)
+            reference = np.eye(4)
+            reference[:3, 3] = traj.x_ref[sample]
+            key(arm.reference_node, reference, None)
             for node, first in pieces:
                 key(node, None, k >= first)
     return compact_animation(scene.vis, tracks, fps)

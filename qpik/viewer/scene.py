@@ -97,6 +97,11 @@ class ArmDrawing:
         self.trace_rgb = trace_rgb
         self.visuals = self._load_visuals(vis, rgba)
         self.points = self._draw_control_points(vis, influence, size)
+        #: the moving reference point of the run (the path's point at the run's progress)
+        self.reference_node = f"{self.root}/reference"
+        import meshcat.geometry as mg
+
+        vis[self.reference_node].set_object(mg.Sphere(0.008 * size), mg.MeshPhongMaterial(color=rgb_int(PATH_RGB)))
         self.distances = scenario.link_distances()
         self.pairs, self.pair_to_obstacle = self._draw_distance_pairs(vis, size)
         self.trace_node = f"{self.root}/trace"
