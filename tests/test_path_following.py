@@ -135,3 +135,14 @@ def test_follow_path_is_refused_where_it_does_not_apply():
         prepare_run("paper", "hqp", None, {"follow": "path", "catch_up": "0.5"})
     with pytest.raises(InputError, match="start_rotation"):
         PathTask(PLANAR, "M_E", WaypointsPath(points=[[0, 0, 0], [1, 0, 0]]), rows="pose")
+
+
+def test_a_path_run_saves_its_progress(tmp_path):
+    scenario, controller = prepare_run("paper", "qp", None, {"follow": "path", "samples": "40"})
+    traj = simulate(controller, scenario)
+    saved = type(traj).load(traj.save(tmp_path / "run.npz"))
+    assert saved.follow == "path" and saved.nominal_steps == 40 and saved.dt == scenario.dt
+    np.testing.assert_array_equal(saved.progress, traj.progress)
+    np.testing.assert_array_equal(saved.contour_error, traj.contour_error)
+    assert len(saved.progress) == len(saved.q) and saved.progress[0] == 0.0
+    assert np.all(np.diff(saved.progress) >= 0)  # the progress never goes back
