@@ -499,7 +499,7 @@ class Cascade:
                     break
                 else:
                     t = 0.0
-            if self.plans[k].n_eq:
+            if self.plans[k].n_eq and k < len(points) - 1:  # a task level with levels below it
                 protected.append(k)
                 predicted.append(self._predicted(k, points[k]))
                 base = None
