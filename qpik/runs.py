@@ -112,14 +112,20 @@ def split_settings(pairs: Iterable[str]) -> dict[str, str]:
     return settings
 
 
+#: the parameters of path following (qpik.presets.follow)
+FOLLOW_NAMES = frozenset(f.name for f in dataclasses.fields(FollowParams))
+
+
 def parameter_names(controller: str) -> set[str]:
-    """The parameter names of controller ``controller`` (its Params fields, and FollowParams').
+    """The parameter names of controller ``controller`` (its Params fields, and FollowParams' for the
+    controllers that can follow a path: qp, hqp).
 
     Raises:
         UnknownNameError: not a controller name.
     """
-    own = {f.name for f in dataclasses.fields(controller_class(controller).Params)}
-    return own | {f.name for f in dataclasses.fields(FollowParams)}
+    cls = controller_class(controller)
+    own = {f.name for f in dataclasses.fields(cls.Params)}
+    return own | FOLLOW_NAMES if cls.follows_paths else own
 
 
 def uses_solver(controller: str) -> bool:
@@ -184,12 +190,20 @@ def prepare_run(
     scenario_settings = {k: v for k, v in settings.items() if k in SCENARIO_PARAMS and k not in fields}
     own = {k: v for k, v in settings.items() if k not in scenario_settings}
     for key in own:
+        if key in FOLLOW_NAMES and not cls.follows_paths:
+            if key == "follow" and own[key] == "trajectory":
+                continue
+            raise InputError(
+                f"controller {name!r} tracks the clock; {key} (path following) needs a QP preset (qp, hqp), "
+                "whose step has room for the progress variable"
+            )
         if key not in fields:
             raise UnknownNameError(
                 f"parameter of controller {name!r} or scenario setting", key, sorted(fields | set(SCENARIO_PARAMS))
             )
     if scenario_settings:
         scenario = scenario.with_settings(scenario_settings)
+    own = {k: v for k, v in own.items() if k in fields}
     return PreparedRun(scenario, cls(scenario, {**defaults, **own}, solver))
 
 

@@ -12,7 +12,7 @@ from qpik.exceptions import InputError
 from qpik.metrics import compute_metrics
 from qpik.paths import CirclePath, WaypointsPath
 from qpik.robot import builtin_urdf
-from qpik.runs import prepare_run
+from qpik.runs import parameter_names, prepare_run
 from qpik.simulation import path_distances, simulate
 from qpik.tasks import FrameTask, PathTask
 
@@ -127,6 +127,12 @@ def test_the_presets_follow_the_path_on_the_paper_scene_as_they_track_it():
 def test_follow_path_is_refused_where_it_does_not_apply():
     with pytest.raises(InputError, match="tracks the clock"):
         prepare_run("paper", "gpm", None, {"follow": "path"})
+    with pytest.raises(InputError, match="tracks the clock"):
+        prepare_run("paper", "ejm-newton", None, {"max_lag": "2"})
+    assert prepare_run("paper", "gpm", None, {"follow": "trajectory"}).controller.path_task is None
+    # a setting "for every controller that has it" (compare, campaigns) reaches only qp and hqp
+    assert "follow" in parameter_names("qp") and "follow" in parameter_names("hqp")
+    assert "follow" not in parameter_names("gpm") and "catch_up" not in parameter_names("pinv")
     with pytest.raises(InputError, match="follow mode"):
         prepare_run("paper", "qp", None, {"follow": "spline"})
     with pytest.raises(InputError, match="kinematics=planar"):
