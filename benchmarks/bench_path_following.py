@@ -72,6 +72,31 @@ def run_pass(follow: str) -> tuple[float, float, int]:
     return float(np.median(times) * 1e6), second / len(times), len(times)
 
 
+def same_states() -> tuple[float, float]:
+    """(trajectory solve, path solve with the progress free) [µs], medians at the trajectory run's own
+    configurations: what the extra variable costs where the arm is the same."""
+    scenario, hand, clock, rotation0 = build("trajectory")
+    _, follow, along, _ = build("path")
+    model, dt = scenario.robot.model, scenario.dt
+    state = KinematicState(scenario.robot, scenario.q0)
+    a, b = [], []
+    for k in range(1, scenario.samples + 1):
+        ref = scenario.path.reference(k)
+        hand.set_target(position=ref.position, rotation=ref.rotation @ rotation0)
+        follow.cycle, follow.s = k - 1, float(k - 1)
+        follow.begin()
+        follow.free = True
+        t0 = time.perf_counter()
+        along.solve(state, dt)
+        t1 = time.perf_counter()
+        result = clock.solve(state, dt)
+        t2 = time.perf_counter()
+        b.append(t1 - t0)
+        a.append(t2 - t1)
+        state.update(pin.integrate(model, state.q, result.dq))
+    return float(np.median(a) * 1e6), float(np.median(b) * 1e6)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--passes", type=int, default=5)
@@ -82,13 +107,17 @@ def main() -> None:
     for _ in range(args.passes):
         for follow in figures:
             figures[follow].append(run_pass(follow))
+    same = [same_states() for _ in range(args.passes)]
     clock = float(np.median([f[0] for f in figures["trajectory"]]))
     for follow, runs in figures.items():
         step = float(np.median([f[0] for f in runs]))
         print(
             f"{follow:>10}: {step:7.1f} µs per step (passes: {', '.join(f'{f[0]:.0f}' for f in runs)}); "
-            f"second solve in {runs[0][1]:.0%} of {runs[0][2]} cycles; {step / clock:.2f}× the trajectory step"
+            f"progress free in {runs[0][1]:.0%} of {runs[0][2]} cycles; {step / clock:.2f}× the trajectory step"
         )
+    a, b = float(np.median([f[0] for f in same])), float(np.median([f[1] for f in same]))
+    print(f"at the trajectory run's configurations: one solve {a:.1f} µs, with the progress variable {b:.1f} µs "
+          f"({b / a:.2f}×)")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -126,6 +126,7 @@ class PathTask(Task):
         self._unit = self._t
         self._norm = 0.0
         self._sqrt_w = np.eye(self.dim - 1)
+        self._scale: float | None = 1.0  # W^{1/2} = scale · I (None: the matrix _sqrt_w)
         self._aim(0.0)
 
     @property
@@ -147,8 +148,10 @@ class PathTask(Task):
         norm = self._norm = float(np.linalg.norm(t))
         self._unit = t / norm if norm > 0 else t
         if self.contour_weight == self.lag_weight or norm == 0.0:  # exactly the frame task's rows when w_c = w_l
-            self._sqrt_w = np.sqrt(self.contour_weight) * np.eye(len(t))
+            self._scale = float(np.sqrt(self.contour_weight))
+            self._sqrt_w = self._scale * np.eye(len(t))
             return
+        self._scale = None
         along = np.outer(t, t) / norm**2
         self._sqrt_w = np.sqrt(self.contour_weight) * (np.eye(len(t)) - along) + np.sqrt(self.lag_weight) * along
 
@@ -202,14 +205,24 @@ class PathTask(Task):
     # ----------------------------------------------------------------- rows
     def error(self, state: KinematicState) -> np.ndarray:
         """[W^{1/2} e; 0] with e = x_ref(s_goal) − x(q) (dim,)."""
-        return np.concatenate([self._sqrt_w @ self.frame_task.error(state), [0.0]])
+        e = self.frame_task.error(state)
+        scale = self._scale
+        if scale is None:
+            e = self._sqrt_w @ e
+        elif scale != 1.0:
+            e = scale * e
+        return np.append(e, 0.0)
 
     def jacobian(self, state: KinematicState) -> np.ndarray:
         """[[W^{1/2} J, −W^{1/2} t̂], [0, √w_p]], shape (dim, nv + 1): Δq's columns, then μ's."""
         J = self.frame_task.jacobian(state)
         out = np.zeros((self.dim, J.shape[1] + 1))
-        out[:-1, :-1] = self._sqrt_w @ J
+        scale = self._scale
+        if scale is None:
+            out[:-1, :-1] = self._sqrt_w @ J
+        else:
+            np.multiply(J, scale, out=out[:-1, :-1])
         if self._norm > 0.0:
-            out[:-1, -1] = -(self._sqrt_w @ self._unit)
+            out[:-1, -1] = -(self._sqrt_w @ self._unit) if scale is None else -scale * self._unit
             out[-1, -1] = np.sqrt(self.progress_weight)
         return out
