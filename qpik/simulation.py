@@ -391,7 +391,10 @@ def simulate(
                 callback(state, k, obstacles)
             if progress and k % max(1, total // 10) == 0:
                 log.info("%s/%s: sample %d of %d", scenario.name, controller.name, k, total)
-            if stop_on_failure and _failing(scenario, measure, state, record.refs[-1], obstacles, result):
+            failing = stop_on_failure and _failing(
+                scenario, measure, state, record.refs[-1], obstacles, result, contour=path_task is not None
+            )
+            if failing:
                 stop_reason = f"step {k}: failure (stop_on_failure)"
                 break
             if path_task is not None and path_task.completed:
@@ -430,10 +433,12 @@ def _failing(
     reference: np.ndarray,
     obstacles: tuple,
     result: StepResult,
+    contour: bool = False,
 ) -> bool:
-    """True when the sample just done fails: a link penetrates, tracking beyond tolerance, or a failed step."""
+    """True when the sample just done fails: a link penetrates, the tracking error (with ``contour``: the
+    distance to the path, follow=path) beyond tolerance, or a failed step."""
     x, per_link, _ = measure(state.q, obstacles)
-    error = float(np.linalg.norm(reference - x))
+    error = float(path_distances(scenario.path, x[None])[0]) if contour else float(np.linalg.norm(reference - x))
     return bool(per_link.min() < 0 or error > scenario.tolerance or result.status == "failed")
 
 

@@ -152,3 +152,13 @@ def test_a_path_run_saves_its_progress(tmp_path):
     np.testing.assert_array_equal(saved.contour_error, traj.contour_error)
     assert len(saved.progress) == len(saved.q) and saved.progress[0] == 0.0
     assert np.all(np.diff(saved.progress) >= 0)  # the progress never goes back
+
+
+def test_stop_on_failure_judges_a_path_run_by_its_contour_error():
+    """A tolerance between the run's contour error (102.3 mm, going around the sphere) and its tracking error
+    against the moving reference (104.4 mm): the run goes on and succeeds, judged by the distance to the path."""
+    scenario, controller = prepare_run("panda-sphere", "qp", None, {"follow": "path", "tolerance": "0.1033"})
+    traj = simulate(controller, scenario, stop_on_failure=True)
+    m = compute_metrics(traj)
+    assert m.path_completed and m.success and traj.stop_reason == ""
+    assert m.tracking_error_max > scenario.tolerance > m.contour_error_max  # judged by the distance to the path

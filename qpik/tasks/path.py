@@ -59,7 +59,7 @@ class PathTask(Task):
     Args:
         robot: the robot.
         frame: the frame that follows the path.
-        path: a path of :mod:`qpik.paths` (``at(s)``, ``rate(s)``, ``samples``).
+        path: a path of :mod:`qpik.paths` (``at(s)``, ``rate(s)``, ``samples``, ``dt``).
         rows: the frame's rows, as for :class:`FrameTask` ("position", "pose", "position2d", …).
         start_rotation: the frame's world rotation at the start, which the path's relative rotation turns
             (needed for rows with orientation).
