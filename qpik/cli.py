@@ -81,7 +81,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.view:
         from qpik.viewer import LiveViewer
 
-        viewer = LiveViewer(run.scenario, params=params_dict(run.controller.params))
+        path_task = getattr(run.controller, "path_task", None)
+        reference = path_task.reference_position if path_task is not None else None
+        viewer = LiveViewer(run.scenario, params=params_dict(run.controller.params), reference=reference)
         print(f"meshcat viewer at {viewer.url}", file=sys.stderr)
     callback = viewer.update if viewer else None
     traj, metrics = execute(run, steps=args.steps, progress=not args.no_progress, callback=callback)

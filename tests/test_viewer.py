@@ -363,6 +363,16 @@ def test_live_session_streams_the_run_over_loopback(paper):
             return [m for m in listener.messages[before:] if m["type"] == "set_object" and m["path"] == trace]
 
         assert _wait_for(lambda: len(traces()) >= steps // 5), len(traces())  # re-sent every 5 samples
+
+        def references():
+            ref = "/meshcat/arms/robot/reference"
+            return [
+                m["matrix"] for m in listener.messages[before:] if m["type"] == "set_transform" and m["path"] == ref
+            ]
+
+        assert _wait_for(lambda: len(references()) >= steps), len(references())  # the reference point, each sample
+        last_ref = np.array(references()[-1]).reshape(4, 4).T  # meshcat's column-major matrix
+        np.testing.assert_allclose(last_ref[:3, 3], paper.path.reference(steps).position, atol=1e-6)
         # link4 starts 0.73 m from the circle (active, d < d_infl = 0.9 m) and leaves it after ~16 samples
         pair = "/meshcat/arms/robot/distances/link4_circle0/active"
         shown = [m["value"] for m in listener.messages if m["type"] == "set_property" and m["path"] == pair]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -30,6 +30,8 @@ class LiveViewer:
         pace: playback speed of ``update`` relative to real time (sample time dt); 0 draws as fast as
             the simulation runs.
         trace_every: re-send the end-effector trace every this many samples.
+        reference: the moving reference point [m] of sample k (default: the path's point k; a controller
+            that follows the path gives its own, ``controller.path_task.reference_position``).
 
     Raises:
         QpikError: the meshcat server did not start.
@@ -41,12 +43,14 @@ class LiveViewer:
         params: Mapping[str, Any] | None = None,
         pace: float = 1.0,
         trace_every: int = 5,
+        reference: Callable[[], np.ndarray] | None = None,
     ):
         if not (math.isfinite(pace) and pace >= 0):
             raise InputError(f"pace must be a non-negative speed factor, got {pace!r}")
         self.scenario = scenario
         self.pace = float(pace)
         self.trace_every = max(1, int(trace_every))
+        self.reference = reference
         self._server = MeshcatServer()
         self._vis = connect(self._server)
         self._closed = False
@@ -102,6 +106,9 @@ class LiveViewer:
             if wait > 0:
                 time.sleep(wait)
         self._draw(state, tuple(obstacles))
+        point = np.eye(4)
+        point[:3, 3] = self.reference() if self.reference else self.scenario.path.reference(k).position
+        self._vis[self._arm.reference_node].set_transform(point)
         self._trace.append(self._arm.ee_position(state))
         if k % self.trace_every == 0 or k >= self.scenario.samples:
             self._vis[self._arm.trace_node].set_object(line(np.array(self._trace), self._arm.trace_rgb))
