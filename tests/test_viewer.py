@@ -70,9 +70,10 @@ def count_hue(png: Path, rgb, tolerance_deg: float = 8.0, min_saturation: float 
 def screenshot(url: str, png: Path, budget_ms: int = 2500, attempts: int = 5) -> Path:
     """Headless Chromium screenshot of ``url`` (SwiftShader WebGL, no network, fresh profile).
 
-    Headless Chromium now and then hangs (about one start in ten here, writing nothing): each attempt gets 15 s
-    and a fresh profile, its process group is killed on time-out, and a screenshot written before the hang
-    counts.
+    Headless Chromium now and then hangs (about one start in ten here, writing nothing; on a busy machine with
+    ``--virtual-time-budget`` several in a row): each attempt gets 15 s and a fresh profile, its process group
+    is killed on time-out, and a screenshot written before the hang counts. The first attempt runs the page on
+    virtual time; the retries on real time (``--timeout``, the budget plus 2 s to render), which does not hang.
     """
     errors = []
     for attempt in range(attempts):
@@ -85,7 +86,7 @@ def screenshot(url: str, png: Path, budget_ms: int = 2500, attempts: int = 5) ->
             "--enable-unsafe-swiftshader",
             "--disable-gpu",
             "--disable-dev-shm-usage",
-            f"--virtual-time-budget={budget_ms}",
+            f"--virtual-time-budget={budget_ms}" if attempt == 0 else f"--timeout={budget_ms + 2000}",
             f"--screenshot={png}",
             "--window-size=900,700",
             "--disable-background-networking",
