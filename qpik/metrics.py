@@ -176,6 +176,7 @@ def _lag_max(traj: Trajectory) -> float:
 def compute_metrics(traj: Trajectory) -> Metrics:
     """The metrics of a recorded run."""
     n = traj.completed_steps
+    completed = _path_completed(traj) if traj.follow == "path" else n == traj.steps
     error = _error(traj)[1:] if n else np.zeros(0)
     tracking = traj.tracking_error[1:] if n else np.zeros(0)
     fails = failing_samples(traj) if n else np.zeros(0, dtype=bool)
@@ -199,10 +200,11 @@ def compute_metrics(traj: Trajectory) -> Metrics:
             reason = f"sample {k}: {what} {error[k - 1]:.4g} m exceeds the tolerance {traj.tolerance:g} m"
         else:
             reason = f"sample {k}: controller status {traj.status[k - 1]}"
-    elif traj.follow == "path" and not _path_completed(traj):
-        reason = traj.stop_reason or f"the path was not completed in {n} samples (progress {traj.progress[-1]:.1f})"
-    elif n < traj.steps and traj.follow != "path":
-        reason = traj.stop_reason or f"stopped after {n} of {traj.steps} samples"
+    elif not completed:
+        done_what = f"the path was not completed in {n} samples (progress {traj.progress[-1]:.1f})"
+        if traj.follow != "path":
+            done_what = f"stopped after {n} of {traj.steps} samples"
+        reason = traj.stop_reason or done_what
     done = first - 1 if first is not None else n
     dq = np.diff(traj.q, axis=0) if n else np.zeros((0, traj.q.shape[1]))
     times = traj.step_time * 1e6
@@ -227,7 +229,7 @@ def compute_metrics(traj: Trajectory) -> Metrics:
         params=dict(traj.params),
         steps=traj.steps,
         completed_steps=n,
-        success=bool((_path_completed(traj) if traj.follow == "path" else n == traj.steps) and first is None),
+        success=bool(completed and first is None),
         first_failure_step=first,
         failure_reason=reason,
         arc_deg=float(_progress_at(traj, done) * traj.step_angle_deg),
@@ -254,7 +256,7 @@ def compute_metrics(traj: Trajectory) -> Metrics:
         orientation_error_max=orientation_max,
         orientation_error_rms=orientation_rms,
         follow=traj.follow,
-        path_completed=_path_completed(traj) if traj.follow == "path" else bool(n == traj.steps),
+        path_completed=bool(completed),
         completion_ratio=float(n / nominal) if (nominal := traj.nominal_steps or traj.steps) else 0.0,
         contour_error_max=contour_max,
         contour_error_rms=contour_rms,

@@ -27,7 +27,7 @@ from qpik.exceptions import InputError, UnknownNameError
 from qpik.metrics import compute_metrics
 from qpik.presets import CONTROLLERS, controller_class
 from qpik.presets.base import Controller
-from qpik.presets.follow import FollowParams
+from qpik.presets.follow import FOLLOW_NAMES, clock_only
 from qpik.scenarios import SCENARIO_PARAMS, load_scenario
 from qpik.scenarios.base import Scenario
 from qpik.simulation import Trajectory, simulate
@@ -112,10 +112,6 @@ def split_settings(pairs: Iterable[str]) -> dict[str, str]:
     return settings
 
 
-#: the parameters of path following (qpik.presets.follow)
-FOLLOW_NAMES = frozenset(f.name for f in dataclasses.fields(FollowParams))
-
-
 def parameter_names(controller: str) -> set[str]:
     """The parameter names of controller ``controller`` (its Params fields, and FollowParams' for the
     controllers that can follow a path: qp, hqp).
@@ -193,10 +189,7 @@ def prepare_run(
         if key in FOLLOW_NAMES and not cls.follows_paths:
             if key == "follow" and own[key] == "trajectory":
                 continue
-            raise InputError(
-                f"controller {name!r} tracks the clock; {key} (path following) needs a QP preset (qp, hqp), "
-                "whose step has room for the progress variable"
-            )
+            raise clock_only(name, key)
         if key not in fields:
             raise UnknownNameError(
                 f"parameter of controller {name!r} or scenario setting", key, sorted(fields | set(SCENARIO_PARAMS))

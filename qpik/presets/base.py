@@ -19,7 +19,7 @@ from qpik.controllers.base import build_params
 from qpik.exceptions import InputError
 from qpik.geometry import Obstacle
 from qpik.paths import Reference
-from qpik.presets.follow import FollowParams, split_follow
+from qpik.presets.follow import FollowParams, check_path_following, split_follow
 from qpik.result import StepResult
 from qpik.state import KinematicState
 from qpik.tasks import FrameTask, PathTask, Task
@@ -76,15 +76,8 @@ class Controller(ABC):
         own, follow = split_follow(dict(params or {}))
         self.params = build_params(self.Params, own, f"controller {self.name!r}")
         self.follow: FollowParams = build_params(FollowParams, follow, f"controller {self.name!r}")
-        if self.follow.follow == "path" and not self.follows_paths:
-            raise InputError(
-                f"controller {self.name!r} tracks the clock; follow=path needs a QP preset (qp, hqp), whose "
-                "step has room for the progress variable"
-            )
-        if self.follow.follow == "path" and getattr(self.params, "weights", ()):
-            raise InputError("weights do not apply with follow=path; the path task has contour_weight and lag_weight")
-        if self.follow.follow == "path" and getattr(self.params, "kinematics", "auto") == "planar":
-            raise InputError("kinematics=planar cannot follow a path: the fused planar path has no progress column")
+        if self.follow.follow == "path":
+            check_path_following(self.name, self.follows_paths, self.params)
         if solver is not None and not self.uses_solver:
             raise InputError(f"controller {self.name!r} uses no QP solver, so --solver {solver!r} does not apply")
         self.solver_name: str | None = solver

@@ -62,8 +62,34 @@ class FollowParams:
         )  # fmt: skip
 
 
+#: the parameters of path following
+FOLLOW_NAMES = frozenset(FollowParams.__dataclass_fields__)
+
+
 def split_follow(values: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
     """(the controller's own parameters, the FollowParams ones) of ``values``."""
-    names = set(FollowParams.__dataclass_fields__)
-    own = {k: v for k, v in values.items() if k not in names}
-    return own, {k: v for k, v in values.items() if k in names}
+    own = {k: v for k, v in values.items() if k not in FOLLOW_NAMES}
+    return own, {k: v for k, v in values.items() if k in FOLLOW_NAMES}
+
+
+def clock_only(controller: str, key: str = "follow=path") -> InputError:
+    """The error for path following asked of a controller that tracks the clock."""
+    return InputError(
+        f"controller {controller!r} tracks the clock; {key} (path following) needs a QP preset (qp, hqp), "
+        "whose step has room for the progress variable"
+    )
+
+
+def check_path_following(controller: str, follows_paths: bool, params: Any) -> None:
+    """Refuse follow=path where it cannot run: a controller that tracks the clock, row ``weights`` (the path
+    task weighs contour and lag), or ``kinematics=planar`` (the fused planar path has no progress column).
+
+    Raises:
+        InputError: naming which.
+    """
+    if not follows_paths:
+        raise clock_only(controller)
+    if getattr(params, "weights", ()):
+        raise InputError("weights do not apply with follow=path; the path task has contour_weight and lag_weight")
+    if getattr(params, "kinematics", "auto") == "planar":
+        raise InputError("kinematics=planar cannot follow a path: the fused planar path has no progress column")

@@ -72,10 +72,8 @@ class PaddedConstraint(Constraint):
 
     @property
     def names(self) -> tuple[str, ...]:  # type: ignore[override]
-        inner = tuple(self.constraint.names)
-        if self._box_names is not None:
-            return self._box_names
-        return inner
+        """The wrapped constraint's names (with the aux entries of a box, once evaluated)."""
+        return self._box_names if self._box_names is not None else tuple(self.constraint.names)
 
     def evaluate(self, state: Any, dt: float) -> Inequality | Bounds:
         value = self.constraint.evaluate(state, dt)

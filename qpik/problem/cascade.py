@@ -363,10 +363,11 @@ class Cascade:
         iterations = 0
         conflicts: list[str] = []
         first_outside = False
-        guard = self.priority_tolerance is not None and self._first_task is not None and inspect is None
+        f, tau = self._first_task, self.priority_tolerance
+        check = (f, tau) if f is not None and tau is not None and inspect is None else None
         before: list[np.ndarray | None] = []  # before[k]: Δq of the levels above level k
         for lp in plans:
-            if guard:
+            if check is not None:
                 before.append(None if x is None else x.copy())
             t = lp.terms
             mi = lp.mi
@@ -452,8 +453,8 @@ class Cascade:
                 self._freeze(lp, x)
         if x is None:
             x = np.zeros(nv)
-        if guard:
-            x = self._keep_priorities(state, [*before[1:], x])
+        if check is not None:
+            x = self._keep_priorities(state, [*before[1:], x], *check)
         first = plans[0]
         h0 = rows_of[0][1]
         if (h0 is not None and min(h0.tolist()) < 0.0) or first_outside:
@@ -465,17 +466,14 @@ class Cascade:
             return StepResult(x, "relaxed", max(iterations, 1), residuals, tuple(conflicts), info, message)
         return StepResult(x, "ok", max(iterations, 1), residuals, (), info, "")
 
-    def _keep_priorities(self, state: KinematicState, after: list[np.ndarray | None]) -> np.ndarray:
-        """Δq with each lower level's increment scaled until the task levels above it hold at q ⊕ Δq
-        (module doc); ``after[k]``: Δq of levels 0..k (None: 0)."""
-        nv, f = self.nv, self._first_task
-        assert f is not None and self.priority_tolerance is not None
-        zero = np.zeros(nv)
+    def _keep_priorities(self, state: KinematicState, after: list[np.ndarray | None], f: int, tau: float) -> np.ndarray:
+        """Δq with each lower level's increment scaled until the task levels above it hold at q ⊕ Δq to τ
+        (module doc); ``after[k]``: Δq of levels 0..k (None: 0); ``f``: the first task level."""
+        zero = np.zeros(self.nv)
         points = [zero if p is None else p for p in after]
         x = points[f]
         if not (points[-1] - x).any():
             return points[-1]
-        tau = self.priority_tolerance
         for lp in self.plans:  # the tasks' own arrays, which a task may rewrite at the trial points
             if lp.n_eq:
                 lp.bc = np.array(lp.bc)
