@@ -17,8 +17,15 @@ while the hand is held (qpik.tasks.path): a run then succeeds when the path is c
 (2× the nominal samples), nothing penetrates, no step fails and the contour error (the distance to the path)
 stays within 0.12 m; "far" is then the contour error where the moving reference is farther than d_infl from
 the sphere, and the completion ratio (samples used / nominal samples) is reported. "Completed": the path
-done within the budget, no penetration, no failed step (success without the 0.12 m tolerance). Rates come
-with 95% Wilson intervals
+done within the budget, no penetration, no failed step (success without the 0.12 m tolerance).
+
+The hand's own body reaches beyond its frame (the fingers, 0.1 m below it), so a path sample farther than
+d_infl from the sphere can still put the hand's body, placed exactly on the path with the orientation held,
+closer than d_s to it (:func:`qpik.studies.campaign.panda.hand_on_path_clearance`). "Reachable": no far
+sample does so by more than 2 mm, the problems where far tracking within 2 mm is possible at all (for a
+follower the bound is not strict: its contour error may stay small while the hand lags behind the
+reference). "Far from the hand's body": the error where the hand's body, placed on the path at the
+reference, is farther than d_infl from the sphere. Rates come with 95% Wilson intervals
 (:func:`qpik.studies.campaign.statistics.wilson_interval`), metrics with medians over all runs of a controller.
 """
 
@@ -37,7 +44,7 @@ import numpy as np
 from qpik.collision import CoalDistanceModel
 from qpik.runs import PreparedRun, build_controller, execute, parameter_names, prepare_run
 from qpik.state import KinematicState
-from qpik.studies.campaign.panda import SETTINGS, Problem, draw, problem_scenario
+from qpik.studies.campaign.panda import SETTINGS, Problem, draw, hand_on_path_clearance, problem_scenario
 from qpik.studies.campaign.statistics import median, wilson_interval
 from qpik.studies.parallel import run_tasks
 
@@ -70,11 +77,20 @@ def run_one(task: tuple[Problem, str, str]) -> dict[str, Any]:
         obstacle.append(model.evaluate(state, with_rows=False).d.min())
     far = sphere.segment_distance(traj.x_ref, traj.x_ref).d > SETTINGS["d_infl"]
     error = traj.contour_error if follow == "path" else traj.tracking_error
+    # the hand's own body on the path: exact tracking is out of reach below d_s − 2 mm
+    hand = hand_on_path_clearance(problem)
+    points = np.array([scene.path.at(float(k))[0] for k in range(len(hand))])
+    path_far = sphere.segment_distance(points, points).d > SETTINGS["d_infl"]
+    progress = traj.progress if follow == "path" else np.arange(len(error), dtype=float)
+    body_far = far & (hand[np.clip(np.rint(progress).astype(int), 0, len(hand) - 1)] > SETTINGS["d_infl"])
     row.update(
         problem=problem.index,
         min_clearance_obstacle=float(min(obstacle)),
         far_samples=int(far.sum()),
         far_tracking_error_max=float(error[far].max()) if far.any() else None,
+        hand_on_path_clearance_far=float(hand[path_far].min()) if path_far.any() else None,
+        far_reachable=bool(not path_far.any() or hand[path_far].min() >= SETTINGS["d_s"] - 2e-3),
+        body_far_error_max=float(error[body_far].max()) if body_far.any() else None,
         safe=bool(
             (row["path_completed"] if follow == "path" else traj.completed_steps == traj.steps)
             and traj.clearance_links.min() >= SETTINGS["d_s"] - 1e-3
@@ -102,6 +118,10 @@ def summarise(rows: list[dict[str, Any]], controllers: list[str]) -> list[dict[s
         safe = sum(1 for r in mine if r.get("safe"))
         far = [r for r in mine if r.get("far_tracking_error_max") is not None]
         far_ok = sum(1 for r in far if r["far_tracking_error_max"] <= 2e-3)
+        reachable = [r for r in far if r.get("far_reachable")]
+        reachable_ok = sum(1 for r in reachable if r["far_tracking_error_max"] <= 2e-3)
+        body = [r for r in mine if r.get("body_far_error_max") is not None]
+        body_ok = sum(1 for r in body if r["body_far_error_max"] <= 2e-3)
         out.append(
             {
                 "controller": name,
@@ -116,6 +136,12 @@ def summarise(rows: list[dict[str, Any]], controllers: list[str]) -> list[dict[s
                 "far_runs": len(far),
                 "far_within_2mm": far_ok,
                 "far_wilson_95": wilson_interval(far_ok, len(far)),
+                "far_reachable_runs": len(reachable),
+                "far_reachable_within_2mm": reachable_ok,
+                "far_reachable_wilson_95": wilson_interval(reachable_ok, len(reachable)),
+                "body_far_runs": len(body),
+                "body_far_within_2mm": body_ok,
+                "body_far_wilson_95": wilson_interval(body_ok, len(body)),
                 "medians": {k: median(r.get(k) for r in mine) for k in MEDIAN_KEYS},
                 "completion_ratio_median": median(r.get("completion_ratio") for r in mine),
                 "completion_ratio_p90": _percentile([r.get("completion_ratio") for r in mine], 90),
@@ -149,9 +175,9 @@ def markdown(summary: list[dict[str, Any]]) -> str:
 
     lines = [
         "| controller | success (95% CI) | completed (95% CI) | safe (95% CI) | far tracking ≤ 2 mm (95% CI) "
-        "| median max error [mm] "
+        "| … where reachable (95% CI) | far from the hand's body ≤ 2 mm (95% CI) | median max error [mm] "
         "| median far error [mm] | median min clearance [mm] | median step [µs] | completion ratio median / p90 |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for s in summary:
         m = s["medians"]
@@ -160,6 +186,8 @@ def markdown(summary: list[dict[str, Any]]) -> str:
             f"| {rate(s['completed'], s['runs'], s['completed_wilson_95'])} "
             f"| {rate(s['safe'], s['runs'], s['safe_wilson_95'])} "
             f"| {rate(s['far_within_2mm'], s['far_runs'], s['far_wilson_95'])} "
+            f"| {rate(s['far_reachable_within_2mm'], s['far_reachable_runs'], s['far_reachable_wilson_95'])} "
+            f"| {rate(s['body_far_within_2mm'], s['body_far_runs'], s['body_far_wilson_95'])} "
             f"| {mm(m['tracking_error_max'])} | {mm(m['far_tracking_error_max'])} "
             f"| {mm(m['min_clearance_links'])} | {m['step_time_median_us']:.0f} "
             f"| {s['completion_ratio_median']:.2f} / {s['completion_ratio_p90']:.2f} |"

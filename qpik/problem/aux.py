@@ -34,6 +34,13 @@ class PaddedTask(Task):
         self._J = np.zeros((task.dim, nx))
         own = int(getattr(task, "aux_dim", 0))
         self._columns = np.r_[0:nv, offset : offset + own] if offset is not None else None
+        #: the task's own Jacobian spans x as it is (the one aux task, its variables last): handed on
+        self._spans = offset == nv and nx == nv + own
+
+    @property
+    def constant_jacobian(self) -> bool:  # type: ignore[override]
+        """The wrapped task's Jacobian is constant, and this task owns no variable (its padding is constant)."""
+        return self._columns is None and bool(getattr(self.task, "constant_jacobian", False))
 
     @property
     def weight(self) -> Any:  # type: ignore[override]
@@ -48,6 +55,8 @@ class PaddedTask(Task):
 
     def jacobian(self, state: Any) -> np.ndarray:
         J = self.task.jacobian(state)
+        if self._spans:
+            return J
         if self._columns is None:
             self._J[:, : self.nv] = J
         else:
@@ -113,10 +122,14 @@ class AuxBounds(Constraint):
         self._upper = np.full(nx, np.inf)
 
     def evaluate(self, state: Any, dt: float) -> Bounds:
-        lower, upper = self.task.aux_bounds()  # type: ignore[attr-defined]
-        rows = slice(self.offset, self.offset + self.dim)
-        self._lower[rows], self._upper[rows] = lower, upper
+        self.aux_box(self._lower, self._upper)
         return Bounds(self._lower, self._upper, self.names)
+
+    def aux_box(self, lower: np.ndarray, upper: np.ndarray) -> None:
+        """Write the task's ``aux_bounds()`` into its entries of a box over x (the other entries untouched)."""
+        lo, hi = self.task.aux_bounds()  # type: ignore[attr-defined]
+        rows = slice(self.offset, self.offset + self.dim)
+        lower[rows], upper[rows] = lo, hi
 
 
 def padded_levels(levels: tuple[Level, ...], nv: int) -> tuple[tuple[Level, ...], dict[str, slice], int]:

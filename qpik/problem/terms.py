@@ -44,6 +44,9 @@ class TaskSlot:
     identity: bool
     source: TaskSource | None
     weight: Any = None
+    #: the size d of a leading identity, J = [I_d 0] with a scalar weight (a posture over x = [Δq; a],
+    #: qpik.problem.aux; d = nv for J = I), folded by a weighted level; 0: not one
+    folds: int = 0
 
     def values(self, state: KinematicState) -> tuple[np.ndarray, np.ndarray]:
         """(J, e) of the task at ``state`` (from the fused evaluator when one covers it)."""
@@ -51,6 +54,10 @@ class TaskSlot:
             return self.source(state)
         task = self.task
         return task.jacobian(state), task.error(state)
+
+    def error(self, state: KinematicState) -> np.ndarray:
+        """e of the task at ``state`` (a folded identity task needs no Jacobian)."""
+        return self.task.error(state) if self.source is None else self.source(state)[1]
 
 
 @dataclass(eq=False)
@@ -190,12 +197,16 @@ class LevelTerms:
             J = np.asarray(t.jacobian(state), dtype=float)
             if J.shape != (t.dim, nv):
                 raise InputError(f"task {t.name!r}: jacobian has shape {J.shape}, expected ({t.dim}, {nv})")
-            identity = bool(getattr(t, "constant_jacobian", False)) and t.dim == nv and np.array_equal(J, eye)
-            self.tasks.append(TaskSlot(t, slice(r, r + t.dim), identity, sources.get(id(t))))
-            r += t.dim
-        self.identity_tasks = [s for s in self.tasks if s.identity and np.ndim(s.task.weight) == 0]
-        self.row_tasks = [s for s in self.tasks if s not in self.identity_tasks]
-        self.identity_only = bool(self.tasks) and not self.row_tasks
+            constant, d = bool(getattr(t, "constant_jacobian", False)), t.dim
+            identity = constant and d == nv and np.array_equal(J, eye)
+            leading = constant and np.array_equal(J[:, :d], eye[:d, :d]) and not J[:, d:].any()
+            folds = d if leading and np.ndim(t.weight) == 0 else 0
+            self.tasks.append(TaskSlot(t, slice(r, r + d), identity, sources.get(id(t)), folds=folds))
+            r += d
+        #: the tasks a weighted level folds into H and g, and the others
+        self.identity_tasks = [s for s in self.tasks if s.folds]
+        self.row_tasks = [s for s in self.tasks if not s.folds]
+        self.identity_only = bool(self.tasks) and all(s.identity and np.ndim(s.task.weight) == 0 for s in self.tasks)
         #: every task's rows (a cascade level), and the rows of the tasks a weighted level does not fold
         self.rows = RowBlock(self.tasks, nv, state)
         self.unfolded = RowBlock(self.row_tasks, nv, state)
@@ -242,23 +253,33 @@ class LevelTerms:
     def _fused_box(self, sources: dict[Any, Callable[..., Any]]) -> Callable[[KinematicState, float], Any] | None:
         """One call for the box of a level whose bounds are a JointPositionLimits of vector joints and/or a
         VelocityLimits (compiled), or a fused evaluator's box; None: the generic intersection."""
-        kinds = {type(s.constraint) for s in self.bounds}
-        if not self.bounds or not kinds <= {JointPositionLimits, VelocityLimits} or len(kinds) != len(self.bounds):
+        # over x = [Δq; a] (qpik.problem.aux): the joint boxes on Δq's entries, each aux box on its own
+        aux = [s.constraint for s in self.bounds if hasattr(s.constraint, "aux_box")]
+        joint = [getattr(s.constraint, "constraint", s.constraint) for s in self.bounds if s.constraint not in aux]
+        kinds = {type(c) for c in joint}
+        if not joint or not kinds <= {JointPositionLimits, VelocityLimits} or len(kinds) != len(joint):
             return None
         key = tuple(sorted(id(s.constraint) for s in self.bounds))
         if key in sources:
             return sources[key]
-        jl = next((s.constraint for s in self.bounds if type(s.constraint) is JointPositionLimits), None)
-        vl = next((s.constraint for s in self.bounds if type(s.constraint) is VelocityLimits), None)
+        jl = next((c for c in joint if type(c) is JointPositionLimits), None)
+        vl = next((c for c in joint if type(c) is VelocityLimits), None)
         if _qpk is None or (jl is not None and not jl._vector):
             return None
         lo, hi = self.lower, self.upper
+        n = len(jl._lo) if jl is not None else len(vl._v)  # type: ignore[union-attr]
+        joint_lo, joint_hi = lo[:n], hi[:n]
+        if aux:
+            lo[n:], hi[n:] = -np.inf, np.inf
         limits = (jl._lo, jl._hi) if jl is not None else (None, None)
         kernel_box = _qpk.box
 
         def box(state: KinematicState, dt: float) -> tuple[np.ndarray, np.ndarray, bool]:
             vdt = vl.arrays(dt)[1] if vl is not None else None
-            return lo, hi, bool(kernel_box(*limits, vdt, state.q, lo, hi, CONFLICT_TOL))
+            outside = bool(kernel_box(*limits, vdt, state.q, joint_lo, joint_hi, CONFLICT_TOL))
+            for c in aux:
+                c.aux_box(lo, hi)
+            return lo, hi, outside
 
         return box
 

@@ -89,6 +89,9 @@ class WeightedLevel:
         self._g = np.empty(nv)
         self._p = np.zeros(nv)
         self._eye = np.eye(nv)
+        # the diagonal of H past a leading identity's block (x = [Δq; a]: a posture weighs Δq only)
+        d = min((s.folds for s in terms.identity_tasks), default=nv)
+        self._tail_diagonal = self._H.reshape(-1)[d * (nv + 1) :: nv + 1]
         #: a fused evaluator of (H, g, G, h, lower, upper, outside), or None (qpik.planar)
         self.fused: Any = None
 
@@ -104,20 +107,27 @@ class WeightedLevel:
         reg = self.damping
         pc: float = 0.0
         p: Any = None
+        tail = 0.0  # the folded weights that do not reach the entries past a leading identity (aux variables)
         if t.identity_tasks:
             if len(t.identity_tasks) == 1:
                 slot = t.identity_tasks[0]
                 wi = float(slot.task.weight)
                 reg += wi
                 pc = wi * slot.task.gain
-                p = slot.values(state)[1]
+                p = slot.error(state)
+                if slot.folds < self.nv:
+                    tail = wi
+                    self._p[: slot.folds] = p
+                    p = self._p
             else:
                 p = self._p
                 p.fill(0.0)
                 for slot in t.identity_tasks:
                     wi = float(slot.task.weight)
                     reg += wi
-                    p += (wi * slot.task.gain) * slot.values(state)[1]
+                    p[: slot.folds] += (wi * slot.task.gain) * slot.error(state)
+                    if slot.folds < self.nv:
+                        tail += wi
                 pc = 1.0
         H, g = self._H, self._g
         J: Any = None
@@ -128,6 +138,8 @@ class WeightedLevel:
             w = None if t.unfolded.unit_weights else t.unfolded.w
         if _qpk is not None and J is not None:
             _qpk.ls_objective(J, e, w, reg, pc, p, H, g)
+            if tail:
+                self._tail_diagonal -= tail
             return H, g
         if J is None:
             np.multiply(self._eye, reg, out=H)
@@ -140,6 +152,8 @@ class WeightedLevel:
             np.negative(g, out=g)
         if p is not None:
             g -= pc * p
+        if tail:
+            self._tail_diagonal -= tail  # the folded weights off the entries past the leading block
         return H, g
 
     def rows(self, state: KinematicState, dt: float) -> tuple:

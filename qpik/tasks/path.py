@@ -150,10 +150,15 @@ class PathTask(Task):
         if self.contour_weight == self.lag_weight or norm == 0.0:  # exactly the frame task's rows when w_c = w_l
             self._scale = float(np.sqrt(self.contour_weight))
             self._sqrt_w = self._scale * np.eye(len(t))
-            return
-        self._scale = None
-        along = np.outer(t, t) / norm**2
-        self._sqrt_w = np.sqrt(self.contour_weight) * (np.eye(len(t)) - along) + np.sqrt(self.lag_weight) * along
+        else:
+            self._scale = None
+            along = np.outer(t, t) / norm**2
+            self._sqrt_w = np.sqrt(self.contour_weight) * (np.eye(len(t)) - along) + np.sqrt(self.lag_weight) * along
+        # μ's column of the rows, [−W^{1/2} t̂; √w_p] (zero when the path stands still)
+        self._mu_column = np.zeros(self.dim)
+        if norm > 0.0:
+            self._mu_column[:-1] = -(self._sqrt_w @ self._unit)
+            self._mu_column[-1] = np.sqrt(self.progress_weight)
 
     def begin(self) -> None:
         """Start control cycle k + 1: the goal min(k + 1, s + κ, s_end), σ held at 0 (the clock's step)."""
@@ -206,23 +211,25 @@ class PathTask(Task):
     def error(self, state: KinematicState) -> np.ndarray:
         """[W^{1/2} e; 0] with e = x_ref(s_goal) − x(q) (dim,)."""
         e = self.frame_task.error(state)
+        out = np.empty(self.dim)
         scale = self._scale
         if scale is None:
-            e = self._sqrt_w @ e
-        elif scale != 1.0:
-            e = scale * e
-        return np.append(e, 0.0)
+            np.matmul(self._sqrt_w, e, out=out[:-1])
+        else:
+            np.multiply(e, scale, out=out[:-1])
+        out[-1] = 0.0
+        return out
 
     def jacobian(self, state: KinematicState) -> np.ndarray:
         """[[W^{1/2} J, −W^{1/2} t̂], [0, √w_p]], shape (dim, nv + 1): Δq's columns, then μ's."""
         J = self.frame_task.jacobian(state)
-        out = np.zeros((self.dim, J.shape[1] + 1))
+        nv = J.shape[1]
+        out = np.empty((self.dim, nv + 1))
         scale = self._scale
         if scale is None:
-            out[:-1, :-1] = self._sqrt_w @ J
+            np.matmul(self._sqrt_w, J, out=out[:-1, :-1])
         else:
             np.multiply(J, scale, out=out[:-1, :-1])
-        if self._norm > 0.0:
-            out[:-1, -1] = -(self._sqrt_w @ self._unit) if scale is None else -scale * self._unit
-            out[-1, -1] = np.sqrt(self.progress_weight)
+        out[-1, :-1] = 0.0
+        out[:, -1] = self._mu_column
         return out

@@ -14,9 +14,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import coal
 import numpy as np
+import pinocchio as pin
 
-from qpik.collision import CoalDistanceModel, coal_distance_factory
+from qpik.collision import CoalDistanceModel, coal_distance_factory, obstacle_shape
 from qpik.exceptions import InputError
 from qpik.geometry import Sphere
 from qpik.paths import CirclePath
@@ -114,3 +116,40 @@ def draw(seed: int, index: int, max_draws: int = 50) -> Problem:
             continue
         return problem
     raise InputError(f"problem {index}: no valid draw in {max_draws} attempts")
+
+
+def hand_on_path_clearance(problem: Problem) -> np.ndarray:
+    """The sphere's distance to the hand's own body placed exactly on the path, per sample (samples + 1,) [m].
+
+    The bodies rigid with the hand frame (every collision body on its parent joint: link 7, the hand, the
+    locked fingers) are placed where exact tracking puts them, the hand frame at the path's sample with the
+    start orientation held, and measured to the sphere with coal on their convex hulls, as the controllers
+    measure them. Where this is below d_s no controller that holds the orientation and keeps d_s can
+    track the sample exactly: its error there is at least d_s minus this clearance, whatever the schedule.
+    """
+    robot = panda()
+    model, geometry = robot.model, robot.collision_model
+    assert geometry is not None  # panda() loads its collision bodies
+    hand = robot.frame_id("panda_hand")
+    data, gdata = model.createData(), geometry.createData()
+    pin.framesForwardKinematics(model, data, np.array(PANDA_Q0))
+    pin.updateGeometryPlacements(model, data, geometry, gdata)
+    start = data.oMf[hand]
+    joint = model.frames[hand].parentJoint
+    rigid = [
+        (obj.geometry, start.actInv(gdata.oMg[g]))
+        for g, obj in enumerate(geometry.geometryObjects)
+        if obj.parentJoint == joint
+    ]
+    path = problem_scenario(problem).path
+    sphere, sphere_placement = obstacle_shape(Sphere("sphere", center=np.array(problem.sphere_center),
+                                                     radius=problem.sphere_radius))  # fmt: skip
+    request, result = coal.DistanceRequest(), coal.DistanceResult()
+    out = np.empty(path.samples + 1)
+    for k in range(path.samples + 1):
+        position, rotation = path.at(float(k))
+        placed = pin.SE3(rotation @ start.rotation, position)
+        out[k] = min(
+            coal.distance(shape, placed * offset, sphere, sphere_placement, request, result) for shape, offset in rigid
+        )
+    return out
