@@ -2,6 +2,7 @@
 
 Run:  python experiments/panda_campaign.py --problems 200 --seed 7 --workers 2 [--out DIR]
       python experiments/panda_campaign.py --problems 200 --seed 7 --controllers qp,hqp --follow trajectory,path
+      python experiments/panda_campaign.py ... --task position   (the same problems, the hand's orientation free)
       python experiments/panda_campaign.py --builtin     (the figures of panda-sphere and ur5-box)
 
 The problems (the Panda at q0 holding its hand's orientation along a random circle, a random sphere
@@ -11,7 +12,8 @@ Every controller gets the scene's settings where it has the parameter: d_s = 0.0
 ξ = 0.04 m per sample (the panda-sphere defaults). A run succeeds (DESIGN §2) when every sample is
 done, no body penetrates, no step fails and the tracking error stays within 0.12 m (the path may
 cross the sphere, so the hand must leave it). Also counted: "safe", every body at least d_s − 1e-3 m
-from the sphere and from the other links at every sample, and the tracking error where the path is
+from the sphere and every self pair at least d_s_self − 1e-3 m (5 mm, the dampers' own safety distance
+for self pairs) at every sample, and the tracking error where the path is
 farther than d_infl from the sphere ("far tracking"). With ``--follow path`` (qp, hqp) the reference waits
 while the hand is held (qpik.tasks.path): a run then succeeds when the path is completed within the budget
 (2× the nominal samples), nothing penetrates, no step fails and the contour error (the distance to the path)
@@ -42,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from qpik.collision import CoalDistanceModel
+from qpik.constraints.damper import SELF_SAFETY_DISTANCE
 from qpik.runs import PreparedRun, build_controller, execute, parameter_names, prepare_run
 from qpik.state import KinematicState
 from qpik.studies.campaign.panda import SETTINGS, Problem, draw, hand_on_path_clearance, problem_scenario
@@ -60,10 +63,10 @@ MEDIAN_KEYS = (
 )
 
 
-def run_one(task: tuple[Problem, str, str]) -> dict[str, Any]:
+def run_one(task: tuple[Problem, str, str, str]) -> dict[str, Any]:
     """Run one controller on one problem: the DESIGN §2 metrics plus the campaign's own figures."""
-    problem, name, follow = task
-    scene = problem_scenario(problem)
+    problem, name, follow, task_type = task
+    scene = problem_scenario(problem, task_type)
     params: dict[str, Any] = {k: v for k, v in SETTINGS.items() if k in parameter_names(name)}
     if follow != "trajectory":
         params["follow"] = follow
@@ -93,16 +96,17 @@ def run_one(task: tuple[Problem, str, str]) -> dict[str, Any]:
         body_far_error_max=float(error[body_far].max()) if body_far.any() else None,
         safe=bool(
             (row["path_completed"] if follow == "path" else traj.completed_steps == traj.steps)
-            and traj.clearance_links.min() >= SETTINGS["d_s"] - 1e-3
+            and min(obstacle) >= SETTINGS["d_s"] - 1e-3
+            and traj.clearance_links.min() >= SELF_SAFETY_DISTANCE - 1e-3  # the self pairs' own d_s
         ),
         run=f"{name}/{follow}" if follow != "trajectory" else name,
     )
     return row
 
 
-def failed(task: tuple[Problem, str, str], message: str) -> dict[str, Any]:
+def failed(task: tuple[Problem, str, str, str], message: str) -> dict[str, Any]:
     """The row of a run that raised (one problem must not lose the campaign)."""
-    problem, name, follow = task
+    problem, name, follow, _ = task
     return {"problem": problem.index, "controller": name, "run": name if follow == "trajectory" else f"{name}/{follow}",
             "error": message}  # fmt: skip
 
@@ -239,6 +243,8 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--controllers", default="pinv,gpm,ejm-newton,qp,hqp")
     parser.add_argument("--follow", default="trajectory", help="trajectory, path or both (comma-separated)")
+    parser.add_argument("--task", choices=("pose", "position"), default="pose",
+                        help="the hand holds its orientation (pose, the campaign's) or not (position)")  # fmt: skip
     parser.add_argument("--out", type=Path, help="write problems.json, runs.json, summary.json, summary.md")
     parser.add_argument("--builtin", action="store_true", help="only print the panda-sphere and ur5-box figures")
     args = parser.parse_args()
@@ -250,7 +256,7 @@ def main() -> None:
     t0 = time.perf_counter()
     problems = [draw(args.seed, i) for i in range(args.problems)]
     modes = [f.strip() for f in args.follow.split(",") if f.strip()]
-    tasks = [(p, c, f) for p in problems for c in controllers for f in modes]
+    tasks = [(p, c, f, args.task) for p in problems for c in controllers for f in modes]
     controllers = [c if f == "trajectory" else f"{c}/{f}" for c in controllers for f in modes]
     batch = run_tasks(run_one, tasks, failure=failed, workers=args.workers, progress=True, label="panda campaign")
     rows = [r for r in batch.results if r is not None]
@@ -258,7 +264,7 @@ def main() -> None:
     wall = time.perf_counter() - t0
     table = markdown(summary)
     print(
-        f"{args.problems} problems (seed {args.seed}), {len(controllers)} controllers, "
+        f"{args.problems} problems (seed {args.seed}, {args.task} task), {len(controllers)} controllers, "
         f"{args.workers} workers: {wall:.0f} s; draws per problem: mean "
         f"{np.mean([p.draws for p in problems]):.2f}; far samples per problem: median "
         f"{np.median([r.get('far_samples', 0) for r in rows if r['run'] == controllers[0]]):.0f}"

@@ -56,8 +56,13 @@ def hand_start() -> np.ndarray:
     return KinematicState(robot, np.array(PANDA_Q0)).frame_position(robot.frame_id("panda_hand"))
 
 
-def problem_scenario(problem: Problem) -> Scenario:
-    """The problem as a scenario (raises InputError when the path leaves the arm's reach)."""
+def problem_scenario(problem: Problem, task_type: str = "pose") -> Scenario:
+    """The problem as a scenario (raises InputError when the path leaves the arm's reach).
+
+    ``task_type`` "pose" (the campaign's: the hand holds its orientation) or "position" (the orientation free).
+    """
+    if task_type not in ("pose", "position"):
+        raise InputError(f"Panda campaign: task_type must be 'pose' or 'position', got {task_type!r}")
     robot = panda()
     path = CirclePath(
         center=np.array(problem.center),
@@ -73,7 +78,7 @@ def problem_scenario(problem: Problem) -> Scenario:
         robot=robot,
         q0=np.array(PANDA_Q0),
         end_effector="panda_hand",
-        task_type="pose",
+        task_type=task_type,
         path=path,
         obstacles=(Sphere("sphere", center=np.array(problem.sphere_center), radius=problem.sphere_radius),),
         links=tuple(robot.chain_segments("panda_hand")),
