@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from qpik.collision import CoalDistanceModel
+from qpik.exceptions import InputError
 from qpik.runs import PreparedRun, build_controller, execute
 from qpik.scenarios.arms import PANDA_Q0
 from qpik.state import KinematicState
@@ -56,3 +57,10 @@ def test_the_sphere_in_the_way_puts_the_hand_s_body_within_d_s(problem):
     points = np.array([scene.path.at(float(k))[0] for k in range(len(clearance))])
     far = scene.obstacles[0].segment_distance(points, points).d > SETTINGS["d_infl"]
     assert far.any() and clearance[far].min() < SETTINGS["d_s"] - 2e-3
+
+
+def test_the_problems_can_leave_the_orientation_free(problem):
+    assert problem_scenario(problem).task_type == "pose"
+    assert problem_scenario(problem, "position").task_type == "position"
+    with pytest.raises(InputError, match="task_type must be 'pose' or 'position'"):
+        problem_scenario(problem, "orientation")
