@@ -1,11 +1,13 @@
 """What a user's own task or constraint costs per step beyond its own evaluation (pinned, interleaved).
 
 On the peers' Panda scene with its sphere (pose task, posture, the dampers of 15 pairs, limits; one level),
-four problems are timed step by step, interleaved round-robin: the built-in terms alone; with a user Task
-whose error and Jacobian return precomputed arrays (its own evaluation ≈ two Python calls); with a user
-Constraint returning a precomputed Inequality of one inactive row (stacked under the dampers' rows, one more
-row for the solver); and with both. The overhead of a term is the step time with it minus the step time
-without it, minus the time of its own methods measured alone.
+four problems are solved at the same states, one after the other in a rotating order at every step: the
+built-in terms alone; with a user Task whose error and Jacobian return precomputed arrays (its own
+evaluation ≈ two Python calls); with a user Constraint returning a precomputed Inequality of one inactive
+row (stacked under the dampers' rows, one more row for the solver); and with both. The four share the
+built-in terms' objects (one damper, one set of limits), so that they do the same built-in work; the states
+are those of the built-in problem's own run along the path. The overhead of a term is the median over the
+steps of (solve with it − solve without it), minus the time of its own methods measured alone.
 
     python benchmarks/bench_user_terms.py [--steps 2000] [--rounds 5] [--core 1]
 """
@@ -52,33 +54,42 @@ class ConstantConstraint(Constraint):
 
 
 def problems(scene) -> dict[str, tuple[Problem, FrameTask]]:
+    """The four problems (module doc), sharing the built-in terms' objects."""
     robot = scene.robot
     bodies = scene.link_distances().body_names
+    hand = FrameTask(robot, scene.end_effector, rows="pose")
+    tasks = [hand, PostureTask(robot, scene.q0, weight=1e-3, gain=1.0)]
+    damper = VelocityDamper(robot, list(scene.obstacles), d_s=0.02, d_infl=0.3, xi=0.25, bodies=bodies)
+    constraints = [damper, JointPositionLimits(robot), VelocityLimits(robot)]
     out = {}
     for label, extra_task, extra_row in (("built-in", False, False), ("+ task", True, False),
                                          ("+ constraint", False, True), ("+ both", True, True)):  # fmt: skip
-        hand = FrameTask(robot, scene.end_effector, rows="pose")
-        tasks = [hand, PostureTask(robot, scene.q0, weight=1e-3, gain=1.0)]
-        tasks += [ConstantTask(robot.nv)] if extra_task else []
-        damper = VelocityDamper(robot, list(scene.obstacles), d_s=0.02, d_infl=0.3, xi=0.25, bodies=bodies)
-        constraints = [damper, JointPositionLimits(robot), VelocityLimits(robot)]
-        constraints += [ConstantConstraint(robot.nv)] if extra_row else []
-        out[label] = (Problem(robot, [Level(tasks=tasks, constraints=constraints)]), hand)
+        level = Level(tasks=tasks + ([ConstantTask(robot.nv)] if extra_task else []),
+                      constraints=constraints + ([ConstantConstraint(robot.nv)] if extra_row else []))  # fmt: skip
+        out[label] = (Problem(robot, [level]), hand)
     return out
 
 
-def one_pass(scene, problem: Problem, hand: FrameTask, steps: int) -> np.ndarray:
+def one_pass(scene, built: dict[str, tuple[Problem, FrameTask]], steps: int) -> dict[str, np.ndarray]:
+    """Per problem, the time of each step's solve [s], all four at the built-in run's states."""
     state = KinematicState(scene.robot, scene.q0)
-    problem.reset()
+    labels = list(built)
+    for problem, _ in built.values():
+        problem.reset()
+    hand = built["built-in"][1]
     R0 = np.array(state.frame_placement(hand.frame_id).rotation)
-    times = np.empty(steps)
+    times = {label: np.empty(steps) for label in labels}
     for k in range(steps):
         ref = scene.path.reference(k % scene.samples + 1)
         hand.set_target(position=ref.position, rotation=ref.rotation @ R0)
-        t0 = time.perf_counter()
-        dq = problem.solve(state, scene.dt).dq
+        dq = None
+        for label in labels[k % 4 :] + labels[: k % 4]:
+            t0 = time.perf_counter()
+            result = built[label][0].solve(state, scene.dt)
+            times[label][k] = time.perf_counter() - t0
+            if label == "built-in":
+                dq = result.dq
         state.update(pin.integrate(scene.robot.model, state.q, dq))
-        times[k] = time.perf_counter() - t0
     return times
 
 
@@ -106,20 +117,22 @@ def main() -> None:
         os.sched_setaffinity(0, {args.core})
     scene = load_scenario("peer-panda-sphere")
     built = problems(scene)
-    for p, h in built.values():
-        one_pass(scene, p, h, 200)
-    times: dict[str, list[np.ndarray]] = {k: [] for k in built}
-    for _ in range(args.rounds):
-        for label, (p, h) in built.items():
-            times[label].append(one_pass(scene, p, h, args.steps))
-    med = {k: float(np.median(np.concatenate(v))) * 1e6 for k, v in times.items()}
+    one_pass(scene, built, 200)
+    passes = [one_pass(scene, built, args.steps) for _ in range(args.rounds)]
+    times = {label: np.concatenate([p[label] for p in passes]) * 1e6 for label in built}
     task_cost, row_cost = own_cost()
-    print(f"peer-panda-sphere, one level, {args.rounds} x {args.steps} steps per problem; median step [us]")
-    for label, value in med.items():
-        print(f"  {label:14s} {value:6.2f}")
+    print(f"peer-panda-sphere, one level, {args.rounds} x {args.steps} steps at the same states; median solve [us]")
+    for label, value in times.items():
+        print(f"  {label:14s} {float(np.median(value)):6.2f}")
     print(f"own evaluation: task {task_cost:.2f} us, constraint {row_cost:.2f} us")
-    print(f"overhead of a user task:       {med['+ task'] - med['built-in'] - task_cost:5.2f} us (target <= 2)")
-    print(f"overhead of a user constraint: {med['+ constraint'] - med['built-in'] - row_cost:5.2f} us (target <= 2)")
+    for label, own, what in (("+ task", task_cost, "task"), ("+ constraint", row_cost, "constraint")):
+        extra = times[label] - times["built-in"]
+        rounds = [float(np.median((p[label] - p["built-in"]) * 1e6)) - own for p in passes]
+        print(
+            f"overhead of a user {what + ':':12s} {float(np.median(extra)) - own:5.2f} us (target <= 2; per round: "
+            + ", ".join(f"{r:.2f}" for r in rounds)
+            + ")"
+        )
 
 
 if __name__ == "__main__":

@@ -99,6 +99,11 @@ class RowBlock:
         #: the one task of a block whose arrays are handed on as they are (None: the rows are stacked)
         self._direct_slot = slots[0] if direct else None
         self._J_shape, self._e_shape = (r, nv), (r,)
+        #: per task: (its slot, its rows of A and of b as views, whether its Jacobian was written once)
+        self._stacking = [
+            (slot, self.A[rows], self.b[rows], bool(getattr(slot.task, "constant_jacobian", False)))
+            for slot, rows in self.slots
+        ]
         self.refresh_weights()
 
     def refresh_weights(self) -> None:
@@ -139,20 +144,19 @@ class RowBlock:
                     e if e.flags.c_contiguous else np.ascontiguousarray(e)
                 )
         self.refresh_weights()
-        A, b = self.A, self.b
-        for slot, rows in self.slots:
+        for slot, A_rows, b_rows, constant in self._stacking:
             task = slot.task
             J, e = slot.values(state)
             try:
-                if not getattr(task, "constant_jacobian", False):
-                    A[rows] = J
+                if not constant:
+                    A_rows[...] = J
                 if task.gain == 1.0:
-                    b[rows] = e
+                    b_rows[...] = e
                 else:
-                    np.multiply(e, task.gain, out=b[rows])
+                    np.multiply(e, task.gain, out=b_rows)
             except ValueError:
                 raise self._shape_error(task, J, e) from None
-        return A, b
+        return self.A, self.b
 
     def _shape_error(self, task: Task, J: np.ndarray, e: np.ndarray) -> InputError:
         return InputError(
@@ -242,6 +246,11 @@ class LevelTerms:
         self.row_names = tuple(n for s in self.inequalities for n in s.constraint.names)
         self.G = np.zeros((r, nv))
         self.h = np.full(r, np.inf)
+        #: per inequality constraint: (source, its rows of G and of h as views, its row count, the constraint)
+        self._stacking = [
+            (s.source, self.G[s.rows], self.h[s.rows], s.rows.stop - s.rows.start, s.constraint)
+            for s in self.inequalities
+        ]
         self.n_box = nv if self.bounds else 0
         self.lower = np.full(nv, -np.inf)
         self.upper = np.full(nv, np.inf)
@@ -313,14 +322,13 @@ class LevelTerms:
             if len(value.h) != self.n_in:
                 raise self._resized(self.inequalities[0].constraint, len(value.h))
             return value.G, value.h
-        G, h = self.G, self.h
-        for slot in self.inequalities:
-            value = slot.source(state, dt)
-            if len(value.h) != slot.rows.stop - slot.rows.start:
-                raise self._resized(slot.constraint, len(value.h))
-            G[slot.rows] = value.G
-            h[slot.rows] = value.h
-        return G, h
+        for source, G_rows, h_rows, m, constraint in self._stacking:
+            value = source(state, dt)
+            if len(value.h) != m:
+                raise self._resized(constraint, len(value.h))
+            G_rows[...] = value.G
+            h_rows[...] = value.h
+        return self.G, self.h
 
     def _resized(self, constraint: Constraint, rows: int) -> InputError:
         return InputError(
