@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
+
 import cascade_oracle as oracle
 import numpy as np
 import pinocchio as pin
@@ -324,8 +328,7 @@ def test_the_presets_move_as_before(scene, controller):
     """The qp and hqp presets, now built on Problem, give the motion recorded before the redesign: to 1e-9 on
     paper; on the 3D scenes to 1e-6, since coal's GJK (tolerance 1e-9) warm-starts its support search from
     the shared convex hulls' earlier queries, which other tests of the same process change (the recorded
-    run was a process of its own; in a fresh process the motion is the same to 1e-9, and the relaxed
-    steps of ur5-box let a 1e-9 difference grow to 1e-7 over the run)."""
+    run was a process of its own; in a fresh process the motion is the same to 1e-9: the next test)."""
     before = np.load(oracle.DATA / "presets_before.npz")
     sc, ctrl = prepare_run(scene, controller, None, {})
     traj = simulate(ctrl, sc)
@@ -336,6 +339,34 @@ def test_the_presets_move_as_before(scene, controller):
     old = np.asarray(before[f"{scene}/{controller}/status"])
     assert set(np.flatnonzero(traj.status == "relaxed")) <= set(np.flatnonzero(old == "relaxed"))
     assert set(traj.status) <= {"ok", "relaxed", "below_safety"}
+
+
+_FRESH_PRESETS = """
+import json, sys
+import numpy as np
+from qpik.runs import prepare_run
+from qpik.simulation import simulate
+before = np.load(sys.argv[1])
+out = {}
+for scene in ("panda-sphere", "ur5-box"):
+    for controller in ("qp", "hqp"):
+        sc, ctrl = prepare_run(scene, controller, None, {})
+        traj = simulate(ctrl, sc)
+        out[scene + "/" + controller] = float(np.abs(traj.q - before[scene + "/" + controller + "/q"]).max())
+print(json.dumps(out))
+"""
+
+
+def test_the_3d_presets_move_as_before_to_1e_9_in_a_process_of_their_own():
+    """In a process of their own, as the recorded runs were, coal's warm starts begin where the recording's
+    did, and the 3D presets give the recorded motion to 1e-9 (the test above runs among other tests)."""
+    run = subprocess.run([sys.executable, "-c", _FRESH_PRESETS, str(oracle.DATA / "presets_before.npz")],
+                         capture_output=True, text=True, timeout=600, check=False)  # fmt: skip
+    assert run.returncode == 0, run.stderr[-2000:]
+    differences = json.loads(run.stdout.strip().splitlines()[-1])
+    assert set(differences) == {"panda-sphere/qp", "panda-sphere/hqp", "ur5-box/qp", "ur5-box/hqp"}
+    for key, difference in differences.items():
+        assert difference <= 1e-9, f"{key}: q differs by {difference:.2e} rad"
 
 
 # ----------------------------------------------------------------------------- inspecting a level's QP
