@@ -14,7 +14,7 @@ from qpik.paths import CirclePath, WaypointsPath
 from qpik.robot import builtin_urdf
 from qpik.runs import parameter_names, prepare_run
 from qpik.simulation import path_distances, simulate
-from qpik.tasks import FrameTask, PathTask
+from qpik.tasks import FrameTask, PathTask, PostureTask
 
 PLANAR = Robot.from_urdf(builtin_urdf("planar4.urdf"))
 Q0 = np.radians([30.0, 30.0, 60.0, 30.0])
@@ -162,3 +162,49 @@ def test_stop_on_failure_judges_a_path_run_by_its_contour_error():
     m = compute_metrics(traj)
     assert m.path_completed and m.success and traj.stop_reason == ""
     assert m.tracking_error_max > scenario.tolerance > m.contour_error_max  # judged by the distance to the path
+
+
+class StackedPosture(PostureTask):
+    """A posture whose rows are stacked like any task's (its Jacobian not declared constant)."""
+
+    constant_jacobian = False
+
+
+def test_the_padded_layout_folds_the_posture_and_compiles_the_box_without_changing_the_step(monkeypatch):
+    """With a progress variable, the weighted level folds a posture into the Δq block of H and keeps the
+    compiled joint box: the steps equal those of the posture stacked as rows and of the generic box."""
+    start = _start()
+    path = WaypointsPath(points=[start, start + np.array([-0.6, 0.4, 0.0])], samples=60)
+
+    def problem(posture_type):
+        follow = PathTask(PLANAR, "M_E", path, rows="position2d", contour_weight=2.0)
+        posture = posture_type(PLANAR, Q0 + 0.2, weight=0.05, gain=0.5)
+        limits = [Freeze(blocked=range(10, 20)), JointPositionLimits(PLANAR), VelocityLimits(PLANAR)]
+        return follow, Problem(PLANAR, [Level(tasks=[follow, posture], constraints=limits)])
+
+    folded, stacked = problem(PostureTask), problem(StackedPosture)
+    state = KinematicState(PLANAR, Q0)
+    terms = folded[1]._ready(state, DT).terms
+    assert [s.folds for s in terms.identity_tasks] == [4] and terms._box_source is not None
+    assert not stacked[1]._ready(state, DT).terms.identity_tasks
+    behind = 0.0
+    for k in range(1, 40):
+        for _, p in (folded, stacked):
+            p.levels[0].constraints[0].cycle = k
+        a = folded[0].step(folded[1], state, DT)
+        b = stacked[0].step(stacked[1], state, DT)
+        np.testing.assert_allclose(a.dq, b.dq, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(a.aux[folded[0].name], b.aux[stacked[0].name], rtol=0, atol=1e-12)
+        assert folded[0].free == stacked[0].free
+        folded[0].advance(a)
+        stacked[0].advance(b)
+        behind = max(behind, folded[0].cycle - folded[0].s)
+        state.update(pin.integrate(PLANAR.model, state.q, a.dq))
+    assert behind > 5  # the reference waited while the arm was held, with the progress free
+    # the compiled box over [Δq; μ] is the generic intersection's
+    lo, hi, outside = (x.copy() if isinstance(x, np.ndarray) else x for x in terms.box(state, DT))
+    monkeypatch.setattr(terms, "_box_source", None)
+    glo, ghi, goutside = terms.box(state, DT)
+    np.testing.assert_array_equal(lo, glo)
+    np.testing.assert_array_equal(hi, ghi)
+    assert outside == goutside and lo.shape == (5,)

@@ -24,6 +24,7 @@ from qpik.constraints.joint_limits import JointPositionLimits
 from qpik.constraints.velocity_limits import VelocityLimits
 from qpik.exceptions import InputError
 from qpik.kernels import qp as _qpk
+from qpik.problem.aux import AuxBounds, PaddedConstraint
 from qpik.problem.level import Level
 from qpik.state import KinematicState
 from qpik.tasks.base import Task
@@ -203,7 +204,8 @@ class LevelTerms:
                 raise InputError(f"task {t.name!r}: jacobian has shape {J.shape}, expected ({t.dim}, {nv})")
             constant, d = bool(getattr(t, "constant_jacobian", False)), t.dim
             identity = constant and d == nv and np.array_equal(J, eye)
-            leading = constant and np.array_equal(J[:, :d], eye[:d, :d]) and not J[:, d:].any()
+            # over x = [Δq; a] (qpik.problem.aux) a posture's J is [I 0], its identity block Δq's
+            leading = constant and d == state.model.nv and np.array_equal(J[:, :d], eye[:d, :d]) and not J[:, d:].any()
             folds = d if leading and np.ndim(t.weight) == 0 else 0
             self.tasks.append(TaskSlot(t, slice(r, r + d), identity, sources.get(id(t)), folds=folds))
             r += d
@@ -263,8 +265,12 @@ class LevelTerms:
         """One call for the box of a level whose bounds are a JointPositionLimits of vector joints and/or a
         VelocityLimits (compiled), or a fused evaluator's box; None: the generic intersection."""
         # over x = [Δq; a] (qpik.problem.aux): the joint boxes on Δq's entries, each aux box on its own
-        aux = [s.constraint for s in self.bounds if hasattr(s.constraint, "aux_box")]
-        joint = [getattr(s.constraint, "constraint", s.constraint) for s in self.bounds if s.constraint not in aux]
+        aux = [s.constraint for s in self.bounds if isinstance(s.constraint, AuxBounds)]
+        joint = [
+            s.constraint.constraint if isinstance(s.constraint, PaddedConstraint) else s.constraint
+            for s in self.bounds
+            if not isinstance(s.constraint, AuxBounds)
+        ]
         kinds = {type(c) for c in joint}
         if not joint or not kinds <= {JointPositionLimits, VelocityLimits} or len(kinds) != len(joint):
             return None

@@ -89,7 +89,8 @@ class WeightedLevel:
         self._g = np.empty(nv)
         self._p = np.zeros(nv)
         self._eye = np.eye(nv)
-        # the diagonal of H past a leading identity's block (x = [Δq; a]: a posture weighs Δq only)
+        # the diagonal of H past a leading identity's block (x = [Δq; a]: a posture weighs Δq only; every such
+        # block is Δq's, qpik.problem.terms)
         d = min((s.folds for s in terms.identity_tasks), default=nv)
         self._tail_diagonal = self._H.reshape(-1)[d * (nv + 1) :: nv + 1]
         #: a fused evaluator of (H, g, G, h, lower, upper, outside), or None (qpik.planar)
