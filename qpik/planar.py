@@ -51,7 +51,7 @@ from qpik.geometry import Circle
 from qpik.kernels import planar as _kernel
 from qpik.potentials import PlanarChain
 from qpik.robot import BodyPoint, Robot
-from qpik.tasks import FrameTask, PostureTask
+from qpik.tasks import FrameTask, PathTask, PostureTask
 
 log = logging.getLogger(__name__)
 
@@ -680,7 +680,8 @@ def select_planar(kinematics: str, build: Callable[[], object], what: str):
 class PlanarFused:
     """The planar chain's fused evaluator of a :class:`qpik.problem.Problem`'s terms (one pass per solve).
 
-    It applies when the problem holds one xy FrameTask (``position2d``, unit weight and gain), at most
+    It applies when the problem holds one xy FrameTask (``position2d``, unit weight and gain; or a PathTask on
+    such a frame task, whose rows qpik.problem.aux builds from the frame task's J and e), at most
     one PostureTask with a scalar weight, at most one VelocityDamper on link segments and circles, at
     most one JointPositionLimits and one VelocityLimits, and nothing else, on a planar chain. It then
     gives those terms' values from :class:`PlanarQP` (compiled when the kernel is built): the task's
@@ -718,13 +719,14 @@ class PlanarFused:
     def _build(cls, problem, dt: float) -> PlanarFused:
         tasks = [t for level in problem.levels for t in level.tasks]
         constraints = [c for level in problem.levels for c in level.constraints]
-        frames = [t for t in tasks if type(t) is FrameTask]
+        # a path task's rows are its frame task's, with the progress column (qpik.problem.aux)
+        frames = [t for t in tasks if type(t) is FrameTask] + [t.frame_task for t in tasks if type(t) is PathTask]
         postures = [t for t in tasks if type(t) is PostureTask]
         dampers = [c for c in constraints if type(c) is VelocityDamper]
         jls = [c for c in constraints if type(c) is JointPositionLimits]
         vls = [c for c in constraints if type(c) is VelocityLimits]
         if len(frames) != 1 or len(postures) > 1 or len(tasks) != len(frames) + len(postures):
-            others = [t.name for t in tasks if type(t) not in (FrameTask, PostureTask)]
+            others = [t.name for t in tasks if type(t) not in (FrameTask, PathTask, PostureTask)]
             raise InputError(
                 "the planar path covers one frame task and at most one posture"
                 + (f", not {', '.join(others)} (e.g. a potential term)" if others else "")

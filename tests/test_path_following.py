@@ -208,3 +208,19 @@ def test_the_padded_layout_folds_the_posture_and_compiles_the_box_without_changi
     np.testing.assert_array_equal(lo, glo)
     np.testing.assert_array_equal(hi, ghi)
     assert outside == goutside and lo.shape == (5,)
+
+
+def test_the_fused_planar_evaluator_carries_the_progress_column():
+    """On the paper's arm a path task runs on the fused planar evaluator (its frame task's J and e, the
+    dampers' rows, padded over [Δq; μ]): the motion is the general path's to 1e-10."""
+    runs = []
+    for fuse in (True, False):
+        scene, controller = prepare_run("paper", "qp", None, {"follow": "path", "contour_weight": 2.0})
+        controller.method.fuse = fuse
+        traj = simulate(controller, scene)
+        runs.append((traj, controller.method.fused))
+    (fused, evaluator), (general, none) = runs
+    assert evaluator is not None and none is None
+    np.testing.assert_allclose(fused.q, general.q, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(fused.progress, general.progress, rtol=0, atol=1e-9)
+    assert fused.clearance_links.min() > 0.0

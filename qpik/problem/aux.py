@@ -54,7 +54,10 @@ class PaddedTask(Task):
         return self.task.error(state)
 
     def jacobian(self, state: Any) -> np.ndarray:
-        J = self.task.jacobian(state)
+        return self.place(self.task.jacobian(state))
+
+    def place(self, J: np.ndarray) -> np.ndarray:
+        """The task's Jacobian J laid out over x: its columns at Δq's and at its own variables'."""
         if self._spans:
             return J
         if self._columns is None:
@@ -85,7 +88,10 @@ class PaddedConstraint(Constraint):
         return self._box_names if self._box_names is not None else tuple(self.constraint.names)
 
     def evaluate(self, state: Any, dt: float) -> Inequality | Bounds:
-        value = self.constraint.evaluate(state, dt)
+        return self.pad(self.constraint.evaluate(state, dt))
+
+    def pad(self, value: Any) -> Inequality | Bounds:
+        """The wrapped constraint's value (Bounds, or rows G, h) laid out over x."""
         if isinstance(value, Bounds):
             self._lower[: self.nv] = value.lower
             self._upper[: self.nv] = value.upper
@@ -98,7 +104,7 @@ class PaddedConstraint(Constraint):
         if self._G is None or self._G.shape[0] != G.shape[0]:
             self._G = np.zeros((G.shape[0], self.nx))
         self._G[:, : self.nv] = G
-        return Inequality(self._G, value.h, value.names)
+        return Inequality(self._G, value.h, self.constraint.names)
 
     def __getattr__(self, name: str) -> Any:  # set_obstacles, resizable, … of the wrapped constraint
         return getattr(self.__dict__["constraint"], name)
@@ -150,3 +156,47 @@ def padded_levels(levels: tuple[Level, ...], nv: int) -> tuple[tuple[Level, ...]
             constraints += [AuxBounds(t, nv, nx, offsets[id(t)]) for t in owners]
         out.append(Level(tasks=tasks, constraints=constraints, name=level.name or f"level {k + 1}"))
     return tuple(out), slices, nx
+
+
+def padded_sources(levels: tuple[Level, ...], sources: dict[Any, Any]) -> dict[Any, Any]:
+    """A fused evaluator's sources (qpik.planar, keyed by the original terms) for the padded terms of
+    ``levels``: a frame task's (J, e) laid out over x, a path task's rows from its frame task's (J, e), a
+    constraint's rows padded. The box keys are kept (the padded box compiles its own joint box)."""
+    out = dict(sources)
+    for level in levels:
+        for task in level.tasks:
+            if not isinstance(task, PaddedTask):
+                continue
+            inner = task.task
+            frame = getattr(inner, "frame_task", None)
+            if id(inner) in sources:
+                out[id(task)] = _placed(task, sources[id(inner)])
+            elif frame is not None and id(frame) in sources:
+                out[id(task)] = _path_rows(task, inner, sources[id(frame)])
+        for constraint in level.constraints:
+            if isinstance(constraint, PaddedConstraint) and id(constraint.constraint) in sources:
+                out[id(constraint)] = _padded(constraint, sources[id(constraint.constraint)])
+    return out
+
+
+def _placed(task: PaddedTask, source: Any) -> Any:
+    def values(state: Any) -> tuple[np.ndarray, np.ndarray]:
+        J, e = source(state)
+        return task.place(J), e
+
+    return values
+
+
+def _path_rows(task: PaddedTask, path: Any, source: Any) -> Any:
+    def values(state: Any) -> tuple[np.ndarray, np.ndarray]:
+        J, e = source(state)
+        return task.place(path.jacobian_from(J)), path.error_from(e)
+
+    return values
+
+
+def _padded(constraint: PaddedConstraint, source: Any) -> Any:
+    def evaluate(state: Any, dt: float) -> Inequality | Bounds:
+        return constraint.pad(source(state, dt))
+
+    return evaluate

@@ -21,7 +21,7 @@ import numpy as np
 
 from qpik.constraints.base import Constraint
 from qpik.exceptions import InputError
-from qpik.problem.aux import aux_tasks, padded_levels
+from qpik.problem.aux import aux_tasks, padded_levels, padded_sources
 from qpik.problem.cascade import Cascade, LevelQP
 from qpik.problem.level import Level
 from qpik.problem.terms import LevelTerms
@@ -135,16 +135,18 @@ class Problem:
         self._check_terms()
         levels, nx = self.levels, self.robot.nv
         self._aux = {}
-        if aux_tasks(levels):  # x = [Δq; a]: the terms padded, on the general path
+        if aux_tasks(levels):  # x = [Δq; a]: the terms padded
             levels, self._aux, nx = padded_levels(levels, self.robot.nv)
-        fused = fused_evaluator(self, state, dt, self.require_fused) if self.fuse and not self._aux else None
+        fused = fused_evaluator(self, state, dt, self.require_fused) if self.fuse else None
         sources = fused.sources if fused is not None else {}
+        if fused is not None and self._aux:
+            sources = padded_sources(levels, sources)
         terms = [LevelTerms(level, k, nx, state, dt, sources) for k, level in enumerate(levels)]
         self._counts = self._row_counts()
         layout: WeightedLevel | Cascade
         if len(terms) == 1:
             weighted = WeightedLevel(terms[0], self.solver_name, self.damping, self.slack_weight)
-            if fused is not None:
+            if fused is not None and not self._aux:  # over [Δq; a] the level assembles H and g itself
                 weighted.fused = fused.weighted(terms[0], self.damping)
             layout = weighted
         else:
@@ -228,7 +230,7 @@ class Problem:
         layout = self._ready(state, dt)
         if self._reads_only_q:
             state.lazy = True  # every term reads q only: Pinocchio runs when someone reads the state's data
-        if self.fused is not None and isinstance(layout, Cascade):
+        if self.fused is not None and (self._aux or isinstance(layout, Cascade)):  # the terms read its sources
             self.fused.evaluate(state, dt)
         result = layout.solve(state, dt)
         if self._aux:
@@ -271,9 +273,9 @@ class Problem:
         if isinstance(level, bool) or not isinstance(level, int) or not 0 <= level < len(self.levels):
             raise InputError(f"Problem.inspect: level must be an index in 0..{len(self.levels) - 1}, got {level!r}")
         layout = self._ready(state, dt)
+        if self.fused is not None and (self._aux or isinstance(layout, Cascade)):
+            self.fused.evaluate(state, dt)
         if isinstance(layout, Cascade):
-            if self.fused is not None:
-                self.fused.evaluate(state, dt)
             return layout.inspect(state, dt, level)
         H, g, G, h, lo, hi, _ = layout.rows(state, dt)
         t = layout.terms

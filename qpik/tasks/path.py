@@ -25,17 +25,19 @@ A cycle (:meth:`PathTask.step`) on schedule first solves with σ = 0, the clock'
 lag |t̂ᵀ(e − J Δq)| stays within ``lag_tolerance`` [m] the step is exactly the trajectory run's (with
 w_c = w_l = 1 the rows are the frame task's). Otherwise it solves again with σ free, and the reference
 waits; behind the schedule (waiting, or catching up) it solves with σ free at once. :meth:`advance` then
-moves s to s_goal + σ. A problem with a PathTask is solved on the general path (the fused planar evaluator
-does not carry the progress column).
+moves s to s_goal + σ. On a planar chain the fused evaluator (qpik.planar) gives the frame task's J and e
+and the dampers' rows, and the rows over [Δq; μ] are built from them.
 """
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from qpik.exceptions import InputError
+from qpik.paths import CirclePath, WaypointsPath
 from qpik.tasks.base import Task
 from qpik.tasks.frame import FrameTask
 
@@ -113,6 +115,8 @@ class PathTask(Task):
             raise InputError(f"path task {self.name!r}: rows with orientation need start_rotation")
         self.start_rotation = None if start_rotation is None else np.array(start_rotation, dtype=float)
         self._rows = np.concatenate([ft.position_rows, 3 + ft.rotation_rows])  # into [x y z ωx ωy ωz]
+        self._position_only = not ft.rotation_rows.size
+        self._trusted = isinstance(path, (CirclePath, WaypointsPath))
         self.reset()
 
     # ----------------------------------------------------------------- progress
@@ -126,7 +130,11 @@ class PathTask(Task):
         self._unit = self._t
         self._norm = 0.0
         self._sqrt_w = np.eye(self.dim - 1)
-        self._scale: float | None = 1.0  # W^{1/2} = scale · I (None: the matrix _sqrt_w)
+        #: W^{1/2} = scale · I when w_c = w_l (None: the matrix _sqrt_w, set at each aim)
+        self._scale: float | None = math.sqrt(self.contour_weight) if self.contour_weight == self.lag_weight else None
+        self._sqrt_progress = math.sqrt(self.progress_weight)
+        #: μ's column of the rows, [−W^{1/2} t̂; √w_p] (zero where the path stands still)
+        self._mu_column = np.zeros(self.dim)
         self._aim(0.0)
 
     @property
@@ -138,27 +146,33 @@ class PathTask(Task):
         """The frame's target at progress ``goal``, the tangent t and the weighting W^{1/2} there."""
         self.goal = goal
         position, rotation = self.path.at(goal)
-        if self.start_rotation is not None:
-            self.frame_task.set_target(position=position, rotation=rotation @ self.start_rotation)
+        ft = self.frame_task
+        if self._trusted:  # a path of qpik.paths gives fresh, finite positions and rotations
+            ft.target_position = position
+            if self.start_rotation is not None:
+                ft.target_rotation = rotation @ self.start_rotation
+        elif self.start_rotation is not None:
+            ft.set_target(position=position, rotation=rotation @ self.start_rotation)
         else:
-            self.frame_task.set_target(position=position)
+            ft.set_target(position=position)
         dp, omega = self.path.rate(goal)
-        t = np.concatenate([dp, omega])[self._rows]
+        t = dp[self._rows] if self._position_only else np.concatenate([dp, omega])[self._rows]
         self._t = t
-        norm = self._norm = float(np.linalg.norm(t))
+        norm = self._norm = math.sqrt(float(t @ t))
         self._unit = t / norm if norm > 0 else t
-        if self.contour_weight == self.lag_weight or norm == 0.0:  # exactly the frame task's rows when w_c = w_l
-            self._scale = float(np.sqrt(self.contour_weight))
-            self._sqrt_w = self._scale * np.eye(len(t))
+        column = self._mu_column
+        if norm == 0.0:  # the path stands still here: μ has no column, and W^{1/2} = √w_c I
+            column.fill(0.0)
+            if self._scale is None:
+                self._sqrt_w = math.sqrt(self.contour_weight) * np.eye(len(t))
+        elif self._scale is not None:  # W^{1/2} = scale · I (w_c = w_l): exactly the frame task's rows
+            np.multiply(self._unit, -self._scale, out=column[:-1])
+            column[-1] = self._sqrt_progress
         else:
-            self._scale = None
             along = np.outer(t, t) / norm**2
             self._sqrt_w = np.sqrt(self.contour_weight) * (np.eye(len(t)) - along) + np.sqrt(self.lag_weight) * along
-        # μ's column of the rows, [−W^{1/2} t̂; √w_p] (zero when the path stands still)
-        self._mu_column = np.zeros(self.dim)
-        if norm > 0.0:
-            self._mu_column[:-1] = -(self._sqrt_w @ self._unit)
-            self._mu_column[-1] = np.sqrt(self.progress_weight)
+            np.matmul(self._sqrt_w, -self._unit, out=column[:-1])
+            column[-1] = self._sqrt_progress
 
     def begin(self) -> None:
         """Start control cycle k + 1: the goal min(k + 1, s + κ, s_end), σ held at 0 (the clock's step)."""
@@ -210,7 +224,14 @@ class PathTask(Task):
     # ----------------------------------------------------------------- rows
     def error(self, state: KinematicState) -> np.ndarray:
         """[W^{1/2} e; 0] with e = x_ref(s_goal) − x(q) (dim,)."""
-        e = self.frame_task.error(state)
+        return self.error_from(self.frame_task.error(state))
+
+    def jacobian(self, state: KinematicState) -> np.ndarray:
+        """[[W^{1/2} J, −W^{1/2} t̂], [0, √w_p]], shape (dim, nv + 1): Δq's columns, then μ's."""
+        return self.jacobian_from(self.frame_task.jacobian(state))
+
+    def error_from(self, e: np.ndarray) -> np.ndarray:
+        """The task's error from its frame task's error e (a fused evaluator's, qpik.planar)."""
         out = np.empty(self.dim)
         scale = self._scale
         if scale is None:
@@ -220,9 +241,8 @@ class PathTask(Task):
         out[-1] = 0.0
         return out
 
-    def jacobian(self, state: KinematicState) -> np.ndarray:
-        """[[W^{1/2} J, −W^{1/2} t̂], [0, √w_p]], shape (dim, nv + 1): Δq's columns, then μ's."""
-        J = self.frame_task.jacobian(state)
+    def jacobian_from(self, J: np.ndarray) -> np.ndarray:
+        """The task's Jacobian from its frame task's Jacobian J (a fused evaluator's, qpik.planar)."""
         nv = J.shape[1]
         out = np.empty((self.dim, nv + 1))
         scale = self._scale
