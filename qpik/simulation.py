@@ -351,6 +351,8 @@ def simulate(
     path_task = getattr(controller, "path_task", None)
     if path_task is not None and steps is None:  # the reference may wait: up to the budget
         total = math.ceil(controller.follow.budget * scenario.samples)
+    # a follow=path sample fails on its distance to the path, measured against the polyline built once
+    polyline = path_polyline(scenario.path) if path_task is not None and stop_on_failure else None
     model = scenario.robot.model
     state = KinematicState(scenario.robot, scenario.q0)
     measure = _Measurer(
@@ -392,7 +394,7 @@ def simulate(
             if progress and k % max(1, total // 10) == 0:
                 log.info("%s/%s: sample %d of %d", scenario.name, controller.name, k, total)
             failing = stop_on_failure and _failing(
-                scenario, measure, state, record.refs[-1], obstacles, result, contour=path_task is not None
+                scenario, measure, state, record.refs[-1], obstacles, result, polyline
             )
             if failing:
                 stop_reason = f"step {k}: failure (stop_on_failure)"
@@ -433,12 +435,15 @@ def _failing(
     reference: np.ndarray,
     obstacles: tuple,
     result: StepResult,
-    contour: bool = False,
+    polyline: np.ndarray | None = None,
 ) -> bool:
-    """True when the sample just done fails: a link penetrates, the tracking error (with ``contour``: the
-    distance to the path, follow=path) beyond tolerance, or a failed step."""
+    """True when the sample just done fails: a link penetrates, the tracking error (with the path's
+    ``polyline``: the distance to the path, follow=path) beyond tolerance, or a failed step."""
     x, per_link, _ = measure(state.q, obstacles)
-    error = float(path_distances(scenario.path, x[None])[0]) if contour else float(np.linalg.norm(reference - x))
+    if polyline is None:
+        error = float(np.linalg.norm(reference - x))
+    else:
+        error = float(path_distances(scenario.path, x[None], polyline)[0])
     return bool(per_link.min() < 0 or error > scenario.tolerance or result.status == "failed")
 
 
@@ -446,13 +451,19 @@ def _failing(
 PATH_POLYLINE_DENSITY = 8
 
 
-def path_distances(path: Any, xs: np.ndarray) -> np.ndarray:
-    """The distance from each of ``xs`` (n, 3) to the path [m]: to the polyline through ``path.at(s)`` at
-    PATH_POLYLINE_DENSITY points per sample (chord error of a circle of radius R: R Δα²/(8·64))."""
+def path_polyline(path: Any) -> np.ndarray:
+    """The points (PATH_POLYLINE_DENSITY · samples + 1, 3) [m] of the polyline through ``path.at(s)`` that
+    :func:`path_distances` measures against (chord error of a circle of radius R: R Δα²/(8·64))."""
+    s = np.linspace(0.0, float(path.samples), PATH_POLYLINE_DENSITY * int(path.samples) + 1)
+    return np.array([path.at(v)[0] for v in s])
+
+
+def path_distances(path: Any, xs: np.ndarray, polyline: np.ndarray | None = None) -> np.ndarray:
+    """The distance from each of ``xs`` (n, 3) to the path [m]: to its polyline (:func:`path_polyline`, or
+    ``polyline`` when the caller holds it)."""
     if not len(xs):
         return np.zeros(0)
-    s = np.linspace(0.0, float(path.samples), PATH_POLYLINE_DENSITY * int(path.samples) + 1)
-    points = np.array([path.at(v)[0] for v in s])
+    points = path_polyline(path) if polyline is None else polyline
     a, ab = points[:-1], np.diff(points, axis=0)
     length2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300)
     out = np.empty(len(xs))

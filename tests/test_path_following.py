@@ -135,8 +135,12 @@ def test_follow_path_is_refused_where_it_does_not_apply():
     assert "follow" not in parameter_names("gpm") and "catch_up" not in parameter_names("pinv")
     with pytest.raises(InputError, match="follow mode"):
         prepare_run("paper", "qp", None, {"follow": "spline"})
-    with pytest.raises(InputError, match="kinematics=planar"):
-        prepare_run("paper", "qp", None, {"follow": "path", "kinematics": "planar"})
+    # kinematics=planar (the fused evaluator required) follows the path as the default layout does
+    planar = prepare_run("paper", "qp", None, {"follow": "path", "kinematics": "planar"})
+    auto = prepare_run("paper", "qp", None, {"follow": "path"})
+    a, b = simulate(planar.controller, planar.scenario, steps=40), simulate(auto.controller, auto.scenario, steps=40)
+    assert planar.controller.method.fused is not None
+    np.testing.assert_allclose(a.q, b.q, rtol=0, atol=1e-12)
     with pytest.raises(InputError, match="catch_up"):
         prepare_run("paper", "hqp", None, {"follow": "path", "catch_up": "0.5"})
     with pytest.raises(InputError, match="start_rotation"):

@@ -81,8 +81,8 @@ def clock_only(controller: str, key: str = "follow=path") -> InputError:
 
 
 def check_path_following(controller: str, follows_paths: bool, params: Any) -> None:
-    """Refuse follow=path where it cannot run: a controller that tracks the clock, row ``weights`` (the path
-    task weighs contour and lag), or ``kinematics=planar`` (the fused planar path has no progress column).
+    """Refuse follow=path where it cannot run: a controller that tracks the clock, or row ``weights`` (the path
+    task weighs contour and lag).
 
     Raises:
         InputError: naming which.
@@ -91,5 +91,3 @@ def check_path_following(controller: str, follows_paths: bool, params: Any) -> N
         raise clock_only(controller)
     if getattr(params, "weights", ()):
         raise InputError("weights do not apply with follow=path; the path task has contour_weight and lag_weight")
-    if getattr(params, "kinematics", "auto") == "planar":
-        raise InputError("kinematics=planar cannot follow a path: the fused planar path has no progress column")

@@ -126,8 +126,7 @@ class PathTask(Task):
         self.cycle = 0
         self.goal = 0.0
         self.free = False
-        self._t = np.zeros(self.dim - 1)
-        self._unit = self._t
+        self._unit = np.zeros(self.dim - 1)
         self._norm = 0.0
         self._sqrt_w = np.eye(self.dim - 1)
         #: W^{1/2} = scale · I when w_c = w_l (None: the matrix _sqrt_w, set at each aim)
@@ -147,17 +146,15 @@ class PathTask(Task):
         self.goal = goal
         position, rotation = self.path.at(goal)
         ft = self.frame_task
-        if self._trusted:  # a path of qpik.paths gives fresh, finite positions and rotations
+        target_rotation = None if self.start_rotation is None else rotation @ self.start_rotation
+        if not self._trusted:
+            ft.set_target(position=position, rotation=target_rotation)
+        else:  # a path of qpik.paths gives fresh, finite positions and rotations
             ft.target_position = position
-            if self.start_rotation is not None:
-                ft.target_rotation = rotation @ self.start_rotation
-        elif self.start_rotation is not None:
-            ft.set_target(position=position, rotation=rotation @ self.start_rotation)
-        else:
-            ft.set_target(position=position)
+            if target_rotation is not None:
+                ft.target_rotation = target_rotation
         dp, omega = self.path.rate(goal)
         t = dp[self._rows] if self._position_only else np.concatenate([dp, omega])[self._rows]
-        self._t = t
         norm = self._norm = math.sqrt(float(t @ t))
         self._unit = t / norm if norm > 0 else t
         column = self._mu_column

@@ -134,7 +134,8 @@ def hand_on_path_clearance(problem: Problem) -> np.ndarray:
     """
     robot = panda()
     model, geometry = robot.model, robot.collision_model
-    assert geometry is not None  # panda() loads its collision bodies
+    if geometry is None:
+        raise InputError("hand_on_path_clearance: the Panda was loaded without its collision bodies")
     hand = robot.frame_id("panda_hand")
     data, gdata = model.createData(), geometry.createData()
     pin.framesForwardKinematics(model, data, np.array(PANDA_Q0))
