@@ -107,6 +107,16 @@ def test_classifier_on_hand_made_scenes(paper):
 
 
 # --------------------------------------------------------------------------- random scenes
+def _same_verdict(a, b) -> bool:
+    fields = dataclasses.asdict(a), dataclasses.asdict(b)
+    return all(
+        math.isclose(x, y, rel_tol=1e-12) or (math.isnan(x) and math.isnan(y))
+        if isinstance(x, float) and isinstance(y, float)
+        else x == y
+        for x, y in zip(fields[0].values(), fields[1].values(), strict=True)
+    )
+
+
 def test_scenes_are_reproducible_and_start_on_the_path():
     config = CampaignConfig(scenes=12, seed=7)
     a, b = draw_scenes(config), draw_scenes(config)
@@ -122,7 +132,10 @@ def test_scenes_are_reproducible_and_start_on_the_path():
         x = state.frame_position(scenario.robot.frame_id("M_E"))
         np.testing.assert_allclose(x, scenario.path.reference(0).position, atol=1e-8)
         assert 0.6 <= scene.radius <= 1.4 and 0.7 <= scene.path_radius - scene.radius <= 1.3
-        assert classify(scenario) == scene.reach == classify_scene(config, scene)
+        # the scene's verdict from its scenario and from its own numbers: two routes through the trigonometry,
+        # equal in every verdict and to rounding in the figures (one unit in the last place seen)
+        for reach in (classify(scenario), classify_scene(config, scene)):
+            assert _same_verdict(reach, scene.reach), (reach, scene.reach)
     assert len({s.q0 for s in a}) == len(a)
 
 
