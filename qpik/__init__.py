@@ -8,7 +8,7 @@ studies, plots, the viewer and the ``qpik`` command.
 
 from qpik.exceptions import QpikError
 from qpik.geometry import Circle, Sphere
-from qpik.problem import Level, LevelQP, Problem
+from qpik.problem import HorizonProblem, Level, LevelQP, Problem
 from qpik.result import StepResult
 from qpik.robot import Robot
 from qpik.state import KinematicState
@@ -17,6 +17,7 @@ __version__ = "0.2.0"
 
 __all__ = [
     "Circle",
+    "HorizonProblem",
     "KinematicState",
     "Level",
     "LevelQP",

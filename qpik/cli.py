@@ -278,7 +278,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _add_run_parser(sub: Any) -> None:
     run = sub.add_parser("run", help="run one controller on a scenario")
     run.add_argument("scenario", help="built-in scenario name (see 'qpik scenarios') or a .toml file")
-    run.add_argument("--controller", "-c", help="pinv, gpm, ejm, ejm-newton, qp, hqp")
+    run.add_argument("--controller", "-c", help="pinv, gpm, ejm, ejm-newton, qp, hqp, mpc")
     _add_run_options(run, "set a controller parameter or scenario setting (repeatable)")
     run.add_argument("--save", metavar="TRAJ.npz", help="save the trajectory (TRAJ.npz + TRAJ.traj.json)")
     run.add_argument("--plot", metavar="FILE.png", help="draw the arm around the path and the clearance")
@@ -319,7 +319,7 @@ def _add_sweep_parser(sub: Any) -> None:
         "heatmap_{success,min_clearance,joint_path_length,step_time}.png (2-D grids).",
     )
     swp.add_argument("scenario", nargs="?", default="paper", help="built-in scenario or .toml file (default: paper)")
-    swp.add_argument("--controller", "-c", help="pinv, gpm, ejm, ejm-newton, qp, hqp")
+    swp.add_argument("--controller", "-c", help="pinv, gpm, ejm, ejm-newton, qp, hqp, mpc")
     swp.add_argument("--solver", help="QP backend (see 'qpik solvers')")
     swp.add_argument(
         "--grid",

@@ -29,7 +29,9 @@ metrics) measures every pair exactly.
 
 from __future__ import annotations
 
+import ctypes
 import dataclasses
+import functools
 import logging
 import os
 from collections.abc import Sequence
@@ -413,6 +415,7 @@ class CoalDistanceModel:
             req.enable_signed_distance = True
             req.gjk_tolerance = self.gjk_tolerance
         self._results = list(self._gdata.distanceResults)
+        self._result_view = _results_view(self._gdata)
 
     def _build_pairs(self) -> None:
         """Pair names "body/obstacle" (obstacle-major) then "body/body", and each pair's bodies (B: −1 for an
@@ -541,6 +544,11 @@ class CoalDistanceModel:
             self._sp_c = np.repeat(np.array(centers), n_b, axis=0)
 
     def _world_centers(self, state: KinematicState) -> np.ndarray:
+        """The bodies' bounding-sphere centres in the world (B, 3) [m]."""
+        frames = state.joint_frames  # (njoints, 12): R column-major, then t
+        if frames is not None:
+            F = frames[self._body_joint]
+            return np.einsum("bij,bi->bj", F[:, :9].reshape(-1, 3, 3), self._local_centers) + F[:, 9:]
         H = state.joint_transforms(self._joint_key)[self._joint_slot]
         return np.matmul(H[:, :3], self._local_h)[:, :, 0]
 
@@ -613,9 +621,7 @@ class CoalDistanceModel:
                     compute(gmodel, gdata, k)
                     results.append(self._results[k])
             # coal's normal points from body 1 (robot body A) to body 2; ours points towards A
-            dist = np.array([r.min_distance for r in results])
-            n = np.array([r.normal for r in results])
-            points = np.array([r.getNearestPoint1() for r in results])
+            dist, n, points = self._read(results, active)
             norm = np.sqrt(np.einsum("ij,ij->i", n, n))
             if active is None:
                 d, p_robot = dist, points
@@ -654,6 +660,58 @@ class CoalDistanceModel:
                 if any_far:
                     rows[s[far[s]]] = 0.0
         return DistanceSet(self.names, d, p_robot, p_obstacle, normal, rows, self._velocity, self._pair_a)
+
+    def _read(self, results: list, pairs: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(distances, coal's normals, witness points on body 1) of ``results``, the results of ``pairs`` (None:
+        every pair): from the view of coal's results when there is one, else attribute by attribute."""
+        view = self._result_view
+        if view is not None:
+            rows = view if pairs is None else view[pairs]
+            return rows[:, 0].copy(), rows[:, 1:4].copy(), rows[:, 4:7].copy()
+        return (np.array([r.min_distance for r in results]), np.array([r.normal for r in results]),
+                np.array([r.getNearestPoint1() for r in results]))  # fmt: skip
+
+    def influence_terms(self, state: KinematicState, threshold: float) -> tuple | None:
+        """(d [m], rows nᵀJ [m/rad], normals, obstacle velocities or None at rest) of every pair, measuring only
+        the pairs whose bounding spheres are within ``threshold`` [m] of each other: the others report their
+        bounding-sphere gap (a lower bound of d, above ``threshold``), a zero row and a zero normal. A damper's
+        faster variant where the pairs beyond its influence distance do not matter (qpik.problem.horizon);
+        None where :meth:`evaluate` must be used (no pairs, or the direct sphere path)."""
+        P = len(self.names)
+        if not P or self._sphere_path:
+            return None
+        model, data = self._model, state.data
+        gap, _, _ = self._gaps(self._world_centers(state), directions=False)
+        near = np.flatnonzero(gap <= threshold)
+        d = gap
+        normal = np.zeros((P, 3))
+        rows = np.zeros((P, model.nv))
+        if near.size:
+            gmodel, gdata, results = self._gmodel, self._gdata, self._results
+            pin.updateGeometryPlacements(model, data, gmodel, gdata)
+            compute = pin.computeDistance
+            measured = []
+            for k in near.tolist():
+                compute(gmodel, gdata, k)
+                measured.append(results[k])
+            dist, n, p = self._read(measured, near)
+            norm = np.sqrt(np.einsum("ij,ij->i", n, n))
+            flat = norm <= 1e-9
+            if flat.any():  # a zero normal (touching): the line of centres
+                _, direction, _ = self._gaps(self._world_centers(state))
+                n[flat] = -direction[near[flat]]
+                norm[flat] = 1.0
+            n /= -norm[:, None]
+            d[near] = dist
+            normal[near] = n
+            J = data.J
+            rows[near] = (np.concatenate((n, cross_rows(p, n)), axis=1) @ J) * self._support_a[near]
+            own = near >= self._n_obstacle_pairs
+            if own.any():  # self pairs: minus the row of B's witness point p − d n
+                ns, ps = n[own], p[own] - dist[own, None] * n[own]
+                support_b = self._support_b[near[own] - self._n_obstacle_pairs]
+                rows[near[own]] -= (np.concatenate((ns, cross_rows(ps, ns)), axis=1) @ J) * support_b
+        return d, rows, normal, (self._velocity if self._moving else None)
 
     def _evaluate_spheres(self, state: KinematicState) -> DistanceSet | None:
         """The direct path for sphere obstacles (``_prepare_sphere_path``); None when a sphere's centre
@@ -694,12 +752,21 @@ class CoalDistanceModel:
         model, data = self._model, state.data
         pin.updateGeometryPlacements(model, data, self._gmodel, self._gdata)
         pin.computeDistances(self._gmodel, self._gdata)
-        results = self._results
-        dist = [r.min_distance for r in results]
-        if min(dist) <= self._sp_inside:  # python's min/max on a short list cost less than numpy's
-            return None
-        d = np.array(dist)
-        p_robot = np.array([r.getNearestPoint1() for r in results])
+        view = self._result_view
+        if view is not None:  # every pair's distance and witness point in one read of coal's results
+            d = view[:, 0].copy()
+            if d.min() <= self._sp_inside:
+                return None
+            p_robot = view[:, 4:7].copy()
+            top = float(d.max())
+        else:
+            results = self._results
+            dist = [r.min_distance for r in results]
+            if min(dist) <= self._sp_inside:  # python's min/max on a short list cost less than numpy's
+                return None
+            d = np.array(dist)
+            p_robot = np.array([r.getNearestPoint1() for r in results])
+            top = max(dist)
         J = data.J
         single = self._sp_single
         if single is not None:  # one sphere: scalars and (3,) vectors broadcast at less cost
@@ -714,7 +781,7 @@ class CoalDistanceModel:
             for s, B_c in self._sp_blocks:
                 rows[s] = normal[s] @ (B_c @ J)
         rows *= self._support_a
-        if max(dist) > self.activation_distance:
+        if top > self.activation_distance:
             rows[d > self.activation_distance] = 0.0
         return d, p_robot, normal, rows
 
@@ -722,6 +789,81 @@ class CoalDistanceModel:
         """Indices of the pairs the broadphase keeps at ``state`` (the kinematics must be up to date)."""
         gap, _, _ = self._gaps(self._world_centers(state), directions=False)
         return np.flatnonzero(gap <= self.activation_distance)
+
+
+#: the fields of one coal.DistanceResult that :func:`_results_view` reads, in doubles from its min_distance:
+#: min_distance, normal (3), nearest_points[0] (3), nearest_points[1] (3)
+_RESULT_FIELDS = 10
+
+
+def _results_view(gdata: pin.GeometryData) -> np.ndarray | None:
+    """A read-only (P, fields) array over the memory of ``gdata``'s distance results (one row per pair: its
+    min_distance, the normal and the two witness points), or None.
+
+    coal keeps a DistanceResult as its min_distance followed by the normal and the nearest points (doubles),
+    and Pinocchio keeps them in one vector; the normal's array is a live view into that memory, so one array
+    over it reads every pair's result without three binding calls per pair (≈1.5 µs each). The layout is
+    checked on distances computed between three spheres of a model of their own (:func:`_result_layout`),
+    and on ``gdata`` by the addresses of its results and the values they hold (``gdata`` itself is not
+    computed on: coal starts its searches from the shapes' previous ones). Where either does not hold, None
+    (the caller reads the attributes one by one). The view is valid while ``gdata`` lives (the model keeps both
+    and replaces them together).
+    """
+    if _result_layout() is None:
+        return None
+    view = _view_over(gdata.distanceResults)
+    if view is None or view.strides[0] != _result_layout():
+        return None
+    view.setflags(write=False)
+    return view
+
+
+@functools.cache
+def _result_layout() -> int | None:
+    """The byte stride of coal's results in Pinocchio's vector, checked on three spheres' distances (None when
+    the view does not read what the attributes give)."""
+    gmodel = pin.GeometryModel()
+    for i, x in enumerate((0.0, 0.3, 1.1)):
+        shape = coal.Sphere(0.05 + 0.01 * i)
+        gmodel.addGeometryObject(pin.GeometryObject(f"s{i}", 0, pin.SE3(np.eye(3), np.array([x, 0.1 * i, 0.0])), shape))
+    for a, b in ((0, 1), (0, 2), (1, 2)):
+        gmodel.addCollisionPair(pin.CollisionPair(a, b))
+    model = pin.Model()
+    gdata = pin.GeometryData(gmodel)
+    pin.updateGeometryPlacements(model, model.createData(), gmodel, gdata)
+    pin.computeDistances(gmodel, gdata)
+    view = _view_over(gdata.distanceResults)
+    if view is None or not np.all(np.isfinite(view)) or len(set(view[:, 0].tolist())) != 3:
+        return None
+    return int(view.strides[0])
+
+
+def _view_over(results: Any) -> np.ndarray | None:
+    """The (P, _RESULT_FIELDS) view over a vector of coal results, checked against their attributes (None when
+    the layout does not hold)."""
+    P = len(results)
+    if P == 0:
+        return None
+    try:
+        addresses = [results[i].normal.__array_interface__["data"][0] for i in range(P)]
+        stride = addresses[1] - addresses[0] if P > 1 else 8 * _RESULT_FIELDS
+        if (
+            stride % 8
+            or stride < 8 * _RESULT_FIELDS
+            or any(a != addresses[0] + i * stride for i, a in enumerate(addresses))
+        ):
+            return None
+        memory = (ctypes.c_double * (stride // 8 * (P - 1) + _RESULT_FIELDS)).from_address(addresses[0] - 8)
+        flat = np.frombuffer(memoryview(memory).cast("B"), dtype=np.float64)
+        view = np.lib.stride_tricks.as_strided(flat, shape=(P, _RESULT_FIELDS), strides=(stride, 8))
+    except (AttributeError, KeyError, TypeError, ValueError, IndexError):
+        return None
+    for i in range(P):
+        r = results[i]
+        expected = [r.min_distance, *r.normal.tolist(), *r.getNearestPoint1().tolist(), *r.getNearestPoint2().tolist()]
+        if not np.array_equal(view[i], np.array(expected), equal_nan=True):  # NaN normals of coinciding shapes
+            return None
+    return view
 
 
 def coal_distance_factory(

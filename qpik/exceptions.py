@@ -11,9 +11,17 @@ from collections.abc import Iterable
 
 
 def closest(name: str, candidates: Iterable[str]) -> str | None:
-    """The candidate closest to ``name`` (difflib ratio ≥ 0.5), or None."""
-    found = difflib.get_close_matches(name, list(candidates), n=1, cutoff=0.5)
-    return found[0] if found else None
+    """The candidate closest to ``name`` (difflib ratio ≥ 0.5), or None; among equally close ones, one made of
+    the same letters (two letters swapped: 'gmp' → 'gpm', not 'mpc'), then the last in order (difflib's)."""
+    scored = []
+    matcher = difflib.SequenceMatcher()
+    matcher.set_seq2(name)
+    for candidate in candidates:
+        matcher.set_seq1(candidate)
+        ratio = matcher.ratio()
+        if ratio >= 0.5:
+            scored.append((ratio, sorted(candidate) == sorted(name), candidate))
+    return max(scored)[2] if scored else None
 
 
 def suggestion(name: str, candidates: Iterable[str]) -> str:

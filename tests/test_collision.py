@@ -283,3 +283,20 @@ def test_sphere_path_far_pairs_moves_and_centre_inside_a_body():
     # self pairs or other shapes keep the general path
     assert not CoalDistanceModel(robot, [sphere], self_collision=True)._sphere_path
     assert not CoalDistanceModel(robot, obstacles_near_hand())._sphere_path
+
+
+def test_the_view_of_coal_results_reads_what_their_attributes_give():
+    """CoalDistanceModel reads every pair's distance, normal and witness points through one view of coal's
+    results (qpik.collision._results_view); after an evaluation it holds what the bindings return."""
+    from qpik.runs import prepare_run
+    from qpik.state import KinematicState
+
+    for scene in ("panda-sphere", "peer-panda-sphere"):
+        run = prepare_run(scene, "qp", None, {})
+        model = run.controller.damper.distances
+        assert model._result_view is not None
+        state = KinematicState(run.scenario.robot, run.scenario.q0 + 0.1)
+        model.evaluate(state, with_rows=False)
+        for i, r in enumerate(model._gdata.distanceResults):
+            expected = [r.min_distance, *r.normal, *r.getNearestPoint1(), *r.getNearestPoint2()]
+            assert np.array_equal(model._result_view[i], np.array(expected), equal_nan=True)

@@ -262,6 +262,8 @@ class VelocityDamper(Constraint):
         self._fast = _RoundPairs(distances, robot.model) if _RoundPairs.applicable(distances) else None
         #: the distance model gives the damper's terms without a DistanceSet (coal's sphere path)
         self._lean = hasattr(distances, "damper_terms")
+        #: the distance model measures only the pairs within a threshold (coal's: ``influence_rows`` uses it)
+        self._narrows = hasattr(distances, "influence_terms")
         self._warned_inside = False
         self._warned_fast: set[str] = set()
         self._name_rows(self._distance_pair_names())
@@ -317,8 +319,14 @@ class VelocityDamper(Constraint):
         if len(self.last_d) != len(self.names):
             self.last_d = np.full(len(self.names), np.inf)
 
-    def measure(self, state: KinematicState) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
-        """(d [m], rows nᵀJ [m/rad], normals, obstacle velocities [m/s] or None when all are at rest)."""
+    def measure(
+        self, state: KinematicState, influence_only: bool = False
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+        """(d [m], rows nᵀJ [m/rad], normals, obstacle velocities [m/s] or None when all are at rest).
+
+        With ``influence_only``, a coal model measures only the pairs whose bounding spheres are within d_infl
+        (the others report a lower bound of d beyond d_infl, a zero row and a zero normal).
+        """
         fast = self._fast
         if fast is not None:
             d, n, rows = fast.evaluate(state)
@@ -327,22 +335,41 @@ class VelocityDamper(Constraint):
             terms = self.distances.damper_terms(state)
             if terms is not None:
                 return terms
+        if influence_only and self._narrows:
+            terms = self.distances.influence_terms(state, self.d_infl)
+            if terms is not None:
+                return terms
         ds = self.distances.evaluate(state)
         v = ds.obstacle_velocity
         return ds.d, ds.rows, ds.normal, (v if len(v) and np.any(v) else None)
+
+    def influence_rows(self, state: KinematicState, dt: float) -> Inequality:
+        """The rows of :meth:`evaluate` with only the pairs that may lie within d_infl measured: the same G and
+        h on every active row (the others are inactive either way, with h = +inf); ``last_d`` is left alone.
+        A faster variant for the stages of a horizon (qpik.problem.horizon)."""
+        return self._rows(*self.measure(state, influence_only=True), dt)
 
     def evaluate(self, state: KinematicState, dt: float) -> Inequality:
         """G = −nᵀJ (P, nv); h = ξ (d − d_s)/(d_infl − d_s) − nᵀ v_obs dt [m], +inf where d ≥ d_infl."""
         d, rows, n, v = self.measure(state)
         self.last_d = d
+        if not self._warned_inside:
+            self._warn_inside(d)
+        return self._rows(d, rows, n, v, dt)
+
+    def _rows(self, d: np.ndarray, rows: np.ndarray, n: np.ndarray, v: np.ndarray | None, dt: float) -> Inequality:
+        """The Inequality of measured pairs (:meth:`evaluate`)."""
         h = self.gain * (d - self.d_s) if self._uniform else self._gain_rows * (d - self._d_s_rows)
         if v is not None and self.feed_forward:
             h -= dt * np.einsum("ij,ij->i", n, v)
             self._warn_fast(dt)
         h[d >= self.d_infl] = np.inf
-        if not self._warned_inside:
-            self._warn_inside(d)
         return Inequality(-rows, h, self.names)
+
+    def state_gain(self) -> np.ndarray:
+        """γ per row: h moves with the state as h(q ⊕ p) ≈ h(q) − γ ⊙ (G p), since h = γ (d − d_s) and
+        ∂d/∂q = −G (γ = ξ/(d_infl − d_s), the self pairs' with their own d_s) [1] (qpik.problem.horizon)."""
+        return self._gain_rows
 
     def violated(self) -> np.ndarray:
         """Which rows were violated at the last evaluation: the pairs more than :data:`VIOLATION_TOLERANCE`

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 import pinocchio as pin
@@ -20,6 +20,9 @@ class JointPositionLimits(Constraint):
     Joints whose configuration is not a plain vector (nq ≠ nv: continuous, spherical, free-flyer)
     and limits beyond ±1e10 are free (±inf).
     """
+
+    #: the box moves against the state: lower(q ⊕ p) = lower(q) − p (qpik.problem.horizon)
+    state_gain: ClassVar[float] = 1.0
 
     def __init__(self, robot: Robot):
         model = robot.model

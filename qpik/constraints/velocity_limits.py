@@ -23,6 +23,8 @@ class VelocityLimits(Constraint):
     """
 
     hard: ClassVar[bool] = True
+    #: the box does not depend on the state (qpik.problem.horizon)
+    state_gain: ClassVar[float] = 0.0
 
     def __init__(self, robot: Robot, scale: float = 1.0):
         if not (np.isfinite(scale) and scale > 0):

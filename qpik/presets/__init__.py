@@ -1,4 +1,4 @@
-"""The named controllers of the application, by name: pinv (baseline), gpm, ejm, ejm-newton, qp, hqp.
+"""The named controllers of the application, by name: pinv (baseline), gpm, ejm, ejm-newton, qp, hqp, mpc.
 
 Each preset builds the core objects (tasks, constraints, a Problem or a paper method) for a scenario
 with named parameters, and steps them along the scenario's path (:mod:`qpik.presets.base`).
@@ -22,6 +22,7 @@ CONTROLLERS: dict[str, str] = {
     "ejm-newton": "qpik.presets.methods:EJMNewtonController",
     "qp": "qpik.presets.qp:QPController",
     "hqp": "qpik.presets.hqp:HQPController",
+    "mpc": "qpik.presets.mpc:MPCController",
 }
 
 

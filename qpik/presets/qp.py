@@ -162,6 +162,11 @@ class QPController(Controller):
     follows_paths = True
 
     def build(self) -> Problem:
+        level = self.scene_level()
+        return make_problem([level], self.scenario, self.params, check_solver(self.solver_name))
+
+    def scene_level(self) -> Level:
+        """The one level of the scene: tracking (and posture, potential) under the dampers and limits."""
         sc, p = self.scenario, self.params
         self.solver_name = check_solver(self.solver_name)
         set_weights(self.task, p.weights)
@@ -171,13 +176,12 @@ class QPController(Controller):
         if p.potential > 0:
             tasks.append(scene_potential(sc, p.potential_gain, p.potential))
         self.damper = scene_damper(sc, p)
-        level = Level(tasks=tasks, constraints=[self.damper, *scene_limits(sc, p)])
-        return make_problem([level], sc, p, self.solver_name)
+        return Level(tasks=tasks, constraints=[self.damper, *scene_limits(sc, p)])
 
     def set_obstacles(self, obstacles) -> None:
         """Obstacles moved: the dampers (and a potential task) follow."""
         problem = self.method
-        if not isinstance(problem, Problem):  # pragma: no cover - build returns a Problem
+        if not hasattr(problem, "levels"):  # pragma: no cover - build returns a Problem
             raise TypeError("the qp preset steps a Problem")
         for level in problem.levels:
             for term in (*level.tasks, *level.constraints):
