@@ -88,6 +88,8 @@ def load_arm(
     locked_joints: Sequence[str] = (),
     q_reference: np.ndarray | None = None,
     convex: bool = True,
+    root_joint: str | None = None,
+    mimic: str = "refuse",
 ) -> Robot:
     """Load a URDF arm with its collision geometry (convex hulls by default), ready for coal distances.
 
@@ -97,11 +99,15 @@ def load_arm(
         locked_joints: joints fixed at ``q_reference`` (e.g. a gripper's fingers).
         q_reference: configuration (of the full model) where locked joints are fixed (default neutral).
         convex: replace meshes by their convex hulls (built once, here).
+        root_joint: None or "fixed" (bolted down), "planar" (a mobile base) or "floating" (a free flyer);
+            see :meth:`qpik.robot.Robot.from_urdf`.
+        mimic: "refuse" (default) or "free" (movable ``<mimic>`` joints load on their own, for
+            ``qpik.constraints.JointCoupling.mimic(robot)`` to tie).
 
     Raises:
         RobotLoadError: missing files, or a URDF without collision geometry.
     """
-    robot = Robot.from_urdf(urdf, package_dirs, True, locked_joints, q_reference)
+    robot = Robot.from_urdf(urdf, package_dirs, True, locked_joints, q_reference, root_joint, mimic)
     if robot.collision_model is None or robot.collision_model.ngeoms == 0:
         raise RobotLoadError(f"URDF {urdf} has no collision geometry")
     if convex:

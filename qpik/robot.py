@@ -15,7 +15,7 @@ from __future__ import annotations
 import os
 import sys
 import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -57,18 +57,29 @@ def builtin_urdf(name: str) -> Path:
     return path
 
 
+#: the root joints a URDF can be loaded with (``Robot.from_urdf(root_joint=...)``) → Pinocchio's joint model
+ROOT_JOINTS: dict[str, Callable[[], object]] = {
+    "fixed": lambda: None,
+    "planar": pin.JointModelPlanar,
+    "floating": pin.JointModelFreeFlyer,
+}
+
 #: slack on joint limits and on the unit norm of (cos, sin) pairs and quaternions in a configuration
 CONFIGURATION_TOLERANCE = 1e-6
 #: most joints (fixed ones included) of a URDF that qpik loads; checked on the XML before Pinocchio allocates
 MAX_JOINTS = 200
 
 
-def _check_urdf_structure(path: Path, locked_joints: Sequence[str]) -> None:
-    """Refuse, before the model is built, a URDF with more than MAX_JOINTS joints or with a mimic joint.
+def _check_urdf_structure(path: Path, locked_joints: Sequence[str], mimic: str = "refuse") -> tuple[MimicJoint, ...]:
+    """Refuse, before the model is built, a URDF with more than MAX_JOINTS joints or with a mimic joint; return
+    the mimic joints that are loaded (``mimic="free"``).
 
-    A ``<mimic>`` joint moves with the joint it mimics; Pinocchio's model drops that coupling, so the joint
-    would move on its own. Such a URDF loads only when every mimic joint is locked (e.g. a gripper's finger).
-    An unparsable file is left to Pinocchio's parser, whose message is more precise.
+    A movable ``<mimic>`` joint moves with the joint it mimics; Pinocchio's model drops that coupling, so the joint
+    would move on its own. Such a URDF loads only when every movable mimic joint is locked (e.g. a gripper's
+    finger), or with ``mimic="free"``, which loads it as a joint of its own for a
+    :class:`qpik.constraints.JointCoupling` to tie (``JointCoupling.mimic(robot)``). A fixed joint with a
+    ``<mimic>`` tag does not move and is accepted. An unparsable file is left to Pinocchio's parser, whose
+    message is more precise.
 
     Raises:
         RobotLoadError: too many joints, or an unlocked mimic joint (named with the joint it mimics).
@@ -78,18 +89,39 @@ def _check_urdf_structure(path: Path, locked_joints: Sequence[str]) -> None:
     try:
         root = ET.parse(path).getroot()
     except (ET.ParseError, OSError, UnicodeDecodeError):
-        return
+        return ()
     joints = [j for j in root.iter("joint") if j.get("name") is not None and j.get("type") is not None]
     if len(joints) > MAX_JOINTS:
         raise RobotLoadError(f"URDF {path} has {len(joints)} joints; qpik loads models of at most {MAX_JOINTS} joints")
     locked = set(locked_joints)
+    out = []
     for joint in joints:
-        mimic = joint.find("mimic")
-        if mimic is not None and joint.get("name") not in locked:
+        tag = joint.find("mimic")
+        if tag is None or joint.get("type") == "fixed" or joint.get("name") in locked:
+            continue
+        if mimic != "free":
             raise RobotLoadError(
-                f"URDF {path}: joint {joint.get('name')!r} mimics {mimic.get('joint')!r} (<mimic>), which qpik does "
-                f"not model (the joint would move on its own); lock it (locked_joints) or remove the <mimic> tag"
+                f"URDF {path}: joint {joint.get('name')!r} mimics {tag.get('joint')!r} (<mimic>), which qpik does "
+                f"not model (the joint would move on its own); lock it (locked_joints), load it with mimic='free' "
+                f"and tie it with qpik.constraints.JointCoupling.mimic(robot), or remove the <mimic> tag"
             )
+        try:
+            multiplier, offset = float(tag.get("multiplier", 1.0)), float(tag.get("offset", 0.0))
+        except ValueError:
+            raise RobotLoadError(f"URDF {path}: joint {joint.get('name')!r} has a <mimic> tag with a multiplier or "
+                                 "offset that is not a number") from None  # fmt: skip
+        out.append(MimicJoint(str(joint.get("name")), str(tag.get("joint")), multiplier, offset))
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class MimicJoint:
+    """A URDF ``<mimic>`` relation: q_joint = multiplier · q_leader + offset [rad or m]."""
+
+    joint: str
+    leader: str
+    multiplier: float = 1.0
+    offset: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -121,6 +153,7 @@ class Robot:
         urdf: the URDF file it was loaded from, if any.
         package_dirs: folders searched for ``package://`` URIs.
         collision_model: collision geometry (``None`` unless loaded).
+        mimic_joints: the URDF's ``<mimic>`` relations of joints loaded on their own (``mimic="free"``).
     """
 
     model: pin.Model
@@ -128,6 +161,7 @@ class Robot:
     urdf: Path | None = None
     package_dirs: tuple[str, ...] = ()
     collision_model: pin.GeometryModel | None = field(default=None, repr=False)
+    mimic_joints: tuple[MimicJoint, ...] = ()
 
     @classmethod
     def from_urdf(
@@ -137,6 +171,8 @@ class Robot:
         load_collision: bool = False,
         locked_joints: Sequence[str] = (),
         q_reference: np.ndarray | None = None,
+        root_joint: str | None = None,
+        mimic: str = "refuse",
     ) -> Robot:
         """Load a URDF.
 
@@ -145,20 +181,33 @@ class Robot:
             package_dirs: folders where ``package://`` URIs are resolved.
             load_collision: also build the collision geometry model.
             locked_joints: joints to remove (fixed at ``q_reference``, default the neutral configuration).
-            q_reference: configuration at which locked joints are fixed.
+            q_reference: configuration (of the model with its root joint) at which locked joints are fixed.
+            root_joint: how the URDF's root link moves in the world (:data:`ROOT_JOINTS`): None or "fixed"
+                (bolted down), "planar" (a mobile base: x, y [m] and the heading, q = (x, y, cos θ, sin θ),
+                Δq = (v_x, v_y, ω_z) in the base's axes) or "floating" (a free flyer: q = (p, quaternion
+                x y z w), Δq = (v, ω) in the base's axes). The joint is named ``root_joint``.
+            mimic: "refuse" (default: a movable ``<mimic>`` joint that is not locked is refused) or "free" (it is
+                loaded as a joint of its own, its relation kept in :attr:`mimic_joints`, for
+                ``qpik.constraints.JointCoupling.mimic(robot)`` to tie with hard equality rows).
 
         Raises:
             RobotLoadError: missing or malformed file, a model without movable joints, more than
                 MAX_JOINTS joints, or a mimic joint that is not locked (qpik does not model mimic joints).
+            UnknownNameError: an unknown ``root_joint``.
         """
         path = Path(urdf)
         if not path.is_file():
             raise RobotLoadError(f"URDF file not found: {path}")
+        if root_joint is not None and root_joint not in ROOT_JOINTS:
+            raise UnknownNameError("root joint", str(root_joint), ROOT_JOINTS)
+        root = ROOT_JOINTS[root_joint]() if root_joint is not None else None
         dirs = tuple(str(Path(d)) for d in package_dirs)
-        _check_urdf_structure(path, locked_joints)
+        if mimic not in ("refuse", "free"):
+            raise UnknownNameError("mimic option", str(mimic), ("refuse", "free"))
+        mimic_joints = _check_urdf_structure(path, locked_joints, mimic)
         try:
             with captured_stderr() as parser_messages:
-                model = pin.buildModelFromUrdf(str(path))
+                model = pin.buildModelFromUrdf(str(path)) if root is None else pin.buildModelFromUrdf(str(path), root)
         except (RuntimeError, ValueError) as err:
             details = [m.removeprefix("Error:").strip() for m in parser_messages] or str(err).strip().splitlines()
             raise RobotLoadError(f"malformed URDF {path}: {details[0] if details else type(err).__name__}") from None
@@ -185,7 +234,8 @@ class Robot:
                 model = pin.buildReducedModel(model, ids, q_ref)
         if model.nv == 0:
             raise RobotLoadError(f"URDF {path} has no movable joint")
-        return cls(model=model, name=model.name, urdf=path, package_dirs=dirs, collision_model=collision)
+        return cls(model=model, name=model.name, urdf=path, package_dirs=dirs, collision_model=collision,
+                   mimic_joints=mimic_joints)  # fmt: skip
 
     def __repr__(self) -> str:
         """A one-line summary (the Pinocchio model is not printed)."""
@@ -262,6 +312,20 @@ class Robot:
         """Every joint is a vector-space joint (nq = nv: revolute, prismatic), so that q₁ ⊖ q₀ = q₁ − q₀."""
         model = self.model
         return model.nq == model.nv and all(model.joints[j].nq == model.joints[j].nv for j in range(1, model.njoints))
+
+    @cached_property
+    def base_velocity_indices(self) -> np.ndarray:
+        """The velocity coordinates of a floating or planar root joint (a mobile or floating base), empty for a
+        robot bolted to the world: (v, ω) of a free flyer, (v_x, v_y, ω_z) of a planar root, in the base's axes."""
+        model, out = self.model, list[int]()
+        for j in range(1, model.njoints):
+            kind = model.joints[j].shortname()
+            if model.parents[j] == 0 and ("FreeFlyer" in kind or "Planar" in kind):
+                start = model.joints[j].idx_v
+                out.extend(range(start, start + model.joints[j].nv))
+        indices = np.array(out, dtype=np.int64)
+        indices.setflags(write=False)
+        return indices
 
     # ----------------------------------------------------------------- limits
     @property

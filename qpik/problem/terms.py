@@ -288,10 +288,14 @@ class LevelTerms:
             lo[n:], hi[n:] = -np.inf, np.inf
         limits = (jl._lo, jl._hi) if jl is not None else (None, None)
         kernel_box = _qpk.box
+        # without position limits q is not read, but the kernel sizes the box by it: a stand-in of nv entries
+        # (q has nq ≠ nv entries on a robot with a floating or planar root or continuous joints)
+        unread_q = None if jl is not None else np.zeros(n)
 
         def box(state: KinematicState, dt: float) -> tuple[np.ndarray, np.ndarray, bool]:
             vdt = vl.arrays(dt)[1] if vl is not None else None
-            outside = bool(kernel_box(*limits, vdt, state.q, joint_lo, joint_hi, CONFLICT_TOL))
+            q = state.q if unread_q is None else unread_q
+            outside = bool(kernel_box(*limits, vdt, q, joint_lo, joint_hi, CONFLICT_TOL))
             for c in aux:
                 c.aux_box(lo, hi)
             return lo, hi, outside
