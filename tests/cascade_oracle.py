@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import qpsolvers
 
-from qpik.constraints import Bounds, Inequality
+from qpik.constraints import Bounds, Equality, Inequality
 
 TOL = 1e-7
 #: recorded data of the tests
@@ -18,7 +18,8 @@ DATA = Path(__file__).resolve().parent / "data"
 
 @dataclass(frozen=True)
 class Rows:
-    """One level's rows at a state: tasks A x = b (weights w), inequalities G x ≤ h, box lower ≤ x ≤ upper."""
+    """One level's rows at a state: tasks A x = b (weights w), inequalities G x ≤ h, box lower ≤ x ≤ upper, hard
+    equalities A_eq x = b_eq."""
 
     A: np.ndarray
     b: np.ndarray
@@ -27,6 +28,8 @@ class Rows:
     h: np.ndarray
     lower: np.ndarray | None
     upper: np.ndarray | None
+    A_eq: np.ndarray | None = None
+    b_eq: np.ndarray | None = None
 
 
 def level_rows(problem, state, dt) -> list[Rows]:
@@ -36,10 +39,13 @@ def level_rows(problem, state, dt) -> list[Rows]:
         A = [np.asarray(t.jacobian(state), float) for t in level.tasks]
         b = [t.gain * np.asarray(t.error(state), float) for t in level.tasks]
         w = [np.broadcast_to(np.asarray(t.weight, float), (t.dim,)) for t in level.tasks]
-        G, h, lower, upper = [], [], None, None
+        G, h, lower, upper, A_eq, b_eq = [], [], None, None, [], []
         for c in level.constraints:
             v = c.evaluate(state, dt)
-            if isinstance(v, Inequality):
+            if isinstance(v, Equality):
+                A_eq.append(v.A)
+                b_eq.append(v.b)
+            elif isinstance(v, Inequality):
                 G.append(v.G)
                 h.append(v.h)
             elif isinstance(v, Bounds):
@@ -55,14 +61,19 @@ def level_rows(problem, state, dt) -> list[Rows]:
                 stack(h, 0),
                 lower,
                 upper,
+                np.vstack(A_eq) if A_eq else None,
+                np.concatenate(b_eq) if b_eq else None,
             )
         )
     return out
 
 
 def residual(rows: Rows, x: np.ndarray) -> float:
-    """‖max(0, G x − h)‖ ⊕ box violation ⊕ ‖W^{1/2}(A x − b)‖."""
+    """‖max(0, G x − h)‖ ⊕ box violation ⊕ ‖A_eq x − b_eq‖ ⊕ ‖W^{1/2}(A x − b)‖."""
     total = 0.0
+    if rows.A_eq is not None:
+        r = rows.A_eq @ x - rows.b_eq
+        total += float(r @ r)
     if len(rows.h):
         v = np.maximum(rows.G @ x - rows.h, 0.0)
         total += float(v @ v)
@@ -76,7 +87,8 @@ def residual(rows: Rows, x: np.ndarray) -> float:
 
 
 def cascade(problem, state, dt, solver: str = "daqp") -> tuple[np.ndarray, tuple[float, ...]]:
-    """(Δq, per-level residuals) of the plain cascade (Kanoun, Lamiraux & Wieber 2011)."""
+    """(Δq, per-level residuals) of the plain cascade (Kanoun, Lamiraux & Wieber 2011); a level's equalities are
+    hard rows of its QP (feasible problems only), frozen for the levels below."""
     nv = problem.robot.nv
     levels = level_rows(problem, state, dt)
     hard_G, hard_lo, hard_up = [], [], []
@@ -96,6 +108,10 @@ def cascade(problem, state, dt, solver: str = "daqp") -> tuple[np.ndarray, tuple
             g[:nv] = -(AtW @ rows.b)
         H[nv:, nv:] = np.eye(ns)
         C, lo, up = [], [], []
+        if rows.A_eq is not None:  # the level's own equalities, hard, frozen below as they are
+            hard_G.append(rows.A_eq)
+            hard_lo.append(rows.b_eq)
+            hard_up.append(rows.b_eq)
         for Gh, low, u in zip(hard_G, hard_lo, hard_up, strict=True):
             C.append(np.hstack([Gh, np.zeros((len(Gh), ns))]))
             lo.append(low)

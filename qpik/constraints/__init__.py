@@ -1,21 +1,31 @@
 """Constraints: what the arm must never do, as typed rows on Δq (one file per kind).
 
 - :class:`Constraint`: the base class a user's constraint derives from (``names``, ``evaluate``).
-- :class:`Inequality` (G Δq ≤ h) and :class:`Bounds` (lower ≤ Δq ≤ upper): what ``evaluate`` returns.
+- :class:`Inequality` (G Δq ≤ h), :class:`Bounds` (lower ≤ Δq ≤ upper) and :class:`Equality` (A Δq = b):
+  what ``evaluate`` returns.
 - :class:`JointPositionLimits`, :class:`VelocityLimits`: the URDF's limits as boxes [rad].
 - :class:`VelocityDamper`: obstacle and self distances as velocity dampers [m per sample].
+- :class:`LinearEquality`, :class:`JointCoupling`, :class:`TaskEquality`: hard equality rows (a linear
+  relation on q, coupled or mimic joints, any task held exactly).
 """
 
-from qpik.constraints.base import Bounds, Constraint, Inequality, velocity_names
+from qpik.constraints.base import Bounds, Constraint, Equality, Inequality, velocity_names
 from qpik.constraints.damper import VelocityDamper, check_obstacles
+from qpik.constraints.joint_coupling import JointCoupling
 from qpik.constraints.joint_limits import JointPositionLimits
+from qpik.constraints.linear_equality import LinearEquality
+from qpik.constraints.task_equality import TaskEquality
 from qpik.constraints.velocity_limits import VelocityLimits
 
 __all__ = [
     "Bounds",
     "Constraint",
+    "Equality",
     "Inequality",
+    "JointCoupling",
     "JointPositionLimits",
+    "LinearEquality",
+    "TaskEquality",
     "VelocityDamper",
     "VelocityLimits",
     "check_obstacles",

@@ -1,8 +1,9 @@
 """The constraint interface: typed rows on the joint displacement Δq, one name per row.
 
 Δq [rad] is the displacement of one sample (velocity = Δq/dt). A constraint's ``evaluate(state, dt)``
-returns either an :class:`Inequality` (G Δq ≤ h; a row with h = +inf is inactive) or a :class:`Bounds`
-box (lower ≤ Δq ≤ upper), always with one name per row, so that a conflict can be reported by name.
+returns an :class:`Inequality` (G Δq ≤ h; a row with h = +inf is inactive), a :class:`Bounds` box
+(lower ≤ Δq ≤ upper) or an :class:`Equality` (A Δq = b: hard equality rows, such as a joint coupling),
+always with one name per row, so that a conflict can be reported by name.
 The number of rows is fixed for the life of a problem (an inactive row keeps its place with h = +inf),
 so persistent solvers keep their sizes from sample to sample.
 
@@ -58,6 +59,31 @@ class Inequality:
 
 
 @dataclass(frozen=True)
+class Equality:
+    """Rows A Δq = b, hard: a problem meets them exactly whenever it can (relaxing them only when they cannot
+    hold with the other hard rows, naming them in the conflicts).
+
+    Attributes:
+        A: (m, nv) [unit of b]/[rad].
+        b: (m,) in the units the producing constraint states ([rad] for a joint coupling).
+        names: one name per row.
+    """
+
+    A: np.ndarray
+    b: np.ndarray
+    names: tuple[str, ...]
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def violation(self, dq: np.ndarray) -> np.ndarray:
+        """|A Δq − b| per row, in the units of b."""
+        if not len(self.names):
+            return np.zeros(0)
+        return np.abs(self.A @ dq - self.b)
+
+
+@dataclass(frozen=True)
 class Bounds:
     """A box lower ≤ Δq ≤ upper on every joint [rad]; ±inf where a side is free.
 
@@ -80,7 +106,7 @@ class Bounds:
 
 
 class Constraint(ABC):
-    """Base class: ``names`` (one per row) and ``evaluate(state, dt)`` → Inequality or Bounds."""
+    """Base class: ``names`` (one per row) and ``evaluate(state, dt)`` → Inequality, Bounds or Equality."""
 
     names: tuple[str, ...]
     #: never softened when a problem must relax its rows (a box that always holds Δq = 0)
@@ -89,7 +115,7 @@ class Constraint(ABC):
     resizable: ClassVar[bool] = False
 
     @abstractmethod
-    def evaluate(self, state: KinematicState, dt: float) -> Inequality | Bounds:
+    def evaluate(self, state: KinematicState, dt: float) -> Inequality | Bounds | Equality:
         """The rows at ``state`` for sample time ``dt`` [s]."""
 
     def __repr__(self) -> str:

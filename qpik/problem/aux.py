@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from qpik.constraints.base import Bounds, Constraint, Inequality
+from qpik.constraints.base import Bounds, Constraint, Equality, Inequality
 from qpik.problem.level import Level
 from qpik.tasks.base import Task
 
@@ -87,11 +87,11 @@ class PaddedConstraint(Constraint):
         """The wrapped constraint's names (with the aux entries of a box, once evaluated)."""
         return self._box_names if self._box_names is not None else tuple(self.constraint.names)
 
-    def evaluate(self, state: Any, dt: float) -> Inequality | Bounds:
+    def evaluate(self, state: Any, dt: float) -> Inequality | Bounds | Equality:
         return self.pad(self.constraint.evaluate(state, dt))
 
-    def pad(self, value: Any) -> Inequality | Bounds:
-        """The wrapped constraint's value (Bounds, or rows G, h) laid out over x."""
+    def pad(self, value: Any) -> Inequality | Bounds | Equality:
+        """The wrapped constraint's value (Bounds, rows G, h or equality rows A, b) laid out over x."""
         if isinstance(value, Bounds):
             self._lower[: self.nv] = value.lower
             self._upper[: self.nv] = value.upper
@@ -100,10 +100,12 @@ class PaddedConstraint(Constraint):
                 extra = tuple(f"{prefix}:aux[{i}]" for i in range(self.nx - self.nv))
                 self._box_names = tuple(value.names) + extra
             return Bounds(self._lower, self._upper, self._box_names)
-        G = np.asarray(value.G)
+        G = np.asarray(value.A if isinstance(value, Equality) else value.G)
         if self._G is None or self._G.shape[0] != G.shape[0]:
             self._G = np.zeros((G.shape[0], self.nx))
         self._G[:, : self.nv] = G
+        if isinstance(value, Equality):
+            return Equality(self._G, value.b, self.constraint.names)
         return Inequality(self._G, value.h, self.constraint.names)
 
     def __getattr__(self, name: str) -> Any:  # set_obstacles, resizable, … of the wrapped constraint
@@ -196,7 +198,7 @@ def _path_rows(task: PaddedTask, path: Any, source: Any) -> Any:
 
 
 def _padded(constraint: PaddedConstraint, source: Any) -> Any:
-    def evaluate(state: Any, dt: float) -> Inequality | Bounds:
+    def evaluate(state: Any, dt: float) -> Inequality | Bounds | Equality:
         return constraint.pad(source(state, dt))
 
     return evaluate

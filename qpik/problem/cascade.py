@@ -11,6 +11,13 @@ Level k solves (shared THEORY §4), with x = Δq [rad]:
 so a lower level can never degrade a higher one; inequalities are allowed at any level. A level with
 constraints only (``w``'s) uses ε = 1e-9, which only picks one of the minimisers of its slacks.
 
+Equalities (``Equality`` rows A_k x = b_k of a level's constraints) are hard rows of their level's QP, beside
+the frozen equalities of the levels above, and frozen for the levels below (A_k x = A_k x_k*): they hold
+exactly, above the level's own tasks, inequalities and box, whenever they can hold with the levels above.
+When they cannot (the level's QP is infeasible), they are met in the least-squares sense under the rows of
+the levels above (min ‖A_k x − b_k‖², a QP of its own), b_k is replaced by A_k x of that point, and the level
+is solved again; at the first level their rows are then named in the conflicts ("relaxed").
+
 Shortcuts that give the same point: a constraint-only level already met by the point of the levels
 above keeps zero slacks without a solve (the minimum of ½‖w‖² is 0); a level of tasks without
 constraints of its own is first solved in closed form, as the equality-constrained QP on a guessed
@@ -138,6 +145,11 @@ class _Plan:
     bc: Any = None
     #: a single identity task (J = I, e.g. a posture): its frozen rows E = I are written once
     single_identity: bool = False
+    #: the level's own equality rows: their first row in the frozen equalities (they end at ``me``) and count
+    ec0: int = 0
+    n_ec: int = 0
+    #: the QP of the least-squares relaxation of the level's equalities (made when first needed)
+    relax_solver: QPSolver | None = None
 
 
 class Cascade:
@@ -170,6 +182,8 @@ class Cascade:
         mi = me = 0
         for k, t in enumerate(levels):
             ns = t.n_in + 2 * t.n_box
+            ec0 = me
+            me += t.n_ec  # the level's own equalities join the frozen ones of the levels above, as hard rows
             n, m = nv + ns, mi + me + ns
             H = np.zeros((n, n))
             if ns:
@@ -214,6 +228,8 @@ class Cascade:
                     rhs,
                     closed_form,
                     t.identity_only and t.unit_weights,
+                    ec0=ec0,
+                    n_ec=t.n_ec,
                 )
             )
             mi += t.n_in
@@ -335,6 +351,27 @@ class Cascade:
         self._frozen_E[rows] = lp.Ec
         np.matmul(lp.Ec, x, out=self._frozen_f[rows])
 
+    def _relax_equalities(self, lp: _Plan, A_eq: np.ndarray, b_eq: np.ndarray) -> Solution | None:
+        """The point nearest to the level's equalities under the rows of the levels above,
+        min ½‖A_eq x − b_eq‖² + ½·1e-9‖x‖² s.t. the frozen rows and box; their targets become A_eq x of it
+        (in ``_frozen_f``). None when even that has no solution."""
+        nv, mi, me = self.nv, lp.mi, lp.ec0
+        if lp.relax_solver is None:
+            lp.relax_solver = make_solver(self.solver_name, nv, mi + me)
+            equalities = np.zeros(mi + me, dtype=bool)
+            equalities[mi:] = True
+            lp.relax_solver.declare_equalities(equalities)
+        H = A_eq.T @ A_eq + 1e-9 * self._eye
+        g = -(A_eq.T @ b_eq)
+        A = np.vstack((self._frozen_G[:mi], self._frozen_E[:me]))
+        lo = np.r_[np.full(mi, -np.inf), self._frozen_f[:me]]
+        up = np.r_[self._frozen_up[:mi], self._frozen_f[:me]]
+        sol = lp.relax_solver.solve(H, g, A, lo, up, self._box_lo, self._box_hi)
+        if not sol.ok:
+            return None
+        np.matmul(A_eq, sol.x, out=self._frozen_f[lp.ec0 : lp.me])
+        return sol
+
     # ----------------------------------------------------------------- the cascade
     def solve(self, state: KinematicState, dt: float) -> StepResult:
         """One sample of the cascade (module doc)."""
@@ -382,9 +419,14 @@ class Cascade:
                 lower, upper, outside = t.box(state, dt)
             if lp.n_eq:
                 lp.Ec, lp.bc = t.task_rows(state)
+            A_eq = b_eq = None
+            if lp.n_ec:  # the level's equalities: hard rows of its QP, beside the frozen ones of the levels above
+                A_eq, b_eq = t.equality_rows(state, dt)
+                self._frozen_E[lp.ec0 : lp.me] = A_eq
+                self._frozen_f[lp.ec0 : lp.me] = b_eq
             if lp.k == 0:
                 first_outside = outside
-            rows_of.append((G, h, lower, upper))
+            rows_of.append((G, h, lower, upper, A_eq, b_eq))
             idle = not mi or min(frozen_up[:mi].tolist()) == math.inf  # every frozen row inactive
             if idle and mi:
                 self._active[:mi] = 0.0
@@ -396,10 +438,14 @@ class Cascade:
                     ok = not lp.n_in or min(h.tolist()) >= -CONFLICT_TOL
                     if ok and lp.n_box:
                         ok = max(lower.tolist()) <= CONFLICT_TOL and min(upper.tolist()) >= -CONFLICT_TOL
+                    if ok and b_eq is not None:
+                        ok = max(np.abs(b_eq).tolist()) <= CONFLICT_TOL
                 else:
                     ok = not lp.n_in or bool(np.all(G @ x <= h + CONFLICT_TOL))
                     if ok and lp.n_box:
                         ok = _within(x, lower - CONFLICT_TOL, upper + CONFLICT_TOL)
+                    if ok and A_eq is not None and b_eq is not None:
+                        ok = bool(np.all(np.abs(A_eq @ x - b_eq) <= CONFLICT_TOL))
                 if ok:
                     if lp.n_in:
                         frozen_G[mi : mi + lp.n_in] = G
@@ -430,6 +476,15 @@ class Cascade:
                 self._objective(lp)
             sol = self._solve_level(lp, G, h, lower, upper, (frozen_G, frozen_up))
             iterations += sol.iterations
+            if not sol.ok and A_eq is not None and b_eq is not None:  # they cannot hold with the levels above
+                relaxed = self._relax_equalities(lp, A_eq, b_eq)
+                if relaxed is not None:
+                    iterations += relaxed.iterations
+                    if lp.k == 0:
+                        r = np.abs(A_eq @ relaxed.x - b_eq)
+                        conflicts += [n for n, v in zip(t.equality_names, r.tolist(), strict=True) if v > CONFLICT_TOL]
+                    sol = self._solve_level(lp, G, h, lower, upper, (frozen_G, frozen_up))
+                    iterations += sol.iterations
             if not sol.ok:
                 return self._fallback(lp.k, sol, rows_of, iterations, x, state, dt)
             x = sol.x[:nv]
@@ -536,9 +591,9 @@ class Cascade:
         return out
 
     def residuals(self, x: np.ndarray, rows_of: list[tuple]) -> tuple[float, ...]:
-        """Per level: ‖max(0, G x − h)‖ ⊕ box violation ⊕ ‖W^{1/2}(A x − b)‖ at x."""
+        """Per level: ‖max(0, G x − h)‖ ⊕ box violation ⊕ ‖A_eq x − b_eq‖ ⊕ ‖W^{1/2}(A x − b)‖ at x."""
         out = []
-        for lp, (G, h, lower, upper) in zip(self.plans, rows_of, strict=False):
+        for lp, (G, h, lower, upper, A_eq, b_eq) in zip(self.plans, rows_of, strict=False):
             t = lp.terms
             E, b = (lp.Ec, lp.bc) if lp.n_eq else (None, None)
             w = None if t.rows.unit_weights else t.rows.w
@@ -555,6 +610,9 @@ class Cascade:
                 if E is not None:
                     r = E @ x - b
                     total += float(r @ r) if w is None else float(r @ (w * r))
+            if A_eq is not None:
+                r = A_eq @ x - b_eq
+                total += float(r @ r)
             out.append(math.sqrt(total))
         return tuple(out)
 
@@ -571,7 +629,8 @@ class Cascade:
                 lower, upper, _ = t.box(state, dt)
             if lp.n_eq:
                 lp.Ec, lp.bc = t.task_rows(state)
-            rows_of.append((G, h, lower, upper))
+            A_eq, b_eq = t.equality_rows(state, dt) if lp.n_ec else (None, None)
+            rows_of.append((G, h, lower, upper, A_eq, b_eq))
         residuals = self.residuals(dq, rows_of)
         info = dict(zip(self._residual_names, residuals, strict=True))
         label = self.plans[k].terms.label
@@ -594,9 +653,11 @@ class Cascade:
         above: list[str] = []
         for q in self.plans[: lp.k]:
             above += [f"frozen:{n}" for n in q.terms.row_names]
-        for q in self.plans[: lp.k]:
+        for q in self.plans[: lp.k]:  # the frozen equalities, level by level: its equality rows, then its tasks'
+            above += [f"frozen:{n}" for n in q.terms.equality_names]
             for slot in q.terms.tasks:
                 above += [f"frozen:{slot.task.name}[{i}]" for i in range(slot.task.dim)]
+        above += list(t.equality_names)  # the level's own equalities, hard rows beside the frozen ones
         own = list(t.row_names)
         if lp.n_box:
             own += [f"box_lower[{i}]" for i in range(self.nv)] + [f"box_upper[{i}]" for i in range(self.nv)]

@@ -19,7 +19,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from qpik.constraints.base import Constraint
+from qpik.constraints.base import Constraint, Equality
 from qpik.exceptions import InputError
 from qpik.problem.aux import aux_tasks, padded_levels, padded_sources
 from qpik.problem.cascade import Cascade, LevelQP
@@ -257,6 +257,7 @@ class Problem:
             for c in level.constraints:
                 v = c.evaluate(state, dt)
                 arrays = (v.G, np.where(np.isinf(v.h), 0.0, v.h)) if hasattr(v, "G") else ()
+                arrays = (v.A, v.b) if isinstance(v, Equality) else arrays
                 if any(not np.all(np.isfinite(a)) for a in arrays):
                     return f"constraint {c!r} gives non-finite rows"
         return "the solver returned no finite Δq; Δq = 0"
@@ -279,8 +280,12 @@ class Problem:
             return layout.inspect(state, dt, level)
         H, g, G, h, lo, hi, _ = layout.rows(state, dt)
         t = layout.terms
-        return LevelQP(0, H.copy(), g.copy(), np.array(G), np.full(len(h), -np.inf), np.array(h), np.array(lo),
-                       np.array(hi), t.row_names, self.robot.nv)  # fmt: skip
+        A, lower, upper = np.array(G), np.full(len(h), -np.inf), np.array(h)
+        if t.n_ec:  # the equality rows after the inequalities, with lower = upper = b_eq
+            A_eq, b_eq = t.equality_rows(state, dt)
+            A, lower, upper = np.vstack((A, A_eq)), np.r_[lower, b_eq], np.r_[upper, b_eq]
+        return LevelQP(0, H.copy(), g.copy(), A, lower, upper, np.array(lo), np.array(hi),
+                       t.row_names + t.equality_names, self.robot.nv)  # fmt: skip
 
 
 def fused_evaluator(problem: Problem, state: KinematicState, dt: float, required: bool = False):

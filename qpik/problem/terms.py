@@ -1,4 +1,5 @@
-"""A level's terms at one state: its tasks as rows (A, b, w), its inequalities (G, h), its box (lower, upper).
+"""A level's terms at one state: its tasks as rows (A, b, w), its inequalities (G, h), its box (lower, upper), its
+hard equalities (A_eq, b_eq).
 
 Laid out once (at the problem's first solve, when every constraint has said whether it gives an
 Inequality or Bounds and how many rows), then refilled every solve into buffers that never change
@@ -19,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from qpik.constraints.base import Bounds, Constraint, Inequality
+from qpik.constraints.base import Bounds, Constraint, Equality, Inequality
 from qpik.constraints.joint_limits import JointPositionLimits
 from qpik.constraints.velocity_limits import VelocityLimits
 from qpik.exceptions import InputError
@@ -63,7 +64,8 @@ class TaskSlot:
 
 @dataclass(eq=False)
 class ConstraintSlot:
-    """One constraint's place in its level: rows ``rows`` of G, h (inequalities), or a box (bounds)."""
+    """One constraint's place in its level: rows ``rows`` of G, h (inequalities) or of A_eq, b_eq (equalities), or a
+    box (bounds)."""
 
     constraint: Constraint
     kind: str
@@ -220,11 +222,23 @@ class LevelTerms:
         # constraints
         self.inequalities: list[ConstraintSlot] = []
         self.bounds: list[ConstraintSlot] = []
-        r = 0
+        self.equalities: list[ConstraintSlot] = []
+        r = r_eq = 0
         for c in level.constraints:
             value = c.evaluate(state, dt)
             names = tuple(c.names)
-            if isinstance(value, Inequality):
+            if isinstance(value, Equality):
+                m = len(value.b)
+                if len(names) != m or np.shape(value.A) != (m, nv):
+                    raise InputError(
+                        f"constraint {c!r}: {m} equality rows with A of shape {np.shape(value.A)} and {len(names)} "
+                        f"names; expected one name per row and A of shape ({m}, {nv})"
+                    )
+                self.equalities.append(
+                    ConstraintSlot(c, "equality", slice(r_eq, r_eq + m), sources.get(id(c)) or c.evaluate)
+                )
+                r_eq += m
+            elif isinstance(value, Inequality):
                 m = len(value.h)
                 if len(names) != m or np.shape(value.G) != (m, nv):
                     raise InputError(
@@ -242,7 +256,7 @@ class LevelTerms:
             else:
                 raise InputError(
                     f"constraint {c!r}: evaluate(state, dt) returned {type(value).__name__}; expected an "
-                    "Inequality(G, h, names) or Bounds(lower, upper, names)"
+                    "Inequality(G, h, names), Bounds(lower, upper, names) or Equality(A, b, names)"
                 )
         self.n_in = r
         self.row_names = tuple(n for s in self.inequalities for n in s.constraint.names)
@@ -252,6 +266,15 @@ class LevelTerms:
         self._stacking = [
             (s.source, self.G[s.rows], self.h[s.rows], s.rows.stop - s.rows.start, s.constraint)
             for s in self.inequalities
+        ]
+        #: the level's hard equality rows A_eq Δq = b_eq: their count, names and buffers
+        self.n_ec = r_eq
+        self.equality_names = tuple(n for s in self.equalities for n in s.constraint.names)
+        self.A_eq = np.zeros((r_eq, nv))
+        self.b_eq = np.zeros(r_eq)
+        self._eq_stacking = [
+            (s.source, self.A_eq[s.rows], self.b_eq[s.rows], s.rows.stop - s.rows.start, s.constraint)
+            for s in self.equalities
         ]
         self.n_box = nv if self.bounds else 0
         self.lower = np.full(nv, -np.inf)
@@ -339,6 +362,20 @@ class LevelTerms:
             G_rows[...] = value.G
             h_rows[...] = value.h
         return self.G, self.h
+
+    def equality_rows(self, state: KinematicState, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """(A_eq, b_eq) of the level's equalities, stacked in the level's buffers.
+
+        Raises:
+            InputError: a constraint whose row count changed.
+        """
+        for source, A_rows, b_rows, m, constraint in self._eq_stacking:
+            value = source(state, dt)
+            if len(value.b) != m:
+                raise self._resized(constraint, len(value.b))
+            A_rows[...] = value.A
+            b_rows[...] = value.b
+        return self.A_eq, self.b_eq
 
     def _resized(self, constraint: Constraint, rows: int) -> InputError:
         return InputError(

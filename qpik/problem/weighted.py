@@ -2,13 +2,15 @@
 
     min  ½ Σ_t ‖W_t^{1/2}(J_t Δq − k_t e_t)‖² + ½ λ‖Δq‖²
     s.t. G Δq ≤ h  (every inequality of the level),   lower ≤ Δq ≤ upper  (every Bounds, intersected)
+         A_eq Δq = b_eq  (every Equality of the level: hard rows, not weights)
 
 with e_t = x_target − x the tasks' errors, k_t their gains, W_t their weights and λ the damping
 (keeps the problem strictly convex). H = Σ J_tᵀW_tJ_t + λI and g = −Σ J_tᵀW_t k_t e_t; a task whose
 Jacobian is the identity with a scalar weight w (a posture) adds w I to H and −w k e to g.
 
 Infeasibility (documented order). The hard problem is solved first. When it has no solution, the
-inequality rows are softened with slacks s ≥ 0 penalised by ½ρ‖s‖² (``slack_weight``); if that still
+inequality rows are softened with slacks s ≥ 0 penalised by ½ρ‖s‖² (``slack_weight``), and the equality rows
+with free slacks at the same weight (A_eq Δq − s = b_eq); if that still
 fails, every box that may be softened (joint position limits, a user's Bounds) is softened too.
 Constraints marked ``hard`` (velocity limits: their box always holds Δq = 0) are never softened, so
 the last relaxation is feasible. Rows that needed a slack are named in ``StepResult.conflicts`` and
@@ -32,37 +34,47 @@ from qpik.state import KinematicState
 
 class SoftSolver:
     """min ½xᵀHx + gᵀx with the inequality rows (and, with ``soft_box``, the softenable box) softened by
-    slacks s ≥ 0 penalised by ½ρ‖s‖²; the softened box becomes rows ±Δq ≤ ±bound with slacks."""
+    slacks s ≥ 0 and the ``equalities`` rows by free slacks, all penalised by ½ρ‖s‖²; the softened box becomes
+    rows ±Δq ≤ ±bound with slacks. Slacks are ordered: inequalities, equalities, box."""
 
-    def __init__(self, solver_name: str, nv: int, rows: int, soft_box: bool, rho: float):
-        self.nv, self.rows, self.soft_box = nv, rows, soft_box
-        ns = rows + (2 * nv if soft_box else 0)
+    def __init__(self, solver_name: str, nv: int, rows: int, soft_box: bool, rho: float, equalities: int = 0):
+        self.nv, self.rows, self.soft_box, self.n_eq = nv, rows, soft_box, equalities
+        ns = rows + equalities + (2 * nv if soft_box else 0)
         self.solver = make_solver(solver_name, nv + ns, ns)
-        self.solver.declare_equalities(np.zeros(ns, dtype=bool))
+        eq = np.zeros(ns, dtype=bool)
+        eq[rows : rows + equalities] = True
+        self.solver.declare_equalities(eq)
         self.H = np.zeros((nv + ns, nv + ns))
         self.H[nv:, nv:] = rho * np.eye(ns)
         self.g = np.zeros(nv + ns)
         self.A = np.zeros((ns, nv + ns))
         self.A[:, nv:] = -np.eye(ns)
+        box = rows + equalities
         if soft_box:
-            self.A[rows : rows + nv, :nv] = np.eye(nv)
-            self.A[rows + nv :, :nv] = -np.eye(nv)
+            self.A[box : box + nv, :nv] = np.eye(nv)
+            self.A[box + nv :, :nv] = -np.eye(nv)
         self.l = np.full(ns, -np.inf)
         self.u = np.empty(ns)
         self.lb = np.zeros(nv + ns)
+        self.lb[nv + rows : nv + box] = -np.inf  # an equality's slack has either sign
         self.ub = np.full(nv + ns, np.inf)
 
-    def solve(self, H, g, G, h, lo, hi, soft_lo=None, soft_hi=None) -> Solution:
-        nv, r = self.nv, self.rows
+    def solve(self, H, g, G, h, lo, hi, soft_lo=None, soft_hi=None, A_eq=None, b_eq=None) -> Solution:
+        nv, r, e = self.nv, self.rows, self.n_eq
         self.H[:nv, :nv] = H
         self.g[:nv] = g
         self.A[:r, :nv] = G
         self.u[:r] = h
+        if e:
+            self.A[r : r + e, :nv] = A_eq
+            self.l[r : r + e] = b_eq
+            self.u[r : r + e] = b_eq
         self.lb[:nv] = lo
         self.ub[:nv] = hi
         if self.soft_box:
-            self.u[r : r + nv] = soft_hi
-            self.u[r + nv :] = -soft_lo
+            box = r + e
+            self.u[box : box + nv] = soft_hi
+            self.u[box + nv :] = -soft_lo
         return self.solver.solve(self.H, self.g, self.A, self.l, self.u, self.lb, self.ub)
 
 
@@ -78,10 +90,16 @@ class WeightedLevel:
 
     def __init__(self, terms: LevelTerms, solver_name: str, damping: float, slack_weight: float):
         self.terms, self.solver_name, self.damping, self.rho = terms, solver_name, float(damping), float(slack_weight)
-        nv, m = terms.nv, terms.n_in
-        self.nv, self.m = nv, m
-        self.solver: QPSolver = make_solver(solver_name, nv, m)
-        self.solver.declare_equalities(np.zeros(m, dtype=bool))
+        nv, m, e = terms.nv, terms.n_in, terms.n_ec
+        self.nv, self.m, self.n_ec = nv, m, e
+        self.solver: QPSolver = make_solver(solver_name, nv, m + e)
+        equalities = np.zeros(m + e, dtype=bool)
+        equalities[m:] = True
+        self.solver.declare_equalities(equalities)
+        # with equalities the rows handed to the solver are [G; A_eq], with l = [−inf; b_eq] and u = [h; b_eq]
+        self._A_rows = np.zeros((m + e, nv))
+        self._l_rows = np.full(m + e, -np.inf)
+        self._u_rows = np.zeros(m + e)
         self._soft: dict[bool, SoftSolver] = {}
         self._l = np.full(m, -np.inf)
         self._A0 = np.zeros((0, nv))
@@ -177,7 +195,10 @@ class WeightedLevel:
             H, g = self.objective(state)
             lo, hi, outside = self.terms.box(state, dt)
             G, h = self.terms.inequality_rows(state, dt) if self.m else (self._A0, self._l)
-        if self.m:
+        if self.n_ec:
+            sol = self.solver.solve(H, g, *self._with_equalities(state, dt, G, h), lo, hi)
+            inside = outside or (self.m > 0 and min(h.tolist()) < 0.0)
+        elif self.m:
             sol = self.solver.solve(H, g, G, self._l, h, lo, hi)
             inside = outside or min(h.tolist()) < 0.0
         else:
@@ -193,11 +214,25 @@ class WeightedLevel:
             return StepResult(dq, "ok", sol.iterations)
         return self._relax(state, dt, H, g, G, h, lo, hi, outside, sol)
 
+    def _with_equalities(self, state: KinematicState, dt: float, G, h) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(A, l, u) of the rows [G; A_eq] with l = [−inf; b_eq], u = [h; b_eq] (the workspace's buffers)."""
+        m = self.m
+        A_eq, b_eq = self.terms.equality_rows(state, dt)
+        A, lower, upper = self._A_rows, self._l_rows, self._u_rows
+        if m:
+            A[:m] = G
+            upper[:m] = h
+        A[m:] = A_eq
+        lower[m:] = b_eq
+        upper[m:] = b_eq
+        return A, lower, upper
+
     def _relax(self, state, dt, H, g, G, h, lo, hi, outside, first: Solution) -> StepResult:
-        t, nv, m = self.terms, self.nv, self.m
+        t, nv, m, e = self.terms, self.nv, self.m, self.n_ec
         iterations = first.iterations
         H, g = H.copy(), g.copy()  # the buffers may be refilled by the box evaluation below
         G, h, lo, hi = np.array(G), np.array(h), np.array(lo), np.array(hi)
+        A_eq, b_eq = (np.array(a) for a in t.equality_rows(state, dt)) if e else (None, None)
         split: Any = t.split_box(state, dt) if t.bounds else None
         violated = t.violated_rows(h if m else None, outside, state, dt)
         for soft_box in (False, True):
@@ -205,23 +240,28 @@ class WeightedLevel:
                 break
             soft = self._soft.get(soft_box)
             if soft is None:
-                soft = self._soft[soft_box] = SoftSolver(self.solver_name, nv, m, soft_box, self.rho)
+                soft = self._soft[soft_box] = SoftSolver(self.solver_name, nv, m, soft_box, self.rho, e)
             if soft_box:
-                sol = soft.solve(H, g, G, h, split[2], split[3], split[0], split[1])
+                sol = soft.solve(H, g, G, h, split[2], split[3], split[0], split[1], A_eq, b_eq)
             else:
-                sol = soft.solve(H, g, G, h, lo, hi)
+                sol = soft.solve(H, g, G, h, lo, hi, A_eq=A_eq, b_eq=b_eq)
             iterations += sol.iterations
             if not sol.ok:
                 continue
             dq = sol.x[:nv]
             s = sol.x[nv:]
             names = [n for n, v in zip(t.row_names, s[:m].tolist(), strict=True) if v > CONFLICT_TOL]
+            names += [n for n, v in zip(t.equality_names, s[m : m + e].tolist(), strict=True) if abs(v) > CONFLICT_TOL]
             if soft_box:
                 box_names = t.box_names(state, dt)
-                wl = np.maximum(s[m : m + nv], s[m + nv :])
+                wl = np.maximum(s[m + e : m + e + nv], s[m + e + nv :])
                 names += [n for n, v in zip(box_names, wl.tolist(), strict=True) if v > CONFLICT_TOL]
             names += [n for n in violated if n not in names]
-            what = "inequalities and boxes" if soft_box else "inequalities"
+            what = (
+                ("inequalities, equalities and boxes" if soft_box else "inequalities and equalities")
+                if e
+                else ("inequalities and boxes" if soft_box else "inequalities")
+            )
             return StepResult(
                 dq,
                 "relaxed",
