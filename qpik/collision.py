@@ -47,6 +47,8 @@ from qpik.robot import Robot
 from qpik.state import KinematicState
 from qpik.vecmath import cross_rows
 
+__all__ = ["CoalDistanceModel", "convex_collision_model", "load_arm", "srdf_disabled_pairs"]
+
 log = logging.getLogger(__name__)
 
 #: default activation distance of the broadphase [m]

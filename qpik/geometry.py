@@ -23,6 +23,8 @@ import pinocchio as pin
 from qpik.exceptions import InputError
 from qpik.validation import has_boolean
 
+__all__ = ["Box", "Capsule", "Circle", "Cylinder", "HalfSpace", "Obstacle", "Sphere"]
+
 _EPS = 1e-12
 
 

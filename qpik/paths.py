@@ -16,6 +16,8 @@ import numpy as np
 from qpik.exceptions import InputError
 from qpik.validation import has_boolean
 
+__all__ = ["CirclePath", "Reference", "WaypointsPath"]
+
 
 @dataclass(frozen=True)
 class Reference:

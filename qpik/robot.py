@@ -12,6 +12,7 @@ analytic distance queries and the control points of GPM and EJM work on.
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 import tempfile
@@ -26,7 +27,7 @@ import numpy as np
 import pinocchio as pin
 
 from qpik.exceptions import FrameNotFound, InputError, RobotLoadError, UnknownNameError
-from qpik.validation import has_boolean
+from qpik.validation import real_array
 
 
 @contextmanager
@@ -90,6 +91,51 @@ def _check_urdf_structure(path: Path, locked_joints: Sequence[str]) -> None:
                 f"URDF {path}: joint {joint.get('name')!r} mimics {mimic.get('joint')!r} (<mimic>), which qpik does "
                 f"not model (the joint would move on its own); lock it (locked_joints) or remove the <mimic> tag"
             )
+
+
+def _unit_norms_hold(values: list[float], blocks: tuple[tuple[int, int], ...]) -> bool:
+    """Every block values[start:stop] has norm 1 to CONFIGURATION_TOLERANCE (its square to twice that)."""
+    return all(abs(sum(v * v for v in values[a:b]) - 1.0) <= 2 * CONFIGURATION_TOLERANCE for a, b in blocks)
+
+
+def joint_kind(shortname: str) -> str:
+    """A joint model's kind from Pinocchio's short name: "revolute", "continuous" (q holds cos θ, sin θ),
+    "prismatic", "planar" (x, y, cos θ, sin θ), "free" (position and a unit quaternion), "spherical" (a unit
+    quaternion), or the short name itself for the others."""
+    name = shortname.removeprefix("JointModel")
+    if "RUB" in name or "Unbounded" in name:
+        return "continuous"
+    for prefix, kind in (("Revolute", "revolute"), ("Prismatic", "prismatic"), ("FreeFlyer", "free"),
+                         ("Planar", "planar"), ("Spherical", "spherical")):  # fmt: skip
+        if name.startswith(prefix):
+            return kind
+    if len(name) == 2 and name[0] in "RP" and name[1] in "XYZ":
+        return "revolute" if name[0] == "R" else "prismatic"
+    return shortname
+
+
+@dataclass(frozen=True)
+class JointLimits:
+    """One joint's place in q and v and its limits, as qpik applies them.
+
+    Attributes:
+        joint: the joint's name.
+        kind: the joint's kind (:func:`joint_kind`: "revolute", "continuous", "prismatic", "planar",
+            "free", "spherical", ...).
+        q: its entries of q (nq of them).
+        v: its entries of v and of Δq (nv of them).
+        position: per q entry, (lower, upper) [rad or m] where a position limit is checked and applied, None
+            where there is none (continuous joints, quaternions, a joint whose URDF gives no finite,
+            non-empty limits).
+        velocity: per v entry, the velocity limit [rad/s or m/s].
+    """
+
+    joint: str
+    kind: str
+    q: slice
+    v: slice
+    position: tuple[tuple[float, float] | None, ...]
+    velocity: tuple[float, ...]
 
 
 @dataclass(frozen=True)
@@ -266,43 +312,83 @@ class Robot:
     # ----------------------------------------------------------------- limits
     @property
     def q_min(self) -> np.ndarray:
-        """Lower joint position limits (nq) [rad or m]."""
+        """Lower joint position limits (nq) [rad or m], Pinocchio's vector as it is.
+
+        Entry by entry of q, so where nq ≠ nv they are not angle limits: a continuous joint's (cos θ, sin θ)
+        entries show Pinocchio's box around the unit circle (−1.01), a free-flyer's quaternion likewise;
+        such joints have no position limit. :attr:`joint_limits` says, joint by joint, what the limits are.
+        """
         return np.array(self.model.lowerPositionLimit)
 
     @property
     def q_max(self) -> np.ndarray:
-        """Upper joint position limits (nq) [rad or m]."""
+        """Upper joint position limits (nq) [rad or m], entry by entry of q (see :attr:`q_min`)."""
         return np.array(self.model.upperPositionLimit)
+
+    @cached_property
+    def joint_limits(self) -> tuple[JointLimits, ...]:
+        """What every joint's limits are, joint by joint (see :class:`JointLimits`)."""
+        model, out = self.model, []
+        checked = {index for _, index, _, _ in self._limited_entries}
+        for j in range(1, model.njoints):
+            joint, name = model.joints[j], model.names[j]
+            q, v = slice(joint.idx_q, joint.idx_q + joint.nq), slice(joint.idx_v, joint.idx_v + joint.nv)
+            position = tuple(
+                (float(model.lowerPositionLimit[i]), float(model.upperPositionLimit[i])) if i in checked else None
+                for i in range(q.start, q.stop)
+            )
+            out.append(
+                JointLimits(
+                    name, joint_kind(joint.shortname()), q, v, position, tuple(map(float, model.velocityLimit[v]))
+                )
+            )
+        return tuple(out)
 
     @property
     def v_max(self) -> np.ndarray:
         """Joint velocity limits (nv) [rad/s or m/s]."""
         return np.array(self.model.velocityLimit)
 
-    def check_configuration(self, q: Sequence[float] | np.ndarray, what: str = "q") -> np.ndarray:
-        """A validated copy of ``q``: right size, finite values, a valid point of the configuration space
-        within the joint limits.
+    def check_configuration(
+        self, q: Sequence[float] | np.ndarray, what: str = "q", within_limits: bool = True
+    ) -> np.ndarray:
+        """A validated copy of ``q``: right size, finite real values, a valid point of the configuration space
+        and, with ``within_limits``, within the joint limits.
 
         Limits are checked on the vector-space joints (revolute with limits, prismatic: nq = nv = 1) whose
         limits are finite and not empty (lower < upper), with a slack of CONFIGURATION_TOLERANCE. A
         continuous joint takes a (cos θ, sin θ) pair and a spherical or free joint a quaternion: they must
-        be unit to CONFIGURATION_TOLERANCE (a (0, 0) pair, a zero quaternion are refused).
+        be unit to CONFIGURATION_TOLERANCE (a (0, 0) pair, a zero quaternion are refused; nothing is
+        normalised). The check runs over precomputed bounds (about 1 µs on a 7-joint arm); the message is
+        worked out only when it fails.
 
         Raises:
-            InputError: wrong length, a NaN/infinite entry, an entry beyond its joint's limits (naming the
-                joint and its limits), or a non-unit (cos, sin) pair or quaternion.
+            InputError: not real numbers, wrong length, a NaN/infinite entry, an entry beyond its joint's
+                limits (naming the joint and its limits), or a non-unit (cos, sin) pair or quaternion.
         """
-        if has_boolean(q):
-            raise InputError(f"{what} must be a list of {self.nq} numbers, got {q!r} (booleans are not numbers)")
-        try:
-            arr = np.array(q, dtype=float).reshape(-1)
-        except (TypeError, ValueError):
-            raise InputError(f"{what} must be a list of {self.nq} numbers, got {q!r}") from None
-        if arr.size != self.nq:
-            raise InputError(f"{what} must have {self.nq} entries for robot {self.name!r}, got {arr.size}")
+        nq, bounds, blocks = self._configuration_checks
+        if q.__class__ is np.ndarray and q.dtype == np.float64 and q.shape == (nq,):
+            arr = q.copy()  # the control loop's own array: one copy, no conversion
+        else:
+            arr = real_array(q, what, f"a list of {nq} numbers").reshape(-1)
+            if arr.size != nq:
+                raise InputError(f"{what} must have {nq} entries for robot {self.name!r}, got {arr.size}")
+        # on Python floats: one numpy reduction costs about 1 µs, this whole check on a 7-joint arm as much
+        values = arr.tolist()
+        if (
+            math.isfinite(sum(values))  # any NaN or inf makes the sum NaN or inf
+            and (not within_limits or all(lower <= values[i] <= upper for i, lower, upper in bounds))
+            and (not blocks or _unit_norms_hold(values, blocks))
+        ):
+            return arr
+        self._explain_configuration(arr, what, within_limits)
+        return arr  # entries so large that their sum overflows, yet finite and within every check
+
+    def _explain_configuration(self, arr: np.ndarray, what: str, within_limits: bool) -> None:
+        """Raise the InputError that names the first entry of ``arr`` that fails a check (none: return)."""
         if not np.all(np.isfinite(arr)):
             raise InputError(f"{what} must be finite, got {arr.tolist()}")
-        for name, index, lower, upper in self._limited_entries:
+        for name, index, lower, upper in self._limited_entries if within_limits else ():
             if not lower - CONFIGURATION_TOLERANCE <= arr[index] <= upper + CONFIGURATION_TOLERANCE:
                 raise InputError(
                     f"{what}: joint {name!r} is at {arr[index]:.6g}, outside its limits "
@@ -321,7 +407,14 @@ class Robot:
                     f"{what}: joint {name!r} has {block.tolist()} at entries {start}..{start + width - 1} of q "
                     f"(norm {norm:.6g}); {shape}"
                 )
-        return arr
+
+    @cached_property
+    def _configuration_checks(self) -> tuple[int, tuple[tuple[int, float, float], ...], tuple[tuple[int, int], ...]]:
+        """(nq, bounds, unit blocks): (q index, lower, upper) with CONFIGURATION_TOLERANCE of every entry whose
+        limits are checked, and (start, stop) in q of every block that must have unit norm."""
+        tol = CONFIGURATION_TOLERANCE
+        bounds = tuple((index, lo - tol, hi + tol) for _, index, lo, hi in self._limited_entries)
+        return self.model.nq, bounds, tuple((start, start + width) for _, start, width, _ in self._unit_blocks)
 
     @cached_property
     def _limited_entries(self) -> tuple[tuple[str, int, float, float], ...]:

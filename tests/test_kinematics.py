@@ -6,6 +6,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from qpik.exceptions import InputError
 from qpik.robot import Robot, builtin_urdf
 from qpik.state import KinematicState
 
@@ -112,3 +113,99 @@ def test_textbook_urdf_puts_J1_at_origin():
     state = KinematicState(robot, np.radians([30, 30, 60, 30]))
     np.testing.assert_allclose(state.frame_position(robot.frame_id("J1")), 0.0, atol=1e-12)
     np.testing.assert_allclose(state.frame_position(robot.frame_id("M_E"))[:2], [0, 2 + 2 * np.sqrt(3)], atol=1e-9)
+
+
+# --------------------------------------------------------------------------- the state checks its q
+@pytest.fixture(scope="module")
+def paper_robot():
+    return Robot.from_urdf(builtin_urdf("planar4.urdf"))
+
+
+@pytest.fixture(scope="module")
+def continuous_arm(tmp_path_factory):
+    """planar4 with J1 continuous: q = [cos θ1, sin θ1, θ2, θ3, θ4] (nq 5, nv 4)."""
+    from helpers import continuous_urdf
+
+    path = tmp_path_factory.mktemp("urdf") / "continuous.urdf"
+    path.write_text(continuous_urdf())
+    return Robot.from_urdf(path)
+
+
+def _one_line(error: pytest.ExceptionInfo) -> str:
+    text = str(error.value)
+    assert "\n" not in text and "Traceback" not in text and ".hpp" not in text, text
+    return text
+
+
+@pytest.mark.parametrize(
+    ("q", "says"),
+    [
+        ([0.1, 0.2, 0.3], "must have 4 entries for robot"),
+        ([0.1, 0.2, 0.3, 0.4, 0.5], "must have 4 entries for robot"),
+        ([0.1, float("nan"), 0.3, 0.4], "must be finite"),
+        ([0.1, float("inf"), 0.3, 0.4], "must be finite"),
+        (np.array([0.1, 0.2, 0.3, 0.4 + 1e-3j]), "must be a list of 4 numbers"),
+        ([True, 0.2, 0.3, 0.4], "booleans are not numbers"),
+        (["0.1", "0.2", "0.3", "0.4"], "must be a list of 4 numbers"),
+        ("abcd", "must be a list of 4 numbers"),
+    ],
+)
+def test_the_state_refuses_what_is_not_a_configuration(paper_robot, q, says):
+    for make in (lambda: KinematicState(paper_robot, q), lambda: KinematicState(paper_robot).update(q)):
+        with pytest.raises(InputError) as error:
+            make()
+        assert says in _one_line(error)
+
+
+@pytest.mark.parametrize("pair", [(0.0, 0.0), (2.0, 0.0), (0.6, 0.6)])
+def test_the_state_refuses_a_continuous_joint_pair_that_is_not_unit(continuous_arm, pair):
+    q = [*pair, 0.3, 0.4, 0.5]
+    with pytest.raises(InputError) as error:
+        KinematicState(continuous_arm, q)
+    text = _one_line(error)
+    assert "joint 'J1'" in text and "(cos θ, sin θ) pair of norm 1" in text and "entries 0..1" in text
+    state = KinematicState(continuous_arm, [np.cos(0.3), np.sin(0.3), 0.3, 0.4, 0.5])
+    with pytest.raises(InputError, match="joint 'J1'"):
+        state.update(q)
+    np.testing.assert_allclose(state.q[:2], [np.cos(0.3), np.sin(0.3)])  # the refused q left the state as it was
+
+
+def test_the_state_takes_what_a_loop_gives_it(paper_robot, continuous_arm):
+    """Integers, lists, and a configuration past a joint limit (a measured state may be: the limit
+    constraints bring it back) are accepted; so is pin.integrate's output on a continuous joint."""
+    KinematicState(paper_robot, [0, 1, 1, 0])
+    past = paper_robot.q_max + 0.5
+    np.testing.assert_allclose(KinematicState(paper_robot, past).q, past)
+    state = KinematicState(continuous_arm, [1.0, 0.0, 0.3, 0.4, 0.5])
+    for _ in range(100):
+        state.update(pin.integrate(continuous_arm.model, state.q, np.array([0.3, 0.0, 0.0, 0.0])))
+    assert abs(np.hypot(*state.q[:2]) - 1.0) < 1e-12
+    with pytest.raises(InputError, match="KinematicState takes a qpik Robot"):
+        KinematicState(paper_robot.model, [0.1, 0.2, 0.3, 0.4])
+
+
+def test_a_posture_target_is_checked_the_same_way(continuous_arm):
+    from qpik.tasks import PostureTask
+
+    task = PostureTask(continuous_arm)
+    with pytest.raises(InputError) as error:
+        task.set_target([0.0, 0.0, 0.3, 0.4, 0.5])
+    assert "task 'posture': target: joint 'J1'" in _one_line(error)
+    with pytest.raises(InputError, match="must be finite"):
+        task.set_target([1.0, 0.0, 0.3, float("nan"), 0.5])
+
+
+def test_joint_limits_say_what_the_limits_of_a_continuous_joint_are(continuous_arm, paper_robot):
+    """q_min shows Pinocchio's ±1.01 box on (cos, sin); joint_limits says J1 has no position limit."""
+    assert continuous_arm.q_min[:2].tolist() == [-1.01, -1.01]
+    first, *rest = continuous_arm.joint_limits
+    assert (first.joint, first.kind, first.q, first.v, first.position) == (
+        "J1",
+        "continuous",
+        slice(0, 2),
+        slice(0, 1),
+        (None, None),
+    )
+    assert [limit.kind for limit in rest] == ["revolute"] * 3
+    assert rest[0].position == ((continuous_arm.q_min[2], continuous_arm.q_max[2]),) and rest[0].v == slice(1, 2)
+    assert [limit.velocity for limit in paper_robot.joint_limits] == [(v,) for v in paper_robot.v_max]

@@ -17,6 +17,7 @@ import pinocchio as pin
 from qpik.exceptions import InputError, UnknownNameError
 from qpik.kernels import qp as _qpk
 from qpik.tasks.base import Task, check_gain, check_weight
+from qpik.validation import real_array
 
 if TYPE_CHECKING:
     from qpik.robot import Robot
@@ -57,33 +58,38 @@ def frame_rows(rows: str | Sequence[int]) -> np.ndarray:
 
 
 def check_position(value: object, what: str) -> np.ndarray:
-    """A finite world position (3,) [m], copied."""
-    try:
-        p = np.array(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise InputError(f"{what} must be 3 numbers [m], got {value!r}") from None
-    if p.size != 3:
-        raise InputError(f"{what} must be 3 numbers [m], got {p.size}")
-    if not np.all(np.isfinite(p)):
+    """A finite world position (3,) [m], copied.
+
+    A float64 array of shape (3,) is copied and checked on Python floats (about 0.4 µs); anything else is
+    converted first (lists, integers), booleans, complex numbers and strings refused.
+    """
+    if value.__class__ is np.ndarray and value.dtype == np.float64 and value.shape == (3,):
+        p = value.copy()
+    else:
+        p = real_array(value, what, "3 numbers [m]").reshape(-1)
+        if p.size != 3:
+            raise InputError(f"{what} must be 3 numbers [m], got {p.size}")
+    x, y, z = p.tolist()
+    if not math.isfinite(x + y + z):
         raise InputError(f"{what} must be finite, got {p.tolist()}")
     return p
 
 
 def check_rotation(value: object, what: str) -> np.ndarray:
-    """A rotation matrix (3×3, orthonormal to 1e-6, det +1), copied.
+    """A rotation matrix (3×3, orthonormal to 1e-6, det +1), copied (C order).
 
     The check runs on Python floats (the nine entries): a control loop sets a target every cycle, and the
     numpy reductions of RᵀR − I and det R would cost ten times as much.
 
     Raises:
-        InputError: wrong shape, a non-finite entry, or not a rotation.
+        InputError: wrong shape, a non-finite or non-real entry, or not a rotation.
     """
-    try:
-        R = np.array(value, dtype=float, order="C")
-    except (TypeError, ValueError):
-        raise InputError(f"{what} must be a 3×3 rotation matrix, got {value!r}") from None
-    if R.shape != (3, 3):
-        raise InputError(f"{what} must be a 3×3 rotation matrix, got shape {R.shape}")
+    if value.__class__ is np.ndarray and value.dtype == np.float64 and value.shape == (3, 3):
+        R = np.array(value, order="C")
+    else:
+        R = np.ascontiguousarray(real_array(value, what, "a 3×3 rotation matrix"))
+        if R.shape != (3, 3):
+            raise InputError(f"{what} must be a 3×3 rotation matrix, got shape {R.shape}")
     a, b, c, d, e, f, g, h, i = R.ravel().tolist()
     if not math.isfinite(a + b + c + d + e + f + g + h + i):
         raise InputError(f"{what} must be finite, got {R.tolist()}")
@@ -145,6 +151,7 @@ class FrameTask(Task):
         self.gain = check_gain(gain, self.name)
         self.target_position: np.ndarray | None = None
         self.target_rotation: np.ndarray | None = None
+        self._labels = self._label(self.name)
         contiguous = np.array_equal(self.position_rows, np.arange(self.position_rows.size))
         self._p_rows = slice(0, int(self.position_rows.size)) if contiguous else self.position_rows
         self._full_pose = self.dim == 6
@@ -171,15 +178,32 @@ class FrameTask(Task):
             position, rotation = target.translation, target.rotation
         if position is None and rotation is None:
             raise InputError(f"task {self.name!r}: set_target needs a pin.SE3, position= or rotation=")
+        labels = self._labels if self._labels[0] == self.name else self._label(self.name)
         if position is not None:
-            self.target_position = check_position(position, f"target position of task {self.name!r}")
+            self.target_position = check_position(position, labels[1])
         if rotation is not None:
-            self.target_rotation = check_rotation(rotation, f"target rotation of task {self.name!r}")
+            self.target_rotation = check_rotation(rotation, labels[2])
+
+    def _label(self, name: str) -> tuple[str, str, str]:
+        """(name, what the target position is, what the target rotation is) for error messages, made once
+        per name rather than every cycle."""
+        self._labels = (name, f"target position of task {name!r}", f"target rotation of task {name!r}")
+        return self._labels
 
     def set_target_from_state(self, state: KinematicState) -> None:
-        """Hold the frame where it is at ``state``."""
-        M = state.frame_placement(self.frame_id)
-        self.set_target(position=M.translation, rotation=M.rotation)
+        """Hold the frame where it is at ``state`` (copied; a placement of the kinematics needs no check).
+
+        Raises:
+            InputError: ``state`` is of another robot.
+        """
+        if state.robot is not self.robot:
+            raise InputError(
+                f"task {self.name!r}: the state is of another robot ({state.robot!r}); the task is of "
+                f"{self.robot!r}"
+            )
+        R, p = state.frame_views(self.frame_id)
+        self.target_position = p.copy()
+        self.target_rotation = np.array(R, order="C")
 
     def _missing(self) -> InputError:
         side = "position" if self.target_position is None and self.position_rows.size else "rotation"

@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, ClassVar
 import numpy as np
 import pinocchio as pin
 
+from qpik.exceptions import InputError
 from qpik.tasks.base import Task, check_gain, check_weight
 
 if TYPE_CHECKING:
@@ -53,10 +54,17 @@ class PostureTask(Task):
             self.set_target(q_ref)
 
     def set_target(self, q_ref: Sequence[float] | np.ndarray) -> None:
-        """The reference configuration (nq) [rad], copied and validated."""
-        self.q_ref = self.robot.check_configuration(
-            list(np.asarray(q_ref, dtype=float).reshape(-1)), f"target of task {self.name!r}"
-        )
+        """The reference configuration (nq) [rad], copied and validated (:meth:`Robot.check_configuration`:
+        size, real finite values, unit (cos, sin) pairs and quaternions, within the joint limits; about
+        1–2 µs on a 7-joint arm).
+
+        Raises:
+            InputError: one line naming what is wrong.
+        """
+        try:
+            self.q_ref = self.robot.check_configuration(q_ref, "target")
+        except InputError as error:
+            raise InputError(f"task {self.name!r}: {error}") from None
 
     def error(self, state: KinematicState) -> np.ndarray:
         """q_ref ⊖ q [rad] (q_ref − q for vector-space joints)."""
