@@ -198,8 +198,7 @@ class FrameTask(Task):
         """
         if state.robot is not self.robot:
             raise InputError(
-                f"task {self.name!r}: the state is of another robot ({state.robot!r}); the task is of "
-                f"{self.robot!r}"
+                f"task {self.name!r}: the state is of another robot ({state.robot!r}); the task is of {self.robot!r}"
             )
         R, p = state.frame_views(self.frame_id)
         self.target_position = p.copy()
