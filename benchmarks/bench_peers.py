@@ -34,6 +34,11 @@ The three libraries solve the same QP in Δq with the same backend (daqp by defa
   have no row, as the damper's), and the row −n·(J₂ − J₁) Δq ≤ gain (d − d_s)/dt: mink divides by dt although
   its QP variable is Δq, so gain = ξ dt/(d_infl − d_s) gives the damper's approach per sample.
 
+Two times per control cycle: the step (solve, integration, kinematics update: the targets set before the
+timer) and the whole cycle a user's loop runs (``cycle``: the frame target set through the library's own API,
+the obstacles placed through it where there are some, then the step). The path's reference and the product
+with the start rotation are computed before both timers (the scene's work, the same for all three).
+
 The runs are interleaved pass by pass (one pass = the whole 400-sample circle from q0) after one warm-up
 pass each, for ``--repeat`` rounds of ``--passes`` passes (the order rotated every round); the figures are
 the median and 95th percentile of every timed step, the tracking error ‖x_ref − x‖ of panda_hand, and the
@@ -96,6 +101,8 @@ class QpikRunner:
             bodies = scenario.link_distances().body_names  # the peers' 15 bodies
             damper = VelocityDamper(robot, list(scenario.obstacles), d_s=p.d_s, d_infl=p.d_infl, xi=p.xi, bodies=bodies)
             constraints.insert(0, damper)
+        self.damper = constraints[0] if scenario.obstacles else None
+        self.obstacles = list(scenario.obstacles)
         self.problem = Problem(robot, [Level(tasks=tasks, constraints=constraints)], solver=solver, damping=p.damping)
         self.label = f"qpik Problem [{solver}]"
         self.link_model = scenario.link_distances()
@@ -107,18 +114,24 @@ class QpikRunner:
         model, dt = scenario.robot.model, scenario.dt
         state = self.KinematicState(scenario.robot, scenario.q0)
         problem.reset()
-        times, configurations, statuses = [], [], set()
+        times, cycles, configurations, statuses = [], [], [], set()
+        damper, obstacles = self.damper, self.obstacles
         for k in range(1, scenario.samples + 1):
             ref = scenario.path.reference(k)
-            hand.set_target(position=ref.position, rotation=ref.rotation @ self.rotation0)
+            position, rotation = ref.position, ref.rotation @ self.rotation0
+            tc = time.perf_counter()  # the whole cycle: targets, obstacles, solve, integration, state update
+            hand.set_target(position=position, rotation=rotation)
+            if damper is not None:
+                damper.set_obstacles(obstacles)  # a loop that places the obstacles every cycle
             t0 = time.perf_counter()
             result = problem.solve(state, dt)
             state.update(pin.integrate(model, state.q, result.dq))
             t1 = time.perf_counter()
             times.append(t1 - t0)
+            cycles.append(t1 - tc)
             configurations.append(np.array(state.q))
             statuses.add(result.status)
-        out = _pass_metrics(scenario, self.link_model, self.frame_id, configurations, times, 0)
+        out = _pass_metrics(scenario, self.link_model, self.frame_id, configurations, times, 0, cycles)
         out["statuses"] = statuses
         return out
 
@@ -185,6 +198,13 @@ class PinkRunner:
                 pairs += 1
         return gm, pairs
 
+    def _obstacle_placements(self):
+        """(geometry index, placement) of every obstacle in the collision model, for re-placing them."""
+        if self.collision_model is None:
+            return []
+        index = {o.name: i for i, o in enumerate(self.collision_model.geometryObjects)}
+        return [(index[f"obstacle:{o.name}"], obstacle_shape(o)[1]) for o in self.scenario.obstacles]
+
     def run_pass(self) -> dict:
         pink, scenario = self.pink, self.scenario
         dt = scenario.dt
@@ -197,11 +217,17 @@ class PinkRunner:
             )
         else:
             config = pink.Configuration(self.model, data, q0)
-        times, configurations = [], []
+        times, cycles, configurations = [], [], []
         failures = 0
+        geometries = self.collision_model.geometryObjects if self.collision_model is not None else None
+        placements = self._obstacle_placements()
         for k in range(1, scenario.samples + 1):
             ref = scenario.path.reference(k)
-            self.ee_task.set_target(pin.SE3(ref.rotation @ self.rotation0, np.array(ref.position)))
+            position, rotation = ref.position, ref.rotation @ self.rotation0
+            tc = time.perf_counter()
+            self.ee_task.set_target(pin.SE3(rotation, np.array(position)))
+            for index, placement in placements:  # Pink's obstacles are geometry objects: placed by hand
+                geometries[index].placement = placement
             t0 = time.perf_counter()
             try:
                 v = pink.solve_ik(
@@ -220,11 +246,12 @@ class PinkRunner:
             config.integrate_inplace(v, dt)
             t1 = time.perf_counter()
             times.append(t1 - t0)
+            cycles.append(t1 - tc)
             configurations.append(np.array(config.q))
-        return _pass_metrics(scenario, self.link_model, self.frame_id, configurations, times, failures)
+        return _pass_metrics(scenario, self.link_model, self.frame_id, configurations, times, failures, cycles)
 
 
-def _pass_metrics(scenario, link_model, frame_id: int, configurations, times, failures: int) -> dict:
+def _pass_metrics(scenario, link_model, frame_id: int, configurations, times, failures: int, cycles) -> dict:
     """A peer's pass measured after the loop, as qpik's simulation records its metrics: tracking of the
     end effector and the smallest link clearance by qpik's own distance model, from the recorded q."""
     tracking, clearance = [], []
@@ -236,6 +263,7 @@ def _pass_metrics(scenario, link_model, frame_id: int, configurations, times, fa
             clearance.append(link_model.evaluate(state, with_rows=False).min())
     return {
         "times": np.array(times),
+        "cycles": np.array(cycles),
         "tracking": np.array(tracking),
         "clearance": np.array(clearance) if clearance else np.full(len(times), np.inf),
         "statuses": set(),
@@ -359,14 +387,20 @@ class MinkRunner:
         mink, scenario = self.mink, self.scenario
         dt = scenario.dt
         config = mink.Configuration(self.model, np.array(scenario.q0))
-        times, configurations = [], []
+        times, cycles, configurations = [], [], []
         failures = 0
+        model = self.model
+        geoms = [(model.geom(f"obstacle:{o.name}").id, np.array(o.center)) for o in scenario.obstacles]
         for k in range(1, scenario.samples + 1):
             ref = scenario.path.reference(k)
+            position, rotation = ref.position, ref.rotation @ self.rotation0
+            tc = time.perf_counter()
             target = np.eye(4)
-            target[:3, :3] = ref.rotation @ self.rotation0
-            target[:3, 3] = ref.position
+            target[:3, :3] = rotation
+            target[:3, 3] = position
             self.ee_task.set_target(mink.SE3.from_matrix(target))
+            for geom, center in geoms:  # mink's obstacles are MuJoCo geoms: placed in the model
+                model.geom_pos[geom] = center
             t0 = time.perf_counter()
             try:
                 v = mink.solve_ik(
@@ -384,13 +418,15 @@ class MinkRunner:
             config.integrate_inplace(v, dt)
             t1 = time.perf_counter()
             times.append(t1 - t0)
+            cycles.append(t1 - tc)
             configurations.append(config.q)
-        return _pass_metrics(scenario, self.link_model, self.frame_id, configurations, times, failures)
+        return _pass_metrics(scenario, self.link_model, self.frame_id, configurations, times, failures, cycles)
 
 
 # --------------------------------------------------------------------------- run
 def summarise(passes: list[dict], transient: int) -> dict:
     t = np.concatenate([p["times"] for p in passes]) * 1e6
+    cycle = np.concatenate([p["cycles"] for p in passes]) * 1e6
     track = np.concatenate([p["tracking"] for p in passes])
     steady = np.concatenate([p["tracking"][transient:] for p in passes])
     clear = np.concatenate([p["clearance"] for p in passes])
@@ -398,6 +434,7 @@ def summarise(passes: list[dict], transient: int) -> dict:
         "steps": int(t.size),
         "median_us": float(np.median(t)),
         "p95_us": float(np.percentile(t, 95)),
+        "cycle_median_us": float(np.median(cycle)),
         "tracking_rms_m": float(np.sqrt(np.mean(track**2))),
         "tracking_max_after_1s_m": float(steady.max()),
         "min_clearance_m": float(clear.min()),
@@ -436,6 +473,12 @@ def bench_scene(name: str, passes: int, repeat: int, solver: str, peers=("pink",
         result[f"ratios_{peer}_per_round"] = [
             c[r.label]["median_us"] / c[qpik_label]["median_us"] for c in result["rounds"]
         ]
+        result[f"cycle_ratio_{peer}_over_qpik"] = (
+            result["overall"][r.label]["cycle_median_us"] / result["overall"][qpik_label]["cycle_median_us"]
+        )
+        result[f"cycle_ratios_{peer}_per_round"] = [
+            c[r.label]["cycle_median_us"] / c[qpik_label]["cycle_median_us"] for c in result["rounds"]
+        ]
     result["labels"] = [r.label for r in runners]
     result["peers"] = list(peers)
     return result
@@ -444,14 +487,15 @@ def bench_scene(name: str, passes: int, repeat: int, solver: str, peers=("pink",
 def print_scene(result: dict) -> None:
     print(f"\nscene {result['scene']}: {result['samples_per_pass']} samples per pass; times in microseconds")
     width = max(62, *(len(label) for label in result["labels"]))
-    header = f"{'library':{width}s} {'steps':>6s} {'median':>8s} {'p95':>8s} "
+    header = f"{'library':{width}s} {'steps':>6s} {'median':>8s} {'p95':>8s} {'cycle':>8s} "
     header += f"{'track rms':>10s} {'track>1s':>9s} {'min clear':>10s}"
     print(header)
     for label in result["labels"]:
         s = result["overall"][label]
         clear = "-" if math.isinf(s["min_clearance_m"]) else f"{s['min_clearance_m']:.4f}"
         print(
-            f"{label:{width}s} {s['steps']:6d} {s['median_us']:8.1f} {s['p95_us']:8.1f} {s['tracking_rms_m']:10.4f} "
+            f"{label:{width}s} {s['steps']:6d} {s['median_us']:8.1f} {s['p95_us']:8.1f} {s['cycle_median_us']:8.1f} "
+            f"{s['tracking_rms_m']:10.4f} "
             f"{s['tracking_max_after_1s_m']:9.4f} {clear:>10s}"
             + (f"  ({s['failures']} failed solves)" if s["failures"] else "")
         )
@@ -460,8 +504,10 @@ def print_scene(result: dict) -> None:
     print(f"per round median {'/'.join(names)} [us]: {rounds}")
     for peer in result["peers"]:
         print(
-            f"{peer} / qpik (median): {result[f'ratio_{peer}_over_qpik']:.2f}  "
-            f"(per round: {', '.join(f'{r:.2f}' for r in result[f'ratios_{peer}_per_round'])})"
+            f"{peer} / qpik (median): step {result[f'ratio_{peer}_over_qpik']:.2f}  "
+            f"(per round: {', '.join(f'{r:.2f}' for r in result[f'ratios_{peer}_per_round'])}); "
+            f"whole cycle {result[f'cycle_ratio_{peer}_over_qpik']:.2f}  "
+            f"(per round: {', '.join(f'{r:.2f}' for r in result[f'cycle_ratios_{peer}_per_round'])})"
         )
 
 

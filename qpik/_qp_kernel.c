@@ -410,6 +410,37 @@ done:
     return result;
 }
 
+/*
+ * rotation_defect(R) -> float
+ *
+ * How far a row-major 3×3 float64 array is from a rotation: max over the entries of |RᵀR − I|, or +inf when an
+ * entry is not finite or det R ≤ 0. FrameTask.set_target refuses a target rotation whose defect passes 1e-6 (and
+ * then works out the message in Python); this costs a tenth of the same arithmetic on Python floats.
+ */
+static PyObject *rotation_defect(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (check_nargs(nargs, 1, "rotation_defect(R)") < 0) return NULL;
+    Buf b;
+    if (get_buf(args[0], &b, 0, 0, 9, "R") < 0) {
+        release_all(&b, 1);
+        return NULL;
+    }
+    const double *R = b.p;
+    double defect = 0.0, sum = 0.0;
+    for (int i = 0; i < 9; i++) sum += R[i];
+    if (!isfinite(sum)) defect = INFINITY;
+    for (int j = 0; j < 3 && isfinite(defect); j++)
+        for (int k = j; k < 3; k++) { /* (RᵀR)_jk = Σ_i R_ij R_ik */
+            const double d = R[j] * R[k] + R[3 + j] * R[3 + k] + R[6 + j] * R[6 + k] - (j == k ? 1.0 : 0.0);
+            if (fabs(d) > defect) defect = fabs(d);
+        }
+    const double det = R[0] * (R[4] * R[8] - R[5] * R[7]) - R[1] * (R[3] * R[8] - R[5] * R[6]) +
+                       R[2] * (R[3] * R[7] - R[4] * R[6]);
+    if (!(det > 0.0)) defect = INFINITY;
+    release_all(&b, 1);
+    return PyFloat_FromDouble(defect);
+}
+
 static PyMethodDef methods[] = {
     {"level_qp", (PyCFunction)(void (*)(void))level_qp, METH_FASTCALL,
      "level_qp(Et, bt, eps, E, f, G, up, active, lower, upper, x) -> 1 accepted, 0 rejected, -1 singular: a "
@@ -422,6 +453,8 @@ static PyMethodDef methods[] = {
      "pose_error(p_target, R_target, p, R, e) -> None: e = [p_target − p ; log3(R_target Rᵀ)] into e (6,)."},
     {"residual_sq", (PyCFunction)(void (*)(void))residual_sq, METH_FASTCALL,
      "residual_sq(x, G, h, lower, upper, E, b, w) -> squared violations of G x <= h, the box and E x = b."},
+    {"rotation_defect", (PyCFunction)(void (*)(void))rotation_defect, METH_FASTCALL,
+     "rotation_defect(R) -> max |RᵀR − I| of a row-major 3×3 array (+inf: not finite, or det R <= 0)."},
     {NULL, NULL, 0, NULL},
 };
 

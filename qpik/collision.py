@@ -67,6 +67,9 @@ def convex_collision_model(geometry_model: pin.GeometryModel) -> pin.GeometryMod
     Primitive shapes (boxes, spheres, cylinders, capsules) are kept. Distances on convex hulls cost a
     few hundred nanoseconds per pair (GJK), against several microseconds on triangle meshes.
 
+    Args:
+        geometry_model: a Pinocchio collision model (left unchanged).
+
     Raises:
         RobotLoadError: a mesh whose convex hull cannot be built.
     """
@@ -123,6 +126,9 @@ def _body_names(model: pin.Model, gmodel: pin.GeometryModel) -> list[str]:
 
 def srdf_disabled_pairs(srdf: str | os.PathLike) -> set[frozenset[str]]:
     """The link pairs an SRDF's ``<disable_collisions>`` entries name.
+
+    Args:
+        srdf: the SRDF file's path.
 
     Raises:
         RobotLoadError: missing or unreadable file.
@@ -368,6 +374,10 @@ class CoalDistanceModel:
         names and shapes), keep the geometry model, the pairs and their names; only what their positions and
         velocities fix is updated (:meth:`_place`). Other obstacles (added, removed, renamed, reshaped)
         rebuild everything (:meth:`_build`) first.
+
+        Args:
+            obstacles: the obstacles, moved or replaced (a list of `qpik.geometry` obstacles with distinct
+                names).
         """
         obstacles = list(obstacles)
         keys = [o.shape_key for o in obstacles]
@@ -460,6 +470,9 @@ class CoalDistanceModel:
     def pairs_within(self, state: KinematicState, distance: float) -> list[str]:
         """Names of the self pairs closer than ``distance`` [m] at ``state`` (every self pair measured exactly):
         e.g. the pairs that start inside a self-collision safety distance, to warn about once.
+
+        Args:
+            distance: the distance [m] below which a self pair is listed.
 
         Raises:
             InputError: a distance that is not a finite number.

@@ -131,7 +131,11 @@ def closest_on_segments(a: np.ndarray, b: np.ndarray, c: np.ndarray, axes: slice
 
 @dataclass(frozen=True)
 class Obstacle(ABC):
-    """Base class: a named obstacle; shapes carry their geometry and a constant velocity [m/s]."""
+    """Base class: a named obstacle; shapes carry their geometry and a constant velocity [m/s].
+
+    Attributes:
+        name: the obstacle's name, unique in a scene (it names the distance rows and the conflicts).
+    """
 
     name: str
 
@@ -152,11 +156,20 @@ class Obstacle(ABC):
 
     @abstractmethod
     def segment_distance(self, a: np.ndarray, b: np.ndarray) -> PrimitiveDistance:
-        """Distances of the segments a→b (K, 3) to this obstacle (points: a = b)."""
+        """Distances of the segments a→b (K, 3) to this obstacle (points: a = b).
+
+        Args:
+            a: the segments' first ends (K, 3) [m].
+            b: their second ends (K, 3) [m]; a point where b = a.
+        """
 
     @abstractmethod
     def moved(self, displacement: np.ndarray) -> Obstacle:
-        """A copy translated by ``displacement`` [m]."""
+        """A copy translated by ``displacement`` [m].
+
+        Args:
+            displacement: the translation (3,) [m] (a circle takes its first two entries).
+        """
 
 
 def _round_distance(p: np.ndarray, c: np.ndarray, radius: float, axes: slice) -> PrimitiveDistance:
@@ -205,14 +218,25 @@ class _RoundObstacle(Obstacle):
         return _round_distance(closest_on_segments(a, b, c, axes), c, self.radius, axes)
 
     def moved(self, displacement: np.ndarray):
-        """A copy whose centre is moved by ``displacement`` [m] (its first two entries for a circle)."""
+        """A copy whose centre is moved by ``displacement`` [m] (its first two entries for a circle).
+
+        Args:
+            displacement: the translation (3,) [m].
+        """
         return dataclasses.replace(self, center=self.center + np.asarray(displacement)[: self._dim])
 
 
 @dataclass(frozen=True)
 class Circle(_RoundObstacle):
     """A circle in the xy-plane (an infinite cylinder along z): centre (x, y) [m], radius [m],
-    constant velocity of the centre (vx, vy) [m/s]."""
+    constant velocity of the centre (vx, vy) [m/s].
+
+    Attributes:
+        name: the obstacle's name.
+        center: the centre (x, y) [m]; default the origin.
+        radius: the radius [m], positive.
+        velocity: the centre's constant velocity (vx, vy) [m/s]; default at rest.
+    """
 
     _dim: ClassVar[int] = 2
     _kind: ClassVar[str] = "circle"
@@ -220,7 +244,14 @@ class Circle(_RoundObstacle):
 
 @dataclass(frozen=True)
 class Sphere(_RoundObstacle):
-    """A sphere: centre (x, y, z) [m], radius [m], constant velocity [m/s]."""
+    """A sphere: centre (x, y, z) [m], radius [m], constant velocity [m/s].
+
+    Attributes:
+        name: the obstacle's name.
+        center: the centre (x, y, z) [m]; default the origin.
+        radius: the radius [m], positive.
+        velocity: the centre's constant velocity (3,) [m/s]; default at rest.
+    """
 
 
 # --------------------------------------------------------------------------- 3D shapes (coal)
@@ -324,14 +355,27 @@ class Shape3D(Obstacle):
         return np.array(self.placement().translation)
 
     def bounding_gap(self, centers: np.ndarray, radii: np.ndarray) -> np.ndarray:
-        """Lower bounds (K,) of the distance from spheres (centres (K, 3), radii (K,)) to the shape [m]."""
+        """Lower bounds (K,) of the distance from spheres (centres (K, 3), radii (K,)) to the shape [m].
+
+        Args:
+            centers: the spheres' centres (K, 3) [m].
+            radii: their radii (K,) [m].
+        """
         return np.linalg.norm(centers - self.bounding_center, axis=1) - radii - self.bounding_radius
 
 
 @dataclass(frozen=True)
 class Box(Shape3D):
     """A box: centre (3,) [m], full side lengths ``size`` (3,) [m], orientation ``rpy`` (3,) [rad]
-    (R = Rz(yaw) Ry(pitch) Rx(roll), the URDF convention), constant ``velocity`` (3,) [m/s]."""
+    (R = Rz(yaw) Ry(pitch) Rx(roll), the URDF convention), constant ``velocity`` (3,) [m/s].
+
+    Attributes:
+        name: the obstacle's name.
+        center: the box's centre (3,) [m]; default the origin.
+        size: its full side lengths along its own axes (3,) [m], each positive; default 1 m.
+        rpy: its orientation as roll, pitch, yaw (3,) [rad]; default aligned with the world.
+        velocity: its constant velocity (3,) [m/s]; default at rest.
+    """
 
     center: np.ndarray = field(default_factory=lambda: np.zeros(3))
     size: np.ndarray = field(default_factory=lambda: np.ones(3))
@@ -358,14 +402,27 @@ class Box(Shape3D):
         return float(0.5 * np.linalg.norm(self.size))
 
     def moved(self, displacement: np.ndarray) -> Box:
-        """A copy whose centre is moved by ``displacement`` [m]."""
+        """A copy whose centre is moved by ``displacement`` [m].
+
+        Args:
+            displacement: the translation (3,) [m].
+        """
         return dataclasses.replace(self, center=self.center + np.asarray(displacement)[:3])
 
 
 @dataclass(frozen=True)
 class Capsule(Shape3D):
     """A capsule: the points within ``radius`` [m] of the segment of ``length`` [m] centred at
-    ``center`` (3,) along ``axis`` (3,), constant ``velocity`` (3,) [m/s]."""
+    ``center`` (3,) along ``axis`` (3,), constant ``velocity`` (3,) [m/s].
+
+    Attributes:
+        name: the obstacle's name.
+        center: the segment's midpoint (3,) [m]; default the origin.
+        axis: the segment's direction (3,), normalised; default z.
+        length: the segment's length [m], positive.
+        radius: the radius about the segment [m], positive.
+        velocity: its constant velocity (3,) [m/s]; default at rest.
+    """
 
     center: np.ndarray = field(default_factory=lambda: np.zeros(3))
     axis: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
@@ -392,14 +449,27 @@ class Capsule(Shape3D):
         return 0.5 * self.length + self.radius
 
     def moved(self, displacement: np.ndarray):
-        """A copy whose centre is moved by ``displacement`` [m]."""
+        """A copy whose centre is moved by ``displacement`` [m].
+
+        Args:
+            displacement: the translation (3,) [m].
+        """
         return dataclasses.replace(self, center=self.center + np.asarray(displacement)[:3])
 
 
 @dataclass(frozen=True)
 class Cylinder(Capsule):
     """A solid cylinder of ``radius`` [m] and ``length`` [m] centred at ``center`` along ``axis``
-    (flat ends), constant ``velocity`` (3,) [m/s]."""
+    (flat ends), constant ``velocity`` (3,) [m/s].
+
+    Attributes:
+        name: the obstacle's name.
+        center: the centre of the cylinder (3,) [m]; default the origin.
+        axis: the direction of its axis (3,), normalised; default z.
+        length: its length along the axis [m], positive.
+        radius: its radius [m], positive.
+        velocity: its constant velocity (3,) [m/s]; default at rest.
+    """
 
     def coal_shape(self):
         return coal.Cylinder(self.radius, self.length)
@@ -412,7 +482,14 @@ class Cylinder(Capsule):
 @dataclass(frozen=True)
 class HalfSpace(Shape3D):
     """The half-space {x : nᵀx ≤ offset} (a floor, a wall, a table top): unit ``normal`` (3,) pointing
-    out of the solid, ``offset`` [m]; constant ``velocity`` (3,) [m/s] (only its part along n matters)."""
+    out of the solid, ``offset`` [m]; constant ``velocity`` (3,) [m/s] (only its part along n matters).
+
+    Attributes:
+        name: the obstacle's name.
+        normal: the unit normal n (3,) pointing out of the solid (normalised); default z (a floor).
+        offset: the plane's offset along n [m]: the solid is nᵀx ≤ offset.
+        velocity: its constant velocity (3,) [m/s]; default at rest.
+    """
 
     normal: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
     offset: float = 0.0
@@ -448,9 +525,18 @@ class HalfSpace(Shape3D):
         return self.offset * self.normal
 
     def bounding_gap(self, centers: np.ndarray, radii: np.ndarray) -> np.ndarray:
-        """nᵀc − offset − r: the exact distance of each sphere to the plane [m]."""
+        """nᵀc − offset − r: the exact distance of each sphere to the plane [m].
+
+        Args:
+            centers: the spheres' centres (K, 3) [m].
+            radii: their radii (K,) [m].
+        """
         return centers @ self.normal - self.offset - radii
 
     def moved(self, displacement: np.ndarray) -> HalfSpace:
-        """A copy shifted by ``displacement`` [m] (its component along the normal)."""
+        """A copy shifted by ``displacement`` [m] (its component along the normal).
+
+        Args:
+            displacement: the translation (3,) [m].
+        """
         return dataclasses.replace(self, offset=self.offset + float(self.normal @ np.asarray(displacement)[:3]))

@@ -174,7 +174,11 @@ def _lag_max(traj: Trajectory) -> float:
 
 
 def compute_metrics(traj: Trajectory) -> Metrics:
-    """The metrics of a recorded run."""
+    """The metrics of a recorded run.
+
+    Args:
+        traj: the run's `Trajectory` (`simulate`).
+    """
     n = traj.completed_steps
     completed = _path_completed(traj) if traj.follow == "path" else n == traj.steps
     error = _error(traj)[1:] if n else np.zeros(0)

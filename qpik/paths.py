@@ -170,7 +170,11 @@ class CirclePath:
         return self.arc / self.samples
 
     def reference(self, k: int) -> Reference:
-        """The reference of sample k (0..samples)."""
+        """The reference of sample k (0..samples).
+
+        Args:
+            k: the sample (0..samples).
+        """
         delta = k * self.step_angle
         if 0 <= k <= self.samples:
             p = self._positions[k]
@@ -182,12 +186,20 @@ class CirclePath:
         return Reference(k=k, t=k * self.dt, position=p, angle=self.start_angle + delta, rotation=rotation)
 
     def arc_deg(self, k: int) -> float:
-        """Arc travelled after k samples [deg] (absolute value)."""
+        """Arc travelled after k samples [deg] (absolute value).
+
+        Args:
+            k: the sample (0..samples).
+        """
         return float(abs(np.degrees(k * self.step_angle)))
 
     def at(self, s: float) -> tuple[np.ndarray, np.ndarray]:
         """(position [m], rotation relative to the start) at progress s [samples, real]; at a whole s in
-        0..samples exactly the reference of that sample."""
+        0..samples exactly the reference of that sample.
+
+        Args:
+            s: the progress [samples], a real number in 0..samples.
+        """
         if float(s).is_integer() and 0 <= s <= self.samples:
             ref = self.reference(int(s))
             return ref.position, ref.rotation
@@ -199,7 +211,11 @@ class CirclePath:
 
     def rate(self, s: float) -> tuple[np.ndarray, np.ndarray]:
         """(dp/ds [m per sample], the reference's angular rate about world axes [rad per sample]) at s:
-        dp/ds = R Δα (−sin α · u + cos α · v), ω = Δα · normal when the orientation turns (else 0)."""
+        dp/ds = R Δα (−sin α · u + cos α · v), ω = Δα · normal when the orientation turns (else 0).
+
+        Args:
+            s: the progress [samples], a real number in 0..samples.
+        """
         u, v = self.basis
         step = self.step_angle
         alpha = self.start_angle + s * step
@@ -209,7 +225,14 @@ class CirclePath:
 
 @dataclass(frozen=True)
 class WaypointsPath:
-    """A polyline through ``points`` (W×3 [m]), sampled uniformly in arc length at samples + 1 points."""
+    """A polyline through ``points`` (W×3 [m]), sampled uniformly in arc length at samples + 1 points.
+
+    Attributes:
+        points: the waypoints (W×3, W ≥ 2) [m].
+        samples: the number of samples along the polyline (≥ 1).
+        dt: the period of one sample [s].
+        rotates: False: the reference keeps the start orientation (the polyline has no rotation of its own).
+    """
 
     points: np.ndarray
     samples: int = 100
@@ -239,7 +262,11 @@ class WaypointsPath:
         return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(self.points, axis=0), axis=1))])
 
     def reference(self, k: int) -> Reference:
-        """The reference of sample k (0..samples)."""
+        """The reference of sample k (0..samples).
+
+        Args:
+            k: the sample (0..samples).
+        """
         cum = self._cumulative
         s = cum[-1] * k / self.samples
         p = np.array([np.interp(s, cum, self.points[:, i]) for i in range(3)])
@@ -247,19 +274,31 @@ class WaypointsPath:
         return Reference(k=k, t=k * self.dt, position=p, angle=2 * np.pi * fraction)
 
     def arc_deg(self, k: int) -> float:
-        """Fraction of the path done after k samples, as degrees of a full turn."""
+        """Fraction of the path done after k samples, as degrees of a full turn.
+
+        Args:
+            k: the sample (0..samples).
+        """
         return 360.0 * k / self.samples
 
     def at(self, s: float) -> tuple[np.ndarray, np.ndarray]:
         """(position [m], rotation relative to the start: the identity) at progress s [samples, real],
-        the polyline at arc length L s / samples (for a whole s, the reference of that sample)."""
+        the polyline at arc length L s / samples (for a whole s, the reference of that sample).
+
+        Args:
+            s: the progress [samples], a real number in 0..samples.
+        """
         cum = self._cumulative
         arc = cum[-1] * s / self.samples
         return np.array([np.interp(arc, cum, self.points[:, i]) for i in range(3)]), _IDENTITY
 
     def rate(self, s: float) -> tuple[np.ndarray, np.ndarray]:
         """(dp/ds [m per sample], angular rate 0) at s: the unit direction of the segment that s lies on
-        (the one ahead at a waypoint) times L / samples."""
+        (the one ahead at a waypoint) times L / samples.
+
+        Args:
+            s: the progress [samples], a real number in 0..samples.
+        """
         cum = self._cumulative
         arc = cum[-1] * s / self.samples
         i = int(np.clip(np.searchsorted(cum, arc, side="right") - 1, 0, len(cum) - 2))

@@ -274,14 +274,22 @@ class Robot:
         return index
 
     def frame_id(self, name: str) -> int:
-        """Index of frame ``name``; raises FrameNotFound listing the frames that exist."""
+        """Index of frame ``name``; raises FrameNotFound listing the frames that exist.
+
+        Args:
+            name: the frame's name (a joint, link or operational frame).
+        """
         index = self._frame_index.get(name) if isinstance(name, str) else None
         if index is None:
             raise FrameNotFound(str(name), self.frame_names)
         return index
 
     def joint_id(self, name: str) -> int:
-        """Index of joint ``name``; raises UnknownNameError listing the joints that exist."""
+        """Index of joint ``name``; raises UnknownNameError listing the joints that exist.
+
+        Args:
+            name: the joint's name.
+        """
         if not isinstance(name, str) or not self.model.existJointName(name):
             raise UnknownNameError("joint", str(name), self.joint_names)
         return self.model.getJointId(name)
@@ -361,6 +369,11 @@ class Robot:
         be unit to CONFIGURATION_TOLERANCE (a (0, 0) pair, a zero quaternion are refused; nothing is
         normalised). The check runs over precomputed bounds (about 1 µs on a 7-joint arm); the message is
         worked out only when it fails.
+
+        Args:
+            q: the configuration (nq) [rad or m].
+            what: what q is, for the message ('q0 of scene ...').
+            within_limits: also check the joint limits (False: the size, values and unit blocks only).
 
         Raises:
             InputError: not real numbers, wrong length, a NaN/infinite entry, an entry beyond its joint's
@@ -463,7 +476,12 @@ class Robot:
         return anchors
 
     def body_point(self, frame: str, offset: Sequence[float] = (0.0, 0.0, 0.0)) -> BodyPoint:
-        """The point at ``offset`` [m] in ``frame``, as a point fixed in the frame's parent joint."""
+        """The point at ``offset`` [m] in ``frame``, as a point fixed in the frame's parent joint.
+
+        Args:
+            frame: the frame's name.
+            offset: the point in the frame's axes (3,) [m].
+        """
         f = self.model.frames[self.frame_id(frame)]
         local = f.placement.act(np.asarray(offset, dtype=float))
         name = frame if not np.any(offset) else f"{frame}+{list(offset)}"
@@ -471,6 +489,11 @@ class Robot:
 
     def segment(self, frame_a: str, frame_b: str, name: str | None = None) -> Segment:
         """The segment between the origins of two frames fixed to the same body.
+
+        Args:
+            frame_a: the frame at one end.
+            frame_b: the frame at the other end (on the same body).
+            name: the segment's name; default 'FRAME_A-FRAME_B'.
 
         Raises:
             InputError: the two origins do not move together (no common joint frame).
@@ -490,7 +513,11 @@ class Robot:
         )
 
     def body_name(self, joint: int) -> str:
-        """Name of the link moved by joint ``joint`` (its first BODY frame), or the joint's name."""
+        """Name of the link moved by joint ``joint`` (its first BODY frame), or the joint's name.
+
+        Args:
+            joint: the joint's index.
+        """
         for f in self.model.frames:
             if f.type == pin.FrameType.BODY and f.parentJoint == joint:
                 return f.name
@@ -501,6 +528,9 @@ class Robot:
 
         Joints are taken from the root to the end-effector's parent joint; a segment of zero length
         (coincident joint origins, as in a spherical wrist) is left out.
+
+        Args:
+            end_effector: the frame the chain ends at.
         """
         fid = self.frame_id(end_effector)
         joint = self.model.frames[fid].parentJoint

@@ -41,6 +41,10 @@ class KinematicState:
         """The kinematics of ``robot`` at ``q`` (nq; default the neutral configuration), checked as
         :meth:`update` checks it.
 
+        Args:
+            robot: the robot (a qpik `Robot`).
+            q: the configuration (nq) [rad or m]; default the neutral one.
+
         Raises:
             InputError: ``robot`` is not a :class:`Robot`, or ``q`` is not a configuration of it.
         """
@@ -87,6 +91,9 @@ class KinematicState:
         check costs about 0.5 µs on a 7-joint arm (a copy and one dot product; the unit norms add about
         1.5 µs on robots that have such joints).
 
+        Args:
+            q: the configuration (nq) [rad or m]: a list, tuple or array of real numbers.
+
         Raises:
             InputError: one line naming what is wrong: the size, a non-finite or non-real entry, or the
                 joint whose pair or quaternion is not unit.
@@ -106,7 +113,11 @@ class KinematicState:
 
     # ----------------------------------------------------------------- placements
     def frame_placement(self, frame_id: int) -> pin.SE3:
-        """World placement T_world_frame of frame ``frame_id``."""
+        """World placement T_world_frame of frame ``frame_id``.
+
+        Args:
+            frame_id: the frame's index (`robot.frame_id(name)`).
+        """
         return self.data.oMf[frame_id]
 
     def frame_views(self, frame_id: int) -> tuple[np.ndarray, np.ndarray]:
@@ -115,6 +126,9 @@ class KinematicState:
         The views are made once and stay valid for the life of the state: every ``update`` rewrites the
         frame placements in place, so they always show the last update (read them, do not keep a copy
         expecting it to stay).
+
+        Args:
+            frame_id: the frame's index (`robot.frame_id(name)`).
         """
         data = self.data  # computes a lazy state's kinematics first
         views = self._frame_views.get(frame_id)
@@ -144,20 +158,36 @@ class KinematicState:
         return cols
 
     def frame_position(self, frame_id: int) -> np.ndarray:
-        """World position of frame ``frame_id`` [m] (a copy)."""
+        """World position of frame ``frame_id`` [m] (a copy).
+
+        Args:
+            frame_id: the frame's index (`robot.frame_id(name)`).
+        """
         return np.array(self.data.oMf[frame_id].translation)
 
     def joint_placement(self, joint: int) -> pin.SE3:
-        """World placement T_world_joint."""
+        """World placement T_world_joint.
+
+        Args:
+            joint: the joint's index (`robot.joint_id(name)`).
+        """
         return self.data.oMi[joint]
 
     def point_position(self, point: BodyPoint) -> np.ndarray:
-        """World position of a point fixed to a joint frame [m]."""
+        """World position of a point fixed to a joint frame [m].
+
+        Args:
+            point: a `BodyPoint` (`robot.body_point(frame, offset)`).
+        """
         return self.data.oMi[point.joint].act(point.local)
 
     # ----------------------------------------------------------------- Jacobians
     def joint_jacobian(self, joint: int) -> np.ndarray:
-        """6×nv Jacobian of joint ``joint``'s origin, LOCAL_WORLD_ALIGNED (cached per update)."""
+        """6×nv Jacobian of joint ``joint``'s origin, LOCAL_WORLD_ALIGNED (cached per update).
+
+        Args:
+            joint: the joint's index (`robot.joint_id(name)`).
+        """
         J = self._joint_jacobians.get(joint)
         if J is None:
             J = pin.getJointJacobian(self.model, self.data, joint, _LWA)
@@ -175,12 +205,20 @@ class KinematicState:
 
         With the world-frame Jacobian J = [J_v; J_ω] (linear part at the origin), the velocity of a point
         p is v + ω × p, so J_p = (J_v − [p]× J_ω) restricted to the joints that support ``joint``.
+
+        Args:
+            joint: the index of the joint the point moves with.
+            p_world: the point's world position (3,) [m].
         """
         J = self.data.J
         return (J[:3] - skew(p_world) @ J[3:]) * self.robot.support_mask[joint]
 
     def joint_transforms(self, joints: np.ndarray | tuple[int, ...]) -> np.ndarray:
-        """World placements of ``joints`` as homogeneous matrices (K, 4, 4) (a new array)."""
+        """World placements of ``joints`` as homogeneous matrices (K, 4, 4) (a new array).
+
+        Args:
+            joints: joint indices (K,).
+        """
         key = tuple(int(j) for j in joints) if not isinstance(joints, tuple) else joints
         if self._stale:
             self._compute()
@@ -195,11 +233,20 @@ class KinematicState:
         return out
 
     def frame_jacobian(self, frame_id: int, reference: pin.ReferenceFrame = _LWA) -> np.ndarray:
-        """6×nv Jacobian of frame ``frame_id`` (linear rows first), LOCAL_WORLD_ALIGNED by default."""
+        """6×nv Jacobian of frame ``frame_id`` (linear rows first), LOCAL_WORLD_ALIGNED by default.
+
+        Args:
+            frame_id: the frame's index (`robot.frame_id(name)`).
+            reference: the axes of the rows (a `pin.ReferenceFrame`); default world-aligned.
+        """
         return pin.getFrameJacobian(self.model, self.data, frame_id, reference)
 
     def frame_position_jacobian(self, frame_id: int) -> np.ndarray:
-        """3×nv Jacobian of the origin of frame ``frame_id`` in world axes."""
+        """3×nv Jacobian of the origin of frame ``frame_id`` in world axes.
+
+        Args:
+            frame_id: the frame's index (`robot.frame_id(name)`).
+        """
         return pin.getFrameJacobian(self.model, self.data, frame_id, _LWA)[:3]
 
 

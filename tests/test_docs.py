@@ -20,3 +20,23 @@ def test_the_snippets_run(doc, capsys):
         exec(compile(block, f"{doc}[snippet {i + 1}]", "exec"), namespace)
     printed = capsys.readouterr().out
     assert printed.strip(), f"{doc}: the snippets print what they show"
+
+
+def test_the_api_reference_lists_every_public_parameter():
+    """docs/api.md's reference is written from the signatures and docstrings: it fails when a public
+    parameter has no docstring entry or the page is behind the code (run python docs/api_reference.py)."""
+    import importlib.util
+    import sys
+
+    spec = importlib.util.spec_from_file_location("api_reference", ROOT / "docs" / "api_reference.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["api_reference"] = module  # its dataclass looks its module up there
+    spec.loader.exec_module(module)
+    section, missing = module.reference()
+    assert missing == []
+    assert module.page_with(section) == (ROOT / "docs" / "api.md").read_text(), "run python docs/api_reference.py"
+    page = "\n".join(section)
+    # the parameters a user of the first page needs, with their defaults
+    for text in ("load_arm(urdf, package_dirs=(), locked_joints=(), q_reference=None, convex=True)",
+                 "bodies=None, distances=None, name='damper')", "| `eta` |"):  # fmt: skip
+        assert text in page, text

@@ -262,3 +262,35 @@ def test_objective_and_box_refuse_bad_buffers():
         kernel.box(None, None, np.ones(2), x, np.empty(3), np.empty(3), 1e-7)
     with pytest.raises(TypeError, match="7 arguments"):
         kernel.box(None, None, None, x)
+
+
+def test_the_compiled_rotation_check_agrees_with_the_python_one(monkeypatch):
+    """FrameTask.set_target checks a target rotation in the kernel (rotation_defect) where it is built, in
+    Python otherwise: both accept the same rotations and refuse the same matrices, with the same message."""
+    from qpik.exceptions import InputError
+    from qpik.tasks import frame as frame_module
+
+    if frame_module._rotation_defect is None:
+        pytest.skip("the qp kernel is not built")
+    rng = np.random.default_rng(3)
+    rotations = [pin.rpy.rpyToMatrix(*rng.uniform(-3, 3, 3)) for _ in range(50)]
+    bad = [
+        np.eye(3) * 1.001,  # not orthonormal (1e-3 > 1e-6)
+        np.diag([1.0, 1.0, -1.0]),  # a reflection: det −1
+        np.zeros((3, 3)),
+        np.full((3, 3), np.nan),
+        rotations[0] + 2e-6,  # just beyond the tolerance
+    ]
+    for R in rotations:
+        assert frame_module._rotation_defect(np.ascontiguousarray(R)) < 1e-12
+    messages = {}
+    for compiled in (True, False):
+        if not compiled:
+            monkeypatch.setattr(frame_module, "_rotation_defect", None)
+        for R in rotations:
+            np.testing.assert_array_equal(frame_module.check_rotation(R, "R"), R)
+        for i, R in enumerate(bad):
+            with pytest.raises(InputError) as error:
+                frame_module.check_rotation(R, "R")
+            messages.setdefault(i, set()).add(str(error.value))
+    assert all(len(texts) == 1 for texts in messages.values()), messages

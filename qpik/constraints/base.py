@@ -46,7 +46,11 @@ class Inequality:
         return np.isfinite(self.h)
 
     def violation(self, dq: np.ndarray) -> np.ndarray:
-        """max(0, G Δq − h) per row (0 for inactive rows), in the units of h."""
+        """max(0, G Δq − h) per row (0 for inactive rows), in the units of h.
+
+        Args:
+            dq: a step Δq (nv) [rad].
+        """
         if not len(self.names):
             return np.zeros(0)
         return np.maximum(self.G @ dq - self.h, 0.0)
@@ -75,7 +79,11 @@ class Bounds:
         return len(self.names)
 
     def violation(self, dq: np.ndarray) -> np.ndarray:
-        """max(0, lower − Δq, Δq − upper) per coordinate [rad]."""
+        """max(0, lower − Δq, Δq − upper) per coordinate [rad].
+
+        Args:
+            dq: a step Δq (nv) [rad].
+        """
         return np.maximum(np.maximum(self.lower - dq, dq - self.upper), 0.0)
 
 
@@ -97,7 +105,12 @@ class Constraint(ABC):
 
 
 def velocity_names(robot: Robot, prefix: str) -> tuple[str, ...]:
-    """``prefix:JOINT`` per velocity coordinate (``JOINT[i]`` for multi-dof joints)."""
+    """``prefix:JOINT`` per velocity coordinate (``JOINT[i]`` for multi-dof joints).
+
+    Args:
+        robot: the robot.
+        prefix: the names' prefix (the constraint's name).
+    """
     names = []
     model = robot.model
     for j in range(1, model.njoints):

@@ -52,6 +52,10 @@ VIOLATION_TOLERANCE = 1e-3
 def check_obstacles(obstacles: object, owner: str) -> list[Obstacle]:
     """``obstacles`` as a list of :class:`~qpik.geometry.Obstacle`, with distinct names.
 
+    Args:
+        obstacles: what was given as the obstacles.
+        owner: who asks, for the message.
+
     Raises:
         InputError: not a list or tuple of obstacles, or two obstacles with one name.
     """
@@ -300,6 +304,10 @@ class VelocityDamper(Constraint):
         The same obstacles, moved (same kinds, names and shapes in the same order: equal
         :attr:`~qpik.geometry.Obstacle.shape_key`), keep the rows and their names; the distance model then
         updates only the placements and velocities, which a control loop may do every cycle.
+
+        Args:
+            obstacles: the obstacles, moved or replaced (a list of `qpik.geometry` obstacles with distinct
+                names).
 
         Raises:
             InputError: not a list of obstacles, or two with one name.

@@ -19,6 +19,9 @@ class JointPositionLimits(Constraint):
 
     Joints whose configuration is not a plain vector (nq ≠ nv: continuous, spherical, free-flyer)
     and limits beyond ±1e10 are free (±inf).
+
+    Args:
+        robot: the robot whose URDF limits are applied.
     """
 
     def __init__(self, robot: Robot):

@@ -164,7 +164,12 @@ class GradientProjection:
             state.lazy = True  # the planar step reads only q: Pinocchio runs when someone reads its data
 
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
-        """Obstacles moved."""
+        """Obstacles moved.
+
+        Args:
+            obstacles: the obstacles, moved or replaced (a list of `qpik.geometry` obstacles with distinct
+                names).
+        """
         self.distances.set_obstacles(check_obstacles(list(obstacles), "GradientProjection.set_obstacles"))
         applicable = _RoundPairs.applicable(self.distances)
         if self._round is not None and applicable:

@@ -36,7 +36,14 @@ def controller_class(name: str) -> type[Controller]:
 def make_controller(
     name: str, scenario: Any, params: Mapping[str, Any] | None = None, solver: str | None = None
 ) -> Controller:
-    """Controller ``name`` for ``scenario`` with named ``params`` and an optional QP ``solver``."""
+    """Controller ``name`` for ``scenario`` with named ``params`` and an optional QP ``solver``.
+
+    Args:
+        name: the controller's name: pinv, gpm, ejm, ejm-newton, qp or hqp.
+        scenario: the `Scenario` it runs on (`load_scenario`).
+        params: its parameters by name, as in `--set` (values may be strings).
+        solver: the QP backend for qp and hqp (`qpik solvers`); default daqp.
+    """
     return controller_class(name)(scenario, params, solver)
 
 

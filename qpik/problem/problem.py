@@ -264,6 +264,9 @@ class Problem:
     def inspect(self, state: KinematicState, dt: float, level: int = 0) -> LevelQP:
         """What level ``level`` (0-based) hands the QP solver at ``state`` (the levels above solved first).
 
+        Args:
+            level: the level's 0-based rank (0: the highest priority).
+
         Returns:
             A :class:`LevelQP` (H, g, rows A with lower ≤ A x ≤ upper, bounds lb ≤ x ≤ ub, row names).
 

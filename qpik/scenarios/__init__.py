@@ -37,7 +37,11 @@ BUILTIN: dict[str, Callable[[], Scenario]] = {
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
-    """A built-in scene by name, or a scenario file (a path ending in .toml)."""
+    """A built-in scene by name, or a scenario file (a path ending in .toml).
+
+    Args:
+        name_or_path: a built-in scene's name (`qpik scenarios`) or a scenario file's path (.toml).
+    """
     text = str(name_or_path)
     if text in BUILTIN:
         return BUILTIN[text]()

@@ -24,6 +24,10 @@ if TYPE_CHECKING:
     from qpik.state import KinematicState
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+#: a target rotation R must have max |RᵀR − I| within this (and det R > 0)
+ROTATION_TOLERANCE = 1e-6
+# a kernel built before rotation_defect existed has the same layout otherwise: check for the function itself
+_rotation_defect = getattr(_qpk, "rotation_defect", None)
 
 #: named row sets of a frame task (indices into [x, y, z, ωx, ωy, ωz])
 ROWS: dict[str, tuple[int, ...]] = {
@@ -78,14 +82,17 @@ def check_position(value: object, what: str) -> np.ndarray:
 def check_rotation(value: object, what: str) -> np.ndarray:
     """A rotation matrix (3×3, orthonormal to 1e-6, det +1), copied (C order).
 
-    The check runs on Python floats (the nine entries): a control loop sets a target every cycle, and the
-    numpy reductions of RᵀR − I and det R would cost ten times as much.
+    A control loop sets a target every cycle: the check runs in the compiled kernel where it is built
+    (``rotation_defect``, about 0.1 µs), else on Python floats (the nine entries, about 1.5 µs; numpy's
+    reductions of RᵀR − I and det R would cost ten times as much).
 
     Raises:
         InputError: wrong shape, a non-finite or non-real entry, or not a rotation.
     """
     if value.__class__ is np.ndarray and value.dtype == np.float64 and value.shape == (3, 3):
         R = np.array(value, order="C")
+        if _rotation_defect is not None and _rotation_defect(R) <= ROTATION_TOLERANCE:
+            return R  # the compiled check (about 0.1 µs); a refusal's message is worked out below
     else:
         R = np.ascontiguousarray(real_array(value, what, "a 3×3 rotation matrix"))
         if R.shape != (3, 3):
@@ -102,7 +109,7 @@ def check_rotation(value: object, what: str) -> np.ndarray:
         abs(b * c + e * f + h * i),
     )
     det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
-    if error > 1e-6 or det < 0:
+    if error > ROTATION_TOLERANCE or det < 0:
         raise InputError(
             f"{what} is not a rotation matrix (‖RᵀR − I‖ = {error:.2g}, det = {det:.3g}); "
             "expected an orthonormal matrix with det +1"
@@ -166,6 +173,11 @@ class FrameTask(Task):
         """Set the absolute world target: a ``pin.SE3``, or ``position`` [m] and/or ``rotation`` (3×3).
 
         The arrays are copied; a side left out keeps its previous value.
+
+        Args:
+            target: the target placement T_world_target (a `pin.SE3`), or None to give the sides by name.
+            position: the target position in the world (3,) [m].
+            rotation: the target rotation R_world_target (3×3), orthonormal with det +1.
 
         Raises:
             InputError: a non-finite position, a matrix that is not a rotation, or nothing given.

@@ -186,7 +186,11 @@ class PathTask(Task):
         return np.array([self._norm * min(lowest - self.goal, 0.0)]), np.zeros(1)
 
     def predicted_lag(self, state: KinematicState, dq: np.ndarray) -> float:
-        """|t̂ᵀ(e − J Δq)|: the error the clock's step leaves along the path, to first order [m or rad]."""
+        """|t̂ᵀ(e − J Δq)|: the error the clock's step leaves along the path, to first order [m or rad].
+
+        Args:
+            dq: a step Δq (nv) [rad].
+        """
         if self._norm == 0.0:
             return 0.0
         ft = self.frame_task
@@ -194,7 +198,11 @@ class PathTask(Task):
 
     def step(self, problem: Any, state: KinematicState, dt: float) -> StepResult:
         """One control cycle of ``problem`` (which holds this task): the clock's step, or the step with the
-        progress free when the clock's leaves more than ``lag_tolerance`` of lag (module doc)."""
+        progress free when the clock's leaves more than ``lag_tolerance`` of lag (module doc).
+
+        Args:
+            problem: the `Problem` that holds this task.
+        """
         self.begin()
         if self.goal <= self.s + 1.0 + 1e-9:  # on schedule: the clock's step first
             result = problem.solve(state, dt)
@@ -204,13 +212,21 @@ class PathTask(Task):
         return problem.solve(state, dt)
 
     def sigma(self, result: StepResult) -> float:
-        """The step's progress deviation σ = μ / ‖t‖ [samples] (0 on the clock's step)."""
+        """The step's progress deviation σ = μ / ‖t‖ [samples] (0 on the clock's step).
+
+        Args:
+            result: the step the problem returned.
+        """
         if not self.free or self._norm == 0.0 or not result.aux:
             return 0.0
         return float(result.aux.get(self.name, np.zeros(1))[0]) / self._norm
 
     def advance(self, result: StepResult) -> float:
-        """Move the progress by the step's σ: s ← clip(s_goal + σ, s, s_end); returns the new s [samples]."""
+        """Move the progress by the step's σ: s ← clip(s_goal + σ, s, s_end); returns the new s [samples].
+
+        Args:
+            result: the step the problem returned (its `aux[name]` holds μ).
+        """
         self.s = float(np.clip(self.goal + self.sigma(result), self.s, self.s_end))
         return self.s
 
@@ -228,7 +244,11 @@ class PathTask(Task):
         return self.jacobian_from(self.frame_task.jacobian(state))
 
     def error_from(self, e: np.ndarray) -> np.ndarray:
-        """The task's error from its frame task's error e (a fused evaluator's, qpik.planar)."""
+        """The task's error from its frame task's error e (a fused evaluator's, qpik.planar).
+
+        Args:
+            e: the frame task's error (its rows) [m, rad].
+        """
         out = np.empty(self.dim)
         scale = self._scale
         if scale is None:
@@ -239,7 +259,11 @@ class PathTask(Task):
         return out
 
     def jacobian_from(self, J: np.ndarray) -> np.ndarray:
-        """The task's Jacobian from its frame task's Jacobian J (a fused evaluator's, qpik.planar)."""
+        """The task's Jacobian from its frame task's Jacobian J (a fused evaluator's, qpik.planar).
+
+        Args:
+            J: the frame task's Jacobian (rows, nv).
+        """
         nv = J.shape[1]
         out = np.empty((self.dim, nv + 1))
         scale = self._scale

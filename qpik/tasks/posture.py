@@ -58,6 +58,9 @@ class PostureTask(Task):
         size, real finite values, unit (cos, sin) pairs and quaternions, within the joint limits; about
         1–2 µs on a 7-joint arm).
 
+        Args:
+            q_ref: the reference configuration (nq) [rad or m].
+
         Raises:
             InputError: one line naming what is wrong.
         """

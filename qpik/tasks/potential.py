@@ -65,7 +65,12 @@ class DistancePotentialTask(Task):
         self._eye.setflags(write=False)
 
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
-        """Obstacles moved."""
+        """Obstacles moved.
+
+        Args:
+            obstacles: the obstacles, moved or replaced (a list of `qpik.geometry` obstacles with distinct
+                names).
+        """
         self.distances.set_obstacles(obstacles)
 
     def gradient(self, state: KinematicState) -> np.ndarray:
