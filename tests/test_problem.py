@@ -325,14 +325,19 @@ def test_the_compiled_box_equals_the_generic_intersection(monkeypatch):
 @pytest.mark.parametrize("scene", ["paper", "panda-sphere", "ur5-box"])
 @pytest.mark.parametrize("controller", ["qp", "hqp"])
 def test_the_presets_move_as_before(scene, controller):
-    """The qp and hqp presets, now built on Problem, give the motion recorded before the redesign: to 1e-9 on
-    paper; on the 3D scenes to 1e-6, since coal's GJK (tolerance 1e-9) warm-starts its support search from
+    """The qp and hqp presets, now built on Problem, give the motion recorded before the redesign: to 1e-8 rad
+    on paper; on the 3D scenes to 1e-6, since coal's GJK (tolerance 1e-9) warm-starts its support search from
     the shared convex hulls' earlier queries, which other tests of the same process change (the recorded
-    run was a process of its own; in a fresh process the motion is the same to 1e-9: the next test)."""
+    run was a process of its own; in a fresh process the motion is the same to 1e-8: the next test).
+
+    Rounding differs across CPUs and builds (FMA contraction, summation order) and an active-set change
+    amplifies it: on the recording machine's kind the runs differ by up to 4e-13 (paper) and 2.7e-10 rad
+    (ur5-box/hqp) with the kernels built -O3 -march=native -ffp-contract=fast; 1e-8 leaves a margin of 37
+    over that, and any change of the method moves q by far more."""
     before = np.load(oracle.DATA / "presets_before.npz")
     sc, ctrl = prepare_run(scene, controller, None, {})
     traj = simulate(ctrl, sc)
-    atol = 1e-9 if scene == "paper" else 1e-6
+    atol = 1e-8 if scene == "paper" else 1e-6
     np.testing.assert_allclose(traj.q, before[f"{scene}/{controller}/q"], rtol=0, atol=atol)
     # a step is "relaxed" where a pair starts more than 1 mm inside d_s (before: any amount inside), so the
     # relaxed steps now are among the relaxed steps then
@@ -357,16 +362,17 @@ print(json.dumps(out))
 """
 
 
-def test_the_3d_presets_move_as_before_to_1e_9_in_a_process_of_their_own():
+def test_the_3d_presets_move_as_before_to_1e_8_in_a_process_of_their_own():
     """In a process of their own, as the recorded runs were, coal's warm starts begin where the recording's
-    did, and the 3D presets give the recorded motion to 1e-9 (the test above runs among other tests)."""
+    did, and the 3D presets give the recorded motion to 1e-8 rad (the test above runs among other tests;
+    the tolerance: the test above)."""
     run = subprocess.run([sys.executable, "-c", _FRESH_PRESETS, str(oracle.DATA / "presets_before.npz")],
                          capture_output=True, text=True, timeout=600, check=False)  # fmt: skip
     assert run.returncode == 0, run.stderr[-2000:]
     differences = json.loads(run.stdout.strip().splitlines()[-1])
     assert set(differences) == {"panda-sphere/qp", "panda-sphere/hqp", "ur5-box/qp", "ur5-box/hqp"}
     for key, difference in differences.items():
-        assert difference <= 1e-9, f"{key}: q differs by {difference:.2e} rad"
+        assert difference <= 1e-8, f"{key}: q differs by {difference:.2e} rad"
 
 
 # ----------------------------------------------------------------------------- inspecting a level's QP

@@ -1,4 +1,4 @@
-"""The published campaign (docs/figures/campaign, docs/results.md §4) against today's code (issue 14, case 25).
+"""The published campaign (docs/figures/campaign, docs/results.md §4) against today's code.
 
 What is committed: ``scenes.json`` (every scene's circle, path, q0 and reachability verdict),
 ``summary.json`` (its settings and the success counts and medians per controller) and ``runs.json`` (one
