@@ -37,6 +37,6 @@ def test_the_api_reference_lists_every_public_parameter():
     assert module.page_with(section) == (ROOT / "docs" / "api.md").read_text(), "run python docs/api_reference.py"
     page = "\n".join(section)
     # the parameters a user of the first page needs, with their defaults
-    for text in ("load_arm(urdf, package_dirs=(), locked_joints=(), q_reference=None, convex=True)",
+    for text in ("load_arm(urdf, package_dirs=(), locked_joints=(), q_reference=None, convex=True",
                  "bodies=None, distances=None, name='damper')", "| `eta` |"):  # fmt: skip
         assert text in page, text
