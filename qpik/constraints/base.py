@@ -47,7 +47,11 @@ class Inequality:
         return np.isfinite(self.h)
 
     def violation(self, dq: np.ndarray) -> np.ndarray:
-        """max(0, G Δq − h) per row (0 for inactive rows), in the units of h."""
+        """max(0, G Δq − h) per row (0 for inactive rows), in the units of h.
+
+        Args:
+            dq: a step Δq (nv) [rad].
+        """
         if not len(self.names):
             return np.zeros(0)
         return np.maximum(self.G @ dq - self.h, 0.0)
@@ -77,7 +81,11 @@ class Equality:
         return len(self.names)
 
     def violation(self, dq: np.ndarray) -> np.ndarray:
-        """|A Δq − b| per row, in the units of b."""
+        """|A Δq − b| per row, in the units of b.
+
+        Args:
+            dq: a step Δq (nv) [rad].
+        """
         if not len(self.names):
             return np.zeros(0)
         return np.abs(self.A @ dq - self.b)
@@ -101,7 +109,11 @@ class Bounds:
         return len(self.names)
 
     def violation(self, dq: np.ndarray) -> np.ndarray:
-        """max(0, lower − Δq, Δq − upper) per coordinate [rad]."""
+        """max(0, lower − Δq, Δq − upper) per coordinate [rad].
+
+        Args:
+            dq: a step Δq (nv) [rad].
+        """
         return np.maximum(np.maximum(self.lower - dq, dq - self.upper), 0.0)
 
 
@@ -123,7 +135,12 @@ class Constraint(ABC):
 
 
 def velocity_names(robot: Robot, prefix: str) -> tuple[str, ...]:
-    """``prefix:JOINT`` per velocity coordinate (``JOINT[i]`` for multi-dof joints)."""
+    """``prefix:JOINT`` per velocity coordinate (``JOINT[i]`` for multi-dof joints).
+
+    Args:
+        robot: the robot.
+        prefix: the names' prefix (the constraint's name).
+    """
     names = []
     model = robot.model
     for j in range(1, model.njoints):

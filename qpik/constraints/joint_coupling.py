@@ -73,6 +73,11 @@ class JointCoupling(LinearEquality):
         """The URDF's ``<mimic>`` relations of ``robot`` (loaded with ``mimic="free"``), one row per mimic joint:
         q_joint − multiplier · q_leader = offset.
 
+        Args:
+            robot: the robot, loaded with ``mimic="free"``.
+            gain: fraction of a defect removed per sample, 0 < gain ≤ 1.
+            name: prefix of the row names.
+
         Raises:
             InputError: the robot has no mimic joint loaded on its own.
         """
