@@ -32,10 +32,16 @@ def panda() -> Robot:
 
 
 def random_configuration(robot: Robot, rng: np.random.Generator, margin: float = 0.1) -> np.ndarray:
-    """A random q inside the joint limits (shrunk by ``margin`` of their range), the base anywhere near the origin."""
+    """A random q drawn from ``rng``: limited joints inside their limits (shrunk by ``margin`` of their range), the
+    others (a base, continuous joints) within ±1 m and ±1 rad of the neutral configuration."""
     model = robot.model
-    lo, hi = np.array(model.lowerPositionLimit), np.array(model.upperPositionLimit)
-    finite = np.isfinite(lo) & np.isfinite(hi) & (np.abs(lo) < 1e10) & (np.abs(hi) < 1e10)
-    lo, hi = np.where(finite, lo, -1.0), np.where(finite, hi, 1.0)
-    lo, hi = lo + margin * (hi - lo), hi - margin * (hi - lo)
-    return pin.randomConfiguration(model, lo, hi)
+    v = np.zeros(model.nv)
+    for j in range(1, model.njoints):
+        jm = model.joints[j]
+        rows = slice(jm.idx_v, jm.idx_v + jm.nv)
+        lo, hi = model.lowerPositionLimit[jm.idx_q], model.upperPositionLimit[jm.idx_q]
+        if jm.nq == jm.nv and np.isfinite(lo) and np.isfinite(hi) and abs(lo) < 1e10 and abs(hi) < 1e10 and lo < hi:
+            v[rows] = rng.uniform(lo + margin * (hi - lo), hi - margin * (hi - lo), jm.nv)
+        else:
+            v[rows] = rng.uniform(-1.0, 1.0, jm.nv)
+    return pin.integrate(model, pin.neutral(model), v)

@@ -184,8 +184,8 @@ def test_a_linear_equality_on_a_robot_with_a_planar_base_matches_finite_differen
     rng = np.random.default_rng(4)
     A = rng.normal(size=(3, robot.nv))
     q_ref = random_configuration(robot, rng)
-    relation = LinearEquality(robot, A, b=[0.1, -0.2, 0.3], q_ref=q_ref)
-    q = random_configuration(robot, rng)
+    relation = LinearEquality(robot, A, b=[0.01, -0.02, 0.03], q_ref=q_ref)
+    q = pin.integrate(robot.model, q_ref, rng.uniform(-0.05, 0.05, robot.nv))  # a small defect, besides b
     state = KinematicState(robot, q)
     value = relation.evaluate(state, DT)
     eps = 1e-6
