@@ -20,6 +20,12 @@ obstacle, whose motion is fed forward through ``obstacle_velocity`` instead). Wi
 joint Jacobian columns (v_c, ω_c) of ``data.J`` the row is nᵀv_c + (p × n)ᵀω_c over the columns that
 move the body, computed for all pairs with two matrix products.
 
+Damper rows. A pair's damper row is its distance row, except for a body paired with an obstacle that has flat
+faces (a half-space, a box, a capsule's or cylinder's side: ``Obstacle.flat``): such a pair holds rows at the
+body's ``contact_points`` lowest support points along n (:mod:`qpik.support`), so that a body resting on a face
+does not switch its one witness vertex from step to step (``damper_terms``, ``row_names``; the DistanceSet keeps
+one witness per pair).
+
 Broadphase. Each body and obstacle has a bounding sphere; a pair whose spheres are farther apart than
 ``activation_distance`` is not measured when rows are asked for: it reports the bounding-sphere gap (a
 lower bound of d, larger than the activation distance) along the line of centres, with a zero row, so
@@ -45,6 +51,7 @@ from qpik.exceptions import InputError, RobotLoadError, UnknownNameError
 from qpik.geometry import Circle, Obstacle, Shape3D, Sphere
 from qpik.robot import Robot
 from qpik.state import KinematicState
+from qpik.support import CONTACT_POINTS, RowLayout, SupportPoints, geometry_support_points, support_rows
 from qpik.vecmath import cross_rows
 
 log = logging.getLogger(__name__)
@@ -286,9 +293,11 @@ class CoalDistanceModel:
         self_exclude: more link pairs to leave out.
         gjk_tolerance: coal's GJK tolerance [m]; distances are accurate to about this, so their
             finite differences match the rows (the default 1e-6 of coal is too coarse for that).
+        contact_points: support points a body holds damper rows for against a flat-faced obstacle
+            (:mod:`qpik.support`; 1: the witness point alone).
 
     Raises:
-        InputError: no collision model, a negative activation distance.
+        InputError: no collision model, a negative activation distance, contact_points not a positive integer.
         UnknownNameError: a body name that names no link or geometry.
     """
 
@@ -302,6 +311,7 @@ class CoalDistanceModel:
         srdf: str | os.PathLike | None = None,
         self_exclude: Sequence[tuple[str, str]] = (),
         gjk_tolerance: float = 1e-9,
+        contact_points: int = CONTACT_POINTS,
     ):
         self.robot = robot
         model = robot.model
@@ -310,6 +320,8 @@ class CoalDistanceModel:
         if not np.isfinite(activation_distance) or activation_distance < 0:
             raise InputError(f"activation_distance must be a non-negative number of metres, got {activation_distance}")
         self.activation_distance = float(activation_distance)
+        if isinstance(contact_points, bool) or not isinstance(contact_points, (int, np.integer)) or contact_points < 1:
+            raise InputError(f"contact_points must be a positive integer, got {contact_points!r}")
         objs = list(self._robot_gmodel.geometryObjects)
         all_names = _body_names(model, self._robot_gmodel)
         if bodies is None:
@@ -344,6 +356,9 @@ class CoalDistanceModel:
             geom.computeLocalAABB()
             centers.append(objs[i].placement.act(np.array(geom.aabb_center)))
             radii.append(float(geom.aabb_radius))
+        self._contact = SupportPoints(
+            [(objs[i].parentJoint, *geometry_support_points(objs[i])) for i in used], int(contact_points)
+        )
         self._local_centers = np.array(centers).reshape(-1, 3)
         self._local_h = np.concatenate([self._local_centers, np.ones((len(used), 1))], axis=1)[:, :, None]
         self._radii = np.array(radii)
@@ -419,13 +434,28 @@ class CoalDistanceModel:
         obstacle)."""
         n_o, n_b = len(self.obstacles), len(self._obstacle_bodies)
         body = [self.body_names[b] for b in self._obstacle_bodies]
-        self.names = tuple(f"{b}/{o.name}" for o in self.obstacles for b in body) + tuple(
-            f"{self.body_names[a]}/{self.body_names[b]}" for a, b in zip(self._self_a, self._self_b, strict=True)
-        )
+        self._pair_parts = [(b, o.name) for o in self.obstacles for b in body] + [
+            (self.body_names[a], self.body_names[b]) for a, b in zip(self._self_a, self._self_b, strict=True)
+        ]
+        self.names = tuple(f"{a}/{b}" for a, b in self._pair_parts)
         self._pair_a = np.concatenate([np.tile(self._obstacle_bodies, n_o), self._self_a]).astype(int)
         self._pair_b = np.concatenate([np.full(n_o * n_b, -1), self._self_b]).astype(int)
         self._n_obstacle_pairs = n_o * n_b
         self._pair_a.setflags(write=False)
+        self._build_rows()
+
+    def _build_rows(self) -> None:
+        """The damper rows (:class:`~qpik.support.RowLayout`): K per body × flat-obstacle pair whose body has two
+        support points or more (:mod:`qpik.support`), one per other pair."""
+        K, n_b = self._contact.count, len(self._obstacle_bodies)
+        multi: list[int] = []
+        if K > 1:
+            several = self._contact.sizes[self._obstacle_bodies] > 1
+            for k, o in enumerate(self.obstacles):
+                if o.flat:
+                    multi.extend((k * n_b + np.flatnonzero(several)).tolist())
+        self._layout = RowLayout(self._pair_parts, np.array(multi, dtype=int), K)
+        self.row_names = self._layout.names
 
     def _place_velocities(self) -> None:
         """Each pair's obstacle velocity (P, 3) [m/s], zero for self pairs (read-only: DistanceSets share it)."""
@@ -677,16 +707,32 @@ class CoalDistanceModel:
             p_obstacle += self._sp_c
         return DistanceSet(self.names, d, p_robot, p_obstacle, normal, rows, self._velocity, self._pair_a)
 
-    def damper_terms(self, state: KinematicState) -> tuple | None:
-        """(d [m], rows nᵀJ [m/rad], normals, obstacle velocities or None at rest) for the velocity damper,
-        without the DistanceSet (the direct sphere path only; None where :meth:`evaluate` must be used)."""
-        if not self._sphere_path or not len(self.names):
-            return None
-        terms = self._sphere_terms(state)
-        if terms is None:
-            return None
-        d, _, normal, rows = terms
-        return d, rows, normal, (self._velocity if self._moving else None)
+    def damper_terms(self, state: KinematicState, cutoff: float = np.inf) -> tuple:
+        """(d [m], rows nᵀJ [m/rad], normals, obstacle velocities [m/s] or None at rest) of every damper row
+        (:attr:`row_names`): a pair's distance row, or, for a body × flat-obstacle pair closer than ``cutoff``
+        [m], its support points' heights above the contact plane and their rows (module doc)."""
+        if self._sphere_path and len(self.names):
+            terms = self._sphere_terms(state)
+            if terms is not None:
+                d, _, normal, rows = terms
+                return d, rows, normal, (self._velocity if self._moving else None)
+        ds = self.evaluate(state)
+        moving = self._velocity if self._moving else None
+        layout = self._layout
+        if not len(layout.multi):
+            return ds.d, ds.rows, ds.normal, moving
+        d, rows, normal = layout.expand(ds.d, ds.rows, ds.normal)
+        near = layout.multi[ds.d[layout.multi] < cutoff]
+        if len(near):
+            heights, points = self._contact.select(
+                _joint_frames(state), self._pair_a[near], ds.normal[near], ds.p_obstacle[near], cutoff
+            )
+            at = layout.rows_of(near)
+            rows[at] = support_rows(
+                state.data.J, normal[at], points.reshape(-1, 3), self._support_a[self._layout.pair[at]]
+            )
+            d[at] = heights.reshape(-1)
+        return d, rows, normal, (None if moving is None else moving[layout.pair])
 
     def _sphere_terms(self, state: KinematicState) -> tuple | None:
         """(d, witness points on the robot, normals, rows) of every pair on the direct sphere path (module
@@ -724,12 +770,21 @@ class CoalDistanceModel:
         return np.flatnonzero(gap <= self.activation_distance)
 
 
+def _joint_frames(state: KinematicState) -> np.ndarray:
+    """The joint placements (njoints, 12), R column-major then t: the state's live view, or a copy of them."""
+    frames = state.joint_frames
+    if frames is None:
+        frames = np.array([np.concatenate([M.rotation.T.reshape(-1), M.translation]) for M in state.data.oMi])
+    return frames
+
+
 def coal_distance_factory(
     bodies: Sequence[str] | None = None,
     activation_distance: float = ACTIVATION_DISTANCE,
     self_collision: bool = False,
     srdf: str | os.PathLike | None = None,
     self_exclude: Sequence[tuple[str, str]] = (),
+    contact_points: int = CONTACT_POINTS,
 ):
     """A ``Scenario.distance_model`` factory: scenario → CoalDistanceModel on its robot and obstacles."""
     bodies = None if bodies is None else tuple(bodies)
@@ -737,13 +792,15 @@ def coal_distance_factory(
 
     def factory(scenario) -> CoalDistanceModel:
         return CoalDistanceModel(
-            scenario.robot, scenario.obstacles, bodies, activation_distance, self_collision, srdf, self_exclude
-        )
+            scenario.robot, scenario.obstacles, bodies, activation_distance, self_collision, srdf, self_exclude,
+            contact_points=contact_points,
+        )  # fmt: skip
 
     factory.settings = {  # type: ignore[attr-defined]
         "bodies": bodies,
         "activation_distance": activation_distance,
         "self_collision": self_collision,
         "srdf": None if srdf is None else str(srdf),
+        "contact_points": contact_points,
     }
     return factory

@@ -21,6 +21,7 @@ import pinocchio as pin
 from qpik.geometry import Obstacle
 from qpik.robot import BodyPoint, Robot, Segment
 from qpik.state import KinematicState
+from qpik.support import RowLayout
 from qpik.vecmath import cross_rows
 
 
@@ -92,14 +93,14 @@ class DistanceModel:
         self._a = np.array([[*s.a, 1.0] for s in self.segments]).reshape(-1, 4)
         self._b = np.array([[*s.b, 1.0] for s in self.segments]).reshape(-1, 4)
         self.body_names = tuple(s.name for s in self.segments)
-        self._obstacle_names: list[str] | None = None
+        self._obstacle_names: list[tuple[str, bool]] | None = None
         self.set_obstacles(obstacles)
 
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
-        """Replace the obstacles. The pairs depend only on the obstacles' names (each evaluation reads their
-        shapes and positions): the same names in the same order keep the pair names and arrays."""
+        """Replace the obstacles. The pairs depend only on the obstacles' names and whether they are flat-faced
+        (each evaluation reads their shapes and positions): the same in the same order keep the pairs and rows."""
         self.obstacles = list(obstacles)
-        names = [o.name for o in self.obstacles]
+        names = [(o.name, o.flat) for o in self.obstacles]
         if names != self._obstacle_names:
             self._obstacle_names = names
             self._build_pairs()
@@ -107,9 +108,16 @@ class DistanceModel:
 
     def _build_pairs(self) -> None:
         """Pair names "segment/obstacle" (obstacle-major), each pair's joint and segment index."""
-        self.names = tuple(f"{s.name}/{o.name}" for o in self.obstacles for s in self.segments)
+        parts = [(s.name, o.name) for o in self.obstacles for s in self.segments]
+        self.names = tuple(f"{a}/{b}" for a, b in parts)
         self._pair_joints = np.tile(self._joints, len(self.obstacles))
         self._pair_bodies = np.tile(np.arange(len(self.segments)), len(self.obstacles))
+        S = len(self.segments)
+        long = np.flatnonzero(np.linalg.norm(self._b[:, :3] - self._a[:, :3], axis=1) > 1e-12).tolist() if S else []
+        multi = [k * S + i for k, o in enumerate(self.obstacles) if o.flat for i in long]
+        #: the damper rows: both end points of a segment paired with a flat-faced obstacle (qpik.support)
+        self._layout = RowLayout(parts, np.array(multi, dtype=int), 2)
+        self.row_names = self._layout.names
 
     def _velocities(self) -> np.ndarray:
         if self._velocity_cache is None:
@@ -139,6 +147,31 @@ class DistanceModel:
             rows = distance_rows(state, self._pair_joints, p_robot, normal)
         body_index = self._pair_bodies
         return DistanceSet(self.names, d, p_robot, p_obstacle, normal, rows, velocity, body_index)
+
+    def damper_terms(self, state: KinematicState, cutoff: float = np.inf) -> tuple:
+        """(d [m], rows nᵀJ [m/rad], normals, obstacle velocities [m/s] or None at rest) of every damper row
+        (:attr:`row_names`): a pair's distance row, or, for a segment paired with a flat-faced obstacle closer
+        than ``cutoff`` [m], the heights of its two end points above the contact plane (the plane through the
+        obstacle's witness point, normal n), the lower first, and their rows (:mod:`qpik.support`)."""
+        ds = self.evaluate(state)
+        v = ds.obstacle_velocity if np.any(ds.obstacle_velocity) else None
+        layout = self._layout
+        if not len(layout.multi):
+            return ds.d, ds.rows, ds.normal, v
+        d, rows, normal = layout.expand(ds.d, ds.rows, ds.normal)
+        near = layout.multi[ds.d[layout.multi] < cutoff]
+        if len(near):
+            a, b = self.world_segments(state)
+            seg, n = self._pair_bodies[near], ds.normal[near]
+            ends = np.stack([a[seg], b[seg]], axis=1)  # (A, 2, 3)
+            heights = np.einsum("akj,aj->ak", ends - ds.p_obstacle[near][:, None, :], n)
+            order = np.argsort(heights, axis=1, kind="stable")
+            heights = np.take_along_axis(heights, order, axis=1)
+            ends = np.take_along_axis(ends, order[:, :, None], axis=1)
+            at = layout.rows_of(near)
+            rows[at] = distance_rows(state, self._pair_joints[near].repeat(2), ends.reshape(-1, 3), normal[at])
+            d[at] = np.where(heights < cutoff, heights, np.inf).reshape(-1)
+        return d, rows, normal, (None if v is None else v[layout.pair])
 
 
 def obstacle_velocity3(obstacle: Obstacle) -> np.ndarray:

@@ -132,6 +132,9 @@ class Obstacle(ABC):
     """Base class: a named obstacle; shapes carry their geometry and a constant velocity [m/s]."""
 
     name: str
+    #: the surface has flat faces or straight sides a body can rest along (a plane, a box, a cylinder's side):
+    #: a body paired with it holds damper rows at several support points (qpik.support)
+    flat: ClassVar[bool] = False
 
     @functools.cached_property
     def shape_key(self) -> tuple:
@@ -298,6 +301,8 @@ def _coal_segment_distance(shape, placement: pin.SE3, a: np.ndarray, b: np.ndarr
 @dataclass(frozen=True)
 class Shape3D(Obstacle):
     """Base of the coal-measured obstacles: a placement, a bounding sphere, a constant velocity [m/s]."""
+
+    flat: ClassVar[bool] = True
 
     def segment_distance(self, a: np.ndarray, b: np.ndarray) -> PrimitiveDistance:
         """Signed distances (coal) from segments a→b (K, 3) to this obstacle."""

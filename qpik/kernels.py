@@ -4,7 +4,7 @@
 - ``qp``: ``qpik._qp_kernel`` (qpik/_qp_kernel.c), a weighted level's objective and box, and the
   cascade's level solve and residuals (qpik.problem).
 - ``distance``: ``qpik._distance_kernel`` (qpik/_distance_kernel.c), the dampers' segment × sphere/circle
-  distances and rows (qpik.constraints.damper).
+  distances and rows (qpik.constraints.damper), the support points of a contact (qpik.support).
 
 Each is None when it is not built (no C compiler at install) or stale (built from another version of its
 source: reinstall qpik); the modules that use them then run the same computations in Python or numpy.
@@ -20,7 +20,7 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 #: the layout (version of the functions and their packing) each kernel must report
-LAYOUTS = {"_planar_kernel": 2, "_qp_kernel": 3, "_distance_kernel": 1}
+LAYOUTS = {"_planar_kernel": 2, "_qp_kernel": 3, "_distance_kernel": 2}
 
 
 def _load(name: str):

@@ -17,6 +17,7 @@ CORE = (
     "geometry",
     "distances",
     "collision",
+    "support",
     "potentials",
     "planar",
     "kernels",

@@ -328,7 +328,9 @@ def test_the_presets_move_as_before(scene, controller):
     """The qp and hqp presets, now built on Problem, give the motion recorded before the redesign: to 1e-9 on
     paper; on the 3D scenes to 1e-6, since coal's GJK (tolerance 1e-9) warm-starts its support search from
     the shared convex hulls' earlier queries, which other tests of the same process change (the recorded
-    run was a process of its own; in a fresh process the motion is the same to 1e-9: the next test)."""
+    run was a process of its own; in a fresh process the motion is the same to 1e-9: the next test).
+    ur5-box was recorded again, in a process of its own, when a body paired with a flat-faced obstacle (its
+    box) came to hold rows at several support points (qpik.support; the wrist's corner then keeps d_s)."""
     before = np.load(oracle.DATA / "presets_before.npz")
     sc, ctrl = prepare_run(scene, controller, None, {})
     traj = simulate(ctrl, sc)

@@ -270,8 +270,9 @@ class VelocityDamper(Constraint):
         self.last_d = np.full(len(self.names), np.inf)
 
     def _distance_pair_names(self) -> tuple[str, ...]:
-        """The distance model's pair names ("body/obstacle", then the self pairs "body/body")."""
-        pair_names = getattr(self.distances, "names", None)
+        """The names of the distance model's damper rows: its pairs ("body/obstacle", then the self pairs
+        "body/body"), or its ``row_names`` where a pair holds several rows ("body#2/obstacle", qpik.support)."""
+        pair_names = getattr(self.distances, "row_names", None) or getattr(self.distances, "names", None)
         if pair_names is None:
             body = tuple(self.distances.body_names)
             pair_names = tuple(f"{b}/{o.name}" for o in self.distances.obstacles for b in body)
@@ -324,7 +325,7 @@ class VelocityDamper(Constraint):
             d, n, rows = fast.evaluate(state)
             return d, rows, n, (fast.velocity if fast.moving else None)
         if self._lean:
-            terms = self.distances.damper_terms(state)
+            terms = self.distances.damper_terms(state, self.d_infl)
             if terms is not None:
                 return terms
         ds = self.distances.evaluate(state)
