@@ -54,6 +54,8 @@ from qpik.state import KinematicState
 from qpik.support import CONTACT_POINTS, RowLayout, SupportPoints, geometry_support_points, support_rows
 from qpik.vecmath import cross_rows
 
+__all__ = ["CoalDistanceModel", "convex_collision_model", "load_arm", "srdf_disabled_pairs"]
+
 log = logging.getLogger(__name__)
 
 #: default activation distance of the broadphase [m]
@@ -71,6 +73,9 @@ def convex_collision_model(geometry_model: pin.GeometryModel) -> pin.GeometryMod
 
     Primitive shapes (boxes, spheres, cylinders, capsules) are kept. Distances on convex hulls cost a
     few hundred nanoseconds per pair (GJK), against several microseconds on triangle meshes.
+
+    Args:
+        geometry_model: a Pinocchio collision model (left unchanged).
 
     Raises:
         RobotLoadError: a mesh whose convex hull cannot be built.
@@ -95,6 +100,8 @@ def load_arm(
     locked_joints: Sequence[str] = (),
     q_reference: np.ndarray | None = None,
     convex: bool = True,
+    root_joint: str | None = None,
+    mimic: str = "refuse",
 ) -> Robot:
     """Load a URDF arm with its collision geometry (convex hulls by default), ready for coal distances.
 
@@ -104,11 +111,15 @@ def load_arm(
         locked_joints: joints fixed at ``q_reference`` (e.g. a gripper's fingers).
         q_reference: configuration (of the full model) where locked joints are fixed (default neutral).
         convex: replace meshes by their convex hulls (built once, here).
+        root_joint: None or "fixed" (bolted down), "planar" (a mobile base) or "floating" (a free flyer);
+            see :meth:`qpik.robot.Robot.from_urdf`.
+        mimic: "refuse" (default) or "free" (movable ``<mimic>`` joints load on their own, for
+            ``qpik.constraints.JointCoupling.mimic(robot)`` to tie).
 
     Raises:
         RobotLoadError: missing files, or a URDF without collision geometry.
     """
-    robot = Robot.from_urdf(urdf, package_dirs, True, locked_joints, q_reference)
+    robot = Robot.from_urdf(urdf, package_dirs, True, locked_joints, q_reference, root_joint, mimic)
     if robot.collision_model is None or robot.collision_model.ngeoms == 0:
         raise RobotLoadError(f"URDF {urdf} has no collision geometry")
     if convex:
@@ -128,6 +139,9 @@ def _body_names(model: pin.Model, gmodel: pin.GeometryModel) -> list[str]:
 
 def srdf_disabled_pairs(srdf: str | os.PathLike) -> set[frozenset[str]]:
     """The link pairs an SRDF's ``<disable_collisions>`` entries name.
+
+    Args:
+        srdf: the SRDF file's path.
 
     Raises:
         RobotLoadError: missing or unreadable file.
@@ -381,6 +395,10 @@ class CoalDistanceModel:
         names and shapes), keep the geometry model, the pairs and their names; only what their positions and
         velocities fix is updated (:meth:`_place`). Other obstacles (added, removed, renamed, reshaped)
         rebuild everything (:meth:`_build`) first.
+
+        Args:
+            obstacles: the obstacles, moved or replaced (a list of `qpik.geometry` obstacles with distinct
+                names).
         """
         obstacles = list(obstacles)
         keys = [o.shape_key for o in obstacles]
@@ -488,6 +506,9 @@ class CoalDistanceModel:
     def pairs_within(self, state: KinematicState, distance: float) -> list[str]:
         """Names of the self pairs closer than ``distance`` [m] at ``state`` (every self pair measured exactly):
         e.g. the pairs that start inside a self-collision safety distance, to warn about once.
+
+        Args:
+            distance: the distance [m] below which a self pair is listed.
 
         Raises:
             InputError: a distance that is not a finite number.
