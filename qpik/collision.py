@@ -730,8 +730,13 @@ class CoalDistanceModel:
 
     def damper_terms(self, state: KinematicState, cutoff: float = np.inf) -> tuple:
         """(d [m], rows nᵀJ [m/rad], normals, obstacle velocities [m/s] or None at rest) of every damper row
-        (:attr:`row_names`): a pair's distance row, or, for a body × flat-obstacle pair closer than ``cutoff``
-        [m], its support points' heights above the contact plane and their rows (module doc)."""
+        (:attr:`row_names`): a pair's distance row, or, for a body × flat-obstacle pair, its support points' heights
+        above the contact plane and their rows (module doc).
+
+        Args:
+            state: the kinematic state (its ``update`` ran FK and the joint Jacobians).
+            cutoff: the dampers' influence distance [m]: support points are held for pairs closer than this.
+        """
         if self._sphere_path and len(self.names):
             terms = self._sphere_terms(state)
             if terms is not None:

@@ -7,16 +7,16 @@ rolls and another vertex becomes the lowest, and a damper on that one row can fa
 (each step holds the vertex the last step let in). So a body paired with a flat-faced obstacle holds
 rows at several of its points, each the exact first-order distance of that point to the contact plane:
 
-    d_k = nᵀ(p_k − p_O) ≥ d_k(q) holds for the obstacle,   ∂d_k/∂q = nᵀ J(p_k)        (1×nv, [m]/[rad])
+    d_k = nᵀ(p_k − p_O) ≤ dist(p_k, obstacle),   ∂d_k/∂q = nᵀ J(p_k)        (1×nv, [m]/[rad])
 
 with n the pair's unit normal (obstacle → body) and p_O the obstacle's witness point. For a convex
 obstacle, the plane through p_O normal to n supports it (it separates the two witness points), so a
 point's height above that plane is a lower bound of its distance to the obstacle, and the least height
 over a convex body's support points is the pair's distance d itself. The points kept are the lowest
-along n, at least :data:`SUPPORT_SPACING` apart and within :data:`SUPPORT_BAND` of the lowest: the lowest is the witness, the others are where the
-body can touch next (of points equally low to :data:`SUPPORT_TIE`, the body's first). Each row is a smooth
-function of q (one point on one body), so the set of rows does not switch from one step to the next while the
-contact plane stays (a face contact).
+along n, at least :data:`SUPPORT_SPACING` apart and within :data:`SUPPORT_BAND` of the lowest: the lowest is
+the witness, the others are where the body can touch next (of points equally low to :data:`SUPPORT_TIE`, the
+body's first). Each row is a smooth function of q (one point on one body), so the set of rows does not switch
+from one step to the next while the contact plane stays (a face contact).
 
 A body's support points, fixed to its joint, are chosen once from its collision geometry
 (:func:`geometry_support_points`): a convex hull's vertices, a box's corners, the two end centres of a
