@@ -333,7 +333,9 @@ def test_the_presets_move_as_before(scene, controller):
     Rounding differs across CPUs and builds (FMA contraction, summation order) and an active-set change
     amplifies it: on the recording machine's kind the runs differ by up to 4e-13 (paper) and 2.7e-10 rad
     (ur5-box/hqp) with the kernels built -O3 -march=native -ffp-contract=fast; 1e-8 leaves a margin of 37
-    over that, and any change of the method moves q by far more."""
+    over that, and any change of the method moves q by far more. ur5-box was recorded again, in a process of
+    its own, when a body paired with a flat-faced obstacle (its box) came to hold rows at several support points
+    (qpik.support; the wrist's corner then keeps d_s)."""
     before = np.load(oracle.DATA / "presets_before.npz")
     sc, ctrl = prepare_run(scene, controller, None, {})
     traj = simulate(ctrl, sc)
