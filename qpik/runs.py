@@ -206,15 +206,19 @@ def scene_controller_settings(
     """The scene's own controller settings that apply to controller ``name``, and its solver.
 
     Settings the controller has (e.g. the safety distance ``d_s``, ``limit_step``) apply to every
-    controller; the scene's solver and any other setting only to the scene's own controller type.
-    ``solver`` given wins over the scene's.
+    controller; the scene's solver and any other setting only to the scene's own controller type, except
+    the parameters of other controllers (e.g. GPM's ``eta`` in a scene whose own type is qp), which only
+    those get. ``solver`` given wins over the scene's.
     """
     defaults = dict(scenario.controller)
     default_type = defaults.pop("type", None)
     default_solver = defaults.pop("solver", None)
+    fields = parameter_names(name)
     if name != default_type:
-        fields = parameter_names(name)
         defaults = {k: v for k, v in defaults.items() if k in fields}
+    else:
+        others = set().union(*(parameter_names(c) for c in CONTROLLER_NAMES if c != name))
+        defaults = {k: v for k, v in defaults.items() if k in fields or k not in others}
     if solver is None and uses_solver(name) and name == default_type:
         solver = default_solver
     return defaults, solver

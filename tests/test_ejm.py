@@ -21,6 +21,7 @@ from qpik.exceptions import InputError, UnknownNameError
 from qpik.metrics import compute_metrics
 from qpik.presets import make_controller
 from qpik.presets.base import ReferenceTarget
+from qpik.runs import scene_controller_settings
 from qpik.scenarios import load_scenario
 from qpik.simulation import simulate
 from qpik.state import KinematicState
@@ -30,7 +31,7 @@ from tests.test_potentials import arm5_scene
 def scene_controller(name, scenario, params=None):
     """Controller ``name`` with the scene's defaults under ``params``, as ``qpik run`` builds it (the paper's
     scenes run the faithful method, ``limit_step=False``: EJM's first-sample jump is kept, flagged)."""
-    return make_controller(name, scenario, {**scenario.controller, **(params or {})})
+    return make_controller(name, scenario, {**scene_controller_settings(scenario, name)[0], **(params or {})})
 
 
 def _evaluator(cls, scenario, task, objective, hessian="analytic"):
@@ -262,11 +263,13 @@ def test_newton_on_paper_fails_where_link3_crosses_the_circle(paper):
 
 def test_ejm_on_a_3d_arm(arm3d_scene):
     # the faithful method: the first sample jumps 0.73 rad to the optimum of g (over q̇_max dt = 0.02 rad)
-    newton = simulate(make_controller("ejm-newton", arm3d_scene, {"limit_step": False}), arm3d_scene, steps=4)
+    newton = simulate(
+        make_controller("ejm-newton", arm3d_scene, {"limit_step": False, "objective": "points"}), arm3d_scene, steps=4
+    )
     assert list(newton.status) == ["over_velocity"] + ["ok"] * 3
     assert np.all(newton.info["eps_norm"] <= 1e-3)
     # one transpose step from the optimum Newton reached at sample 1 (the general Pinocchio path)
-    c = make_controller("ejm", arm3d_scene, {"eps_d": 1e-3})
+    c = make_controller("ejm", arm3d_scene, {"eps_d": 1e-3, "objective": "points"})
     state = KinematicState(arm3d_scene.robot, newton.q[1])
     c.reset(state)
     result = c.step(state, arm3d_scene.path.reference(2))
@@ -279,7 +282,7 @@ def test_bad_parameters(paper):
     with pytest.raises(UnknownNameError, match="optimal"):
         make_controller("ejm", paper, {"step_rule": "optimum"})
     with pytest.raises(UnknownNameError):
-        make_controller("ejm", paper, {"objective": "links"})
+        make_controller("ejm", paper, {"objective": "link"})
     with pytest.raises(InputError, match="eps_d"):
         make_controller("ejm-newton", paper, {"eps_d": "0"})
     with pytest.raises(InputError, match="planar"):
@@ -314,7 +317,7 @@ def test_extended_jacobian_newton_in_a_user_loop_equals_the_preset(paper):
     center = np.array([2 * np.sqrt(3), 2.0])
     task = FrameTask(robot, "M_E", rows="position2d")
     newton = ExtendedJacobianNewton(
-        robot, task, [Circle("c", center=tuple(center), radius=1)], limit_step=False, **params
+        robot, task, [Circle("c", center=tuple(center), radius=1)], objective="points", limit_step=False, **params
     )
     preset = scene_controller("ejm-newton", paper, params)
     q0 = np.radians([30.0, 30.0, 60.0, 30.0])

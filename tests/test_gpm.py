@@ -12,6 +12,7 @@ from qpik.cli import main
 from qpik.controllers.gpm import exact_projector
 from qpik.exceptions import InputError, UnknownNameError
 from qpik.presets import make_controller
+from qpik.runs import scene_controller_settings
 from qpik.simulation import simulate
 from qpik.state import KinematicState
 from tests.test_potentials import arm5_scene
@@ -20,7 +21,7 @@ from tests.test_potentials import arm5_scene
 def scene_gpm(scenario, params=None):
     """GPM with the scene's defaults under ``params``, as ``qpik run`` builds it (the paper's scenes run the
     faithful method: ``limit_step=False``)."""
-    return make_controller("gpm", scenario, {**scenario.controller, **(params or {})})
+    return make_controller("gpm", scenario, {**scene_controller_settings(scenario, "gpm")[0], **(params or {})})
 
 
 def test_first_step_matches_theory_vector(paper):
@@ -148,7 +149,7 @@ def test_gpm_on_a_3d_arm(tmp_path):
     # every step is the method's own ("ok", not "limited")
     sc = arm5_scene(tmp_path, samples=20, ball_offset_y=0.25).with_settings({"dt": 0.1})
     state = KinematicState(sc.robot, sc.q0)
-    gpm = make_controller("gpm", sc, {"eta": 0.01, "rho0": 0.5})
+    gpm = make_controller("gpm", sc, {"eta": 0.01, "rho0": 0.5, "avoid": "points"})
     z, U = gpm.method.null_space_vector(state)
     assert U > 0 and np.linalg.norm(z) > 0
     traj = simulate(gpm, sc)
@@ -259,7 +260,7 @@ def test_gradient_projection_in_a_user_loop_equals_the_preset(paper):
     center = np.array([2 * np.sqrt(3), 2.0])
     circle = Circle("c", center=tuple(center), radius=1)
     task = FrameTask(robot, "M_E", rows="position2d")
-    gpm = GradientProjection(robot, task, [circle], limit_step=False)  # default control points: J3, J4
+    gpm = GradientProjection(robot, task, [circle], avoid="points", limit_step=False)  # default points: J3, J4
     assert [(p.name, p.joint) for p in gpm.points] == [(p.name, p.joint) for p in paper.control_points]
     steps = 40
     state = KinematicState(robot, np.radians([30.0, 30.0, 60.0, 30.0]))

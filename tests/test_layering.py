@@ -17,6 +17,7 @@ CORE = (
     "geometry",
     "distances",
     "collision",
+    "closest_points",
     "potentials",
     "planar",
     "kernels",

@@ -291,7 +291,7 @@ def test_default_control_points_of_a_3d_arm():
         np.testing.assert_allclose(state.point_position(p), state.joint_placement(p.joint).translation)
         assert np.linalg.norm(state.point_jacobian(p.joint, state.point_position(p))) > 0.1
     sphere = Sphere("s", center=(0.5, 0.0, 0.5), radius=0.05)
-    gpm = GradientProjection(robot, FrameTask(robot, "panda_hand", rows="position"), [sphere])
+    gpm = GradientProjection(robot, FrameTask(robot, "panda_hand", rows="position"), [sphere], avoid="points")
     assert [(p.name, p.joint, p.local.tolist()) for p in gpm.points] == [
         (p.name, p.joint, p.local.tolist()) for p in points
     ]

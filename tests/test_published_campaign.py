@@ -78,9 +78,24 @@ def _same_text(published: str | None, today: str | None) -> bool:
     return True
 
 
+#: parameters added since the publication, at the values that run the published method (gpm, ejm: the fixed
+#: control points on the planar arm, no safety distance)
+NEW_PARAMS = {"avoid": "points", "d_s": None, "d_s_self": 0.005}
+
+
+def _same_params(published: dict | None, today: dict | None) -> bool:
+    """Every published parameter with its value, and only NEW_PARAMS besides, at their published-method values."""
+    published, today = published or {}, today or {}
+    extra = set(today) - set(published)
+    return all(today.get(k) == v for k, v in published.items()) and all(
+        k in NEW_PARAMS and today[k] == NEW_PARAMS[k] for k in extra
+    )
+
+
 def run_differences(published: dict, today: dict) -> list[str]:
     """The keys where a rerun differs from its published row beyond what rounding explains."""
-    wrong = [k for k in OUTCOME if published.get(k) != today.get(k)]
+    wrong = [k for k in OUTCOME if k != "params" and published.get(k) != today.get(k)]
+    wrong += [] if _same_params(published.get("params"), today.get("params")) else ["params"]
     wrong += [k for k in ("failure_reason", "closest_link") if not _same_text(published.get(k), today.get(k))]
     if not published["success"]:
         # after the first failing sample a run is lost: EJM past its singularity diverges (joint path 1.7e-3
@@ -114,6 +129,8 @@ def test_the_comparison_catches_a_changed_run():
         ("tracking_error_max", published["tracking_error_max"] * 1.0001),
         ("success", False),
         ("penetration_steps", 1),
+        ("params", {**published["params"], "d_s": published["params"]["d_s"] + 0.01}),
+        ("params", {**published["params"], "avoid": "links"}),
     ):
         assert run_differences(published, dict(published, **{key: changed})) == [key], key
     failed = next(r for r in RUNS if r["controller"] == "ejm-newton" and not r["success"])

@@ -7,10 +7,14 @@ kinematic functions, the optimality conditions of an objective g(θ):
     f_c  = Nᵀ ∇g                                                            (f_c = 0 at an optimum)
     J_ext = [J_E ; J_c],  J_c = ∂f_c/∂θ = Σ_i ∇g_i ∂N_i/∂θ + Nᵀ ∇²g           (n×n, eq. 3.2)
 
-where J_a holds the first m columns of J_E and J_b the others. The objective is the paper's
-g = Σ 1/d_j over the control points (``objective="points"``, second derivatives in closed form) or
-over the link segments (``objective="segments"``: its second derivatives are taken by central finite
-differences of f_c, since the closest point slides along the link).
+where J_a holds the first m columns of J_E and J_b the others, for any degree of redundancy r ≥ 1
+(one row of f_c for a 7-joint arm with a pose task, four with a position task). The objective is the
+paper's g = Σ 1/d_j over the control points (``objective="points"``, second derivatives in closed form),
+over the link segments (``objective="segments"``), or over the links' closest points to every
+obstacle (``objective="links"``, :mod:`qpik.closest_points`: the collision bodies by coal on a 3D arm),
+the 3D form; for the last two the second derivatives are central finite differences of f_c, since the
+closest point slides along the link. ``objective="auto"`` (default) is "points" when control points are
+named, else "links".
 
 Per sample k, from θ⁽⁰⁾ = θ(k−1), the transpose-Jacobian iteration of eq. 3.5:
 
@@ -26,6 +30,11 @@ scaled down to at most ``step_limit`` rad per joint and iteration.
 f_cd = 0 is the paper's choice. Since θ0 is not an optimum of g, the first sample then jumps to the
 nearest optimum; ``ramp_samples`` = K > 0 instead follows Seraji's ramp f_cd(k) = (1 − s(k)) f_c(θ0)
 with s(k) = 3τ² − 2τ³, τ = min(1, k/K).
+
+With a safety distance ``d_s`` (off by default, the paper's method), every iteration's step goes
+through the safety filter of :mod:`qpik.controllers.safety` (pairs of the link model held at d_s, the
+task given up as little as possible); an iteration that the filter stops (a step below
+``SAFE_STEP_TOL``) ends the sample as converged on the constraint.
 
 Per sample, ``StepResult.info`` records σ_min(J_E), det J_a, det J_ext, ‖f_c‖, the final ‖ε‖, g, the
 sample's joint step ‖Δθ‖₁ in degrees and the cumulative number of algorithmic-singularity
@@ -44,8 +53,12 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from qpik.closest_points import ClosestPoints, PairDistances, link_distance_model
 from qpik.constraints import check_obstacles
+from qpik.constraints.damper import SELF_SAFETY_DISTANCE
 from qpik.controllers.base import build_params
+from qpik.controllers.gpm import resolve_avoid
+from qpik.controllers.safety import SafetyFilter, check_safety
 from qpik.controllers.step_limit import StepLimit
 from qpik.distances import DistanceModel, link_segments
 from qpik.exceptions import InputError, UnknownNameError
@@ -70,7 +83,11 @@ from qpik.vecmath import all_finite
 
 log = logging.getLogger(__name__)
 
-OBJECTIVES = ("points", "segments")
+OBJECTIVES = ("auto", "links", "points", "segments")
+#: an iteration whose filtered step moves no joint more than this [rad] has converged on the safety distances
+SAFE_STEP_TOL = 1e-6
+#: with the safety filter, halvings of a Newton step whose iterate enters an obstacle
+BACKTRACKS = 8
 STEP_RULES = ("optimal", "unit", "fixed")
 KINEMATICS = ("auto", "planar", "pinocchio")
 HESSIANS = ("analytic", "fd")
@@ -126,7 +143,11 @@ def adjugate_nullspace(JE: np.ndarray) -> tuple[np.ndarray, float]:
         det_m = float(np.linalg.det(Ja)) if m > 2 else 0.0
     det = det_m if m > 2 else (Ja[0, 0] * Ja[1, 1] - Ja[0, 1] * Ja[1, 0] if m == 2 else Ja[0, 0])
     N = np.empty((n, n - m))
-    N[:m] = adjugate(Ja) @ Jb
+    if m >= 4:  # adj(J_a) J_b = det(J_a) J_a⁻¹ J_b: one solve instead of the adjugate's inverse
+        with np.errstate(divide="ignore", invalid="ignore"):
+            N[:m] = det * np.linalg.solve(Ja, Jb)
+    else:
+        N[:m] = adjugate(Ja) @ Jb
     N[m:] = -det * np.eye(n - m)
     return N, float(det)
 
@@ -202,18 +223,32 @@ class PinocchioExtended:
         links: the link segments of the "segments" objective.
         task: the end-effector task.
         points: control points of the "points" objective.
-        objective: "points" or "segments".
+        objective: "points", "segments" or "links".
         hessian: "analytic" (kinematic Hessians; needs obstacles with a closed-form curvature) or "fd"
             (central differences of f_c, step ``fd_step`` [rad]).
+        pairs: the links' closest points (:class:`qpik.closest_points.ClosestPoints`) of the safety filter and,
+            without its self pairs (:meth:`~qpik.closest_points.ClosestPoints.obstacle_only`), of the "links"
+            objective, or None.
     """
 
-    def __init__(self, robot, obstacles, links, task: FrameTask, points, objective: str, hessian: str, fd_step: float):
+    def __init__(
+        self, robot, obstacles, links, task: FrameTask, points, objective: str, hessian: str, fd_step: float,
+        pairs: ClosestPoints | None = None,
+    ):  # fmt: skip
         self.robot = robot
         self.model = robot.model
         self.task = task
         self.state = KinematicState(robot)
+        self.links_objective = objective == "links"
+        self.pairs = pairs
+        #: the objective's pairs ("links"): the link model without its self pairs
+        self.objective_pairs = pairs.obstacle_only() if pairs is not None and self.links_objective else None
+        #: the link model's pairs at the last configuration evaluated with them (the safety filter's)
+        self.last_pairs: PairDistances | None = None
         primitives = points if objective == "points" else links
         self.distances = DistanceModel(primitives, obstacles)
+        if self.links_objective and pairs is None:
+            raise InputError("the links objective needs the links' closest points (pairs=)")
         self.fd_step = fd_step
         self.analytic = hessian == "analytic" and objective == "points"
         if self.analytic and any(distance_curvature(o, np.array([1.0, 0.0, 0.0]), 1.0) is None for o in obstacles):
@@ -225,16 +260,27 @@ class PinocchioExtended:
     def set_obstacles(self, obstacles) -> None:
         """Obstacles moved."""
         self.distances.set_obstacles(obstacles)
+        for pairs in {id(x): x for x in (self.pairs, self.objective_pairs) if x is not None}.values():
+            pairs.set_obstacles(obstacles)
 
-    def _first_order(self, q: np.ndarray, with_error: bool):
+    def _first_order(self, q: np.ndarray, with_error: bool, with_pairs: bool = False):
         st = self.state
         st.update(q)
         JE = self.task.jacobian(st)
         e = self.task.error(st) if with_error else None
-        dset = self.distances.evaluate(st, with_rows=True)
-        if np.any(dset.d <= 0):
-            raise _Penetration(float(dset.d.min()))
-        obj = inverse_distance(dset.d, dset.rows)
+        if with_pairs and self.pairs is not None:
+            self.last_pairs = self.pairs.evaluate(st)
+        if self.objective_pairs is not None:
+            pairs = self.last_pairs if with_pairs and self.objective_pairs is self.pairs else None
+            if pairs is None:
+                pairs = self.objective_pairs.evaluate(st)
+            d, rows, dset = pairs.obstacle_d, pairs.obstacle_rows, None
+        else:
+            dset = self.distances.evaluate(st, with_rows=True)
+            d, rows = dset.d, dset.rows
+        if np.any(d <= 0):
+            raise _Penetration(float(d.min()))
+        obj = inverse_distance(d, rows)
         N, det = adjugate_nullspace(JE)
         return e, JE, N, det, obj, dset
 
@@ -255,8 +301,8 @@ class PinocchioExtended:
         return np.concatenate(parts, axis=0)
 
     def evaluate(self, q: np.ndarray) -> ExtendedSystem:
-        """The extended system at ``q`` for the task's target."""
-        e, JE, N, det, obj, dset = self._first_order(q, True)
+        """The extended system at ``q`` for the task's target (and the link model's pairs, in ``last_pairs``)."""
+        e, JE, N, det, obj, dset = self._first_order(q, True, True)
         if self.analytic:
             st = self.state
             pin.computeJointKinematicHessians(self.model, st.data, st.q)
@@ -550,9 +596,20 @@ class PlanarExtended:
         return [xr - pex, yr - pey], [JEx, JEy], N, det, g, grad, fc, Jc
 
 
-def make_extended(robot, obstacles, links, task, points, objective: str, hessian: str, kinematics: str, fd_step: float):
-    """The evaluator of the extended system: planar closed form when possible (``kinematics="auto"``)."""
+def make_extended(
+    robot, obstacles, links, task, points, objective: str, hessian: str, kinematics: str, fd_step: float,
+    pairs: ClosestPoints | None = None,
+):  # fmt: skip
+    """The evaluator of the extended system: planar closed form when possible (``kinematics="auto"``; the
+    planar path covers the points and segments objectives without the safety filter: no ``pairs``)."""
     args = (robot, obstacles, links, task, points, objective, hessian, fd_step)
+    if pairs is not None:
+        if kinematics == "planar":
+            raise InputError(
+                "kinematics='planar' does not apply here: the planar EJM path covers the points and segments "
+                "objectives without d_s"
+            )
+        return PinocchioExtended(*args, pairs=pairs)
     if kinematics in ("auto", "planar"):
         try:
             return PlanarExtended(*args)
@@ -574,7 +631,9 @@ class EJMParams:
     """Parameters of the transpose-Jacobian EJM (eq. 3.5).
 
     Attributes:
-        objective: "points" (the paper: g = Σ 1/d over the control points) or "segments" (over the links).
+        objective: "points" (the paper: g = Σ 1/d over the control points), "segments" (over the link
+            segments), "links" (over the links' closest points to every obstacle: the 3D form) or "auto"
+            (points when control points are named, else links).
         control_points: frames whose origins are the control points (empty: the scenario's, J3 and J4).
         eps_d: ε_d, the iteration stops when ‖ε‖ ≤ ε_d (mixed units: [m] task rows, f_c rows).
         step_rule: "optimal" (γ = εᵀv/vᵀv, v = J_ext J_extᵀ ε), "unit" (the paper's γ = 1; diverges here)
@@ -588,11 +647,13 @@ class EJMParams:
         hessian: "analytic" or "fd" (central differences of f_c); the segments objective always uses "fd".
         fd_step: finite-difference step [rad].
         divergence: ‖ε‖ above this factor times its start value ends the sample as "failed".
+        d_s: safety distance [m] of the safety filter on every iteration's step (module doc); None: off.
+        d_s_self: safety distance of the link model's self pairs [m] (with d_s).
         limit_step: scale a sample's step beyond the URDF velocity limits down to them ("limited"); off, it
             is kept and flagged "over_velocity" (the paper's scenes: EJM's first-sample jump stays visible).
     """
 
-    objective: str = "points"
+    objective: str = "auto"
     control_points: tuple[str, ...] = ()
     eps_d: float = 1e-3
     step_rule: str = "optimal"
@@ -603,6 +664,8 @@ class EJMParams:
     hessian: str = "analytic"
     fd_step: float = 1e-6
     divergence: float = 1e6
+    d_s: float | None = None
+    d_s_self: float = SELF_SAFETY_DISTANCE
     limit_step: bool = True
 
     def validate(self) -> None:
@@ -627,6 +690,7 @@ def _validate_shared(p) -> None:
         raise InputError(f"ramp_samples must be ≥ 0, got {p.ramp_samples}")
     if not p.fd_step > 0:
         raise InputError(f"fd_step must be > 0, got {p.fd_step}")
+    check_safety(p.d_s, p.d_s_self, "EJM")
 
 
 @dataclass(frozen=True)
@@ -634,13 +698,14 @@ class EJMNewtonParams:
     """Parameters of the Newton variant θ⁽ⁱ⁺¹⁾ = θ⁽ⁱ⁾ ⊕ J_ext⁻¹ ε.
 
     Attributes:
-        objective, control_points, eps_d, ramp_samples, kinematics, hessian, fd_step: as for ``ejm``.
+        objective, control_points, eps_d, ramp_samples, kinematics, hessian, fd_step, d_s, d_s_self: as
+            for ``ejm``.
         max_iter: iteration cap per sample ("max_iter" status).
         step_limit: largest joint change per iteration [rad] (the Newton step is scaled down to it).
         limit_step: as for ``ejm``.
     """
 
-    objective: str = "points"
+    objective: str = "auto"
     control_points: tuple[str, ...] = ()
     eps_d: float = 1e-3
     max_iter: int = 50
@@ -649,6 +714,8 @@ class EJMNewtonParams:
     kinematics: str = "auto"
     hessian: str = "analytic"
     fd_step: float = 1e-6
+    d_s: float | None = None
+    d_s_self: float = SELF_SAFETY_DISTANCE
     limit_step: bool = True
 
     def validate(self) -> None:
@@ -667,6 +734,9 @@ class _EJMBase(ABC):
         points: the control points of the "points" objective (BodyPoint or frame names; default: the
             ``control_points`` parameter, else :func:`qpik.potentials.default_control_points`).
         links: the link segments of the "segments" objective (default :func:`qpik.distances.link_segments`).
+        distances: the link model of the "links" objective and of the safety filter (the interface of
+            :class:`qpik.distances.DistanceModel`, e.g. a scenario's ``link_distances()``; default
+            :func:`qpik.closest_points.link_distance_model`). Given with ``obstacles``, it is set to them.
         **params: the method's parameters by name.
     """
 
@@ -684,6 +754,7 @@ class _EJMBase(ABC):
         obstacles: Sequence[Obstacle] = (),
         points: Sequence[BodyPoint | str] = (),
         links: Sequence[Segment] | None = None,
+        distances: Any = None,
         **params: Any,
     ):
         self.robot, self.task = robot, task
@@ -694,11 +765,24 @@ class _EJMBase(ABC):
         m, n = self.task.dim, self.robot.nv
         if n <= m:
             raise InputError(f"EJM needs n > m: the arm has {n} joints and the task {m} rows")
-        points = select_control_points(robot, points, p.control_points)
+        #: the objective that runs: "points", "segments" or "links"
+        named = bool(points) or bool(p.control_points)
+        self.objective = p.objective if p.objective == "segments" else resolve_avoid(p.objective, named)
+        points = select_control_points(robot, points, p.control_points) if self.objective == "points" else ()
         links = link_segments(robot) if links is None else list(links)
+        pairs = None
+        if self.objective == "links" or p.d_s is not None:
+            if distances is None:
+                distances = link_distance_model(robot, obstacles)
+            else:
+                distances.set_obstacles(obstacles)
+            pairs = ClosestPoints(robot, distances, math.inf)
         self.extended = make_extended(
-            robot, obstacles, links, task, points, p.objective, p.hessian, p.kinematics, p.fd_step
+            robot, obstacles, links, task, points, self.objective, p.hessian, p.kinematics, p.fd_step, pairs
         )
+        self.safety = SafetyFilter(p.d_s, p.d_s_self) if p.d_s is not None else None
+        if self.safety is not None and pairs is not None:
+            self.safety.prepare(pairs.obstacle_pairs, pairs.pair_count, n)
         self.limit = StepLimit(robot, p.limit_step)
         self._k = 0
         self._planar = isinstance(self.extended, PlanarExtended)
@@ -721,7 +805,27 @@ class _EJMBase(ABC):
             return StepResult(
                 np.zeros(self.robot.nv), "failed", 0, message=f"task {self.task.name!r}: non-finite target"
             )
-        return self.limit.apply(self._iterate(state, self._k), dt)
+        self._start: tuple[PairDistances, np.ndarray] | None = None
+        result = self.limit.apply(self._iterate(state, self._k), dt)
+        if self.safety is None or self._start is None:
+            return result
+        return self._filter_sample(result, dt, *self._start)
+
+    def _filter_sample(self, result: StepResult, dt: float, pairs: PairDistances, JE: np.ndarray) -> StepResult:
+        """The sample's step, after the velocity bound, through the safety filter at θ(k−1) (its ``pairs`` and
+        ``JE``) with the velocity box (the iterations filter each of their steps at their own iterate, but the
+        velocity bound scales the sample's whole step afterwards, and a long step is only safe to first order at
+        its start)."""
+        dq, status, held = self.safety.apply(  # type: ignore[union-attr]
+            pairs.d, pairs.rows, pairs.obstacle_pairs, result.dq, JE, self.limit.box(dt)
+        )
+        if not held:
+            return result
+        info = {**result.info, "held_pairs": float(max(held, result.info.get("held_pairs", 0.0)))}
+        if status == "relaxed" and result.status == "ok":
+            return StepResult(dq, status, result.iterations, result.residuals, info=info,
+                              message="the safety distances conflict: some softened")  # fmt: skip
+        return StepResult(dq, result.status, result.iterations, result.residuals, info=info, message=result.message)
 
     def reset(self, state: KinematicState) -> None:
         """Record f_c(θ0) for the ramp, and clear the singularity bookkeeping (sample counter back to 0)."""
@@ -777,6 +881,40 @@ class _EJMBase(ABC):
             "algorithmic_crossings": float(self.crossings),
         }
 
+    def _remember_start(self, JE: Any) -> None:
+        """Keep the link model's pairs and J_E at θ(k−1) for :meth:`_filter_sample` (with the safety filter)."""
+        pairs = getattr(self.extended, "last_pairs", None)
+        self._start = (pairs, np.asarray(JE)) if self.safety is not None and pairs is not None else None
+
+    def _safe(self, delta: np.ndarray, J: Any, box: np.ndarray | None = None) -> tuple[np.ndarray, int, str]:
+        """An iteration's step through the safety filter (:mod:`qpik.controllers.safety`) at the configuration
+        evaluated last, in the metric of the rows ``J`` (J_ext: the least-squares step of the extended system
+        under the distances): (step, pairs held on their safety distance, the filter's status). The step is
+        ``delta`` itself when no pair is in the way."""
+        pairs = getattr(self.extended, "last_pairs", None)
+        if self.safety is None or pairs is None:
+            return delta, 0, "ok"
+        step, status, held = self.safety.apply(pairs.d, pairs.rows, pairs.obstacle_pairs, delta, np.asarray(J), box)
+        return step, held, status
+
+    def _safety_result(self, result: StepResult, held: int, relaxed: bool) -> StepResult:
+        """``result`` with the safety filter's record: ``info["held_pairs"]``, status "relaxed" when it had to
+        soften conflicting distances."""
+        if self.safety is None:
+            return result
+        status, message = result.status, result.message
+        if relaxed and status == "ok":
+            status, message = "relaxed", "the safety distances conflict: some softened"
+        info = {**result.info, "held_pairs": float(held)}
+        return StepResult(result.dq, status, result.iterations, result.residuals, info=info, message=message)
+
+
+def _eps_norm(ev: tuple, fcd: np.ndarray) -> float:
+    """‖ε‖ = ‖[e ; f_cd − f_c]‖ of an evaluation (e, J_E, N, det J_a, g, ∇g, f_c, J_c)."""
+    e, fc = np.asarray(ev[0]), np.asarray(ev[6])
+    r = fcd - fc
+    return math.sqrt(float(e @ e) + float(r @ r))
+
 
 def _stability_note(gamma: float, J_ext: np.ndarray) -> str:
     """Why a transpose step may blow up: θ ⊕ γJᵀε is stable near a solution only for γ < 2/σ_max(J_ext)²."""
@@ -815,8 +953,9 @@ class ExtendedJacobian(_EJMBase):
             ev = self._eval_lists(qs, x_ref)
         except _Penetration as err:
             return StepResult(np.zeros(n), "failed", 0, message=str(err))
+        self._remember_start(ev[1])
         start = None
-        it = 0
+        it, held, relaxed = 0, 0, False
         gamma = 0.0
         rows: list[list[float]] = []
         while True:
@@ -858,7 +997,14 @@ class ExtendedJacobian(_EJMBase):
                 gamma = 1.0
             else:
                 gamma = p.step
-            qs = pin.integrate(model, np.array(qs), gamma * np.array(u)).tolist()
+            step = gamma * np.array(u)
+            if self.safety is not None:
+                step, held, filtered = self._safe(step, rows)
+                relaxed = relaxed or filtered == "relaxed"
+                if held and float(np.abs(step).max()) <= SAFE_STEP_TOL:
+                    status, message = "ok", ""  # converged on the safety distances
+                    break
+            qs = pin.integrate(model, np.array(qs), step).tolist()
             it += 1
             try:
                 ev = self._eval_lists(qs, x_ref)
@@ -868,7 +1014,7 @@ class ExtendedJacobian(_EJMBase):
         q = np.array(qs)
         dq = pin.difference(model, q0, q)
         info = self._info(q0, q, tuple(np.asarray(x, dtype=float) for x in ev), nrm)
-        return StepResult(dq, status, it, (nrm,), info=info, message=message)
+        return self._safety_result(StepResult(dq, status, it, (nrm,), info=info, message=message), held, relaxed)
 
 
 class ExtendedJacobianNewton(_EJMBase):
@@ -876,6 +1022,30 @@ class ExtendedJacobianNewton(_EJMBase):
 
     name = "ejm-newton"
     Params = EJMNewtonParams
+
+    def _advance(self, q: np.ndarray, delta: np.ndarray, x_ref: np.ndarray, merit: tuple | None = None):
+        """(θ ⊕ δ, its evaluation), or None when a filtered step cannot lower ‖ε‖.
+
+        With the safety filter, a step whose iterate puts an objective pair inside an obstacle (the first-order
+        filter missed it) is halved, up to BACKTRACKS times (then _Penetration); a step the filter changed
+        (``merit`` = (‖ε‖ now, f_cd)) is halved until ‖ε‖ decreases (a line search: the filtered Gauss-Newton
+        steps of an extended system that the distances make inconsistent may cycle), and None means none does.
+        """
+        model = self.robot.model
+        for _ in range(BACKTRACKS if self.safety is not None else 0):
+            q_new = pin.integrate(model, q, delta)
+            try:
+                ev = self._eval(q_new, x_ref)
+            except _Penetration:
+                delta = 0.5 * delta
+                continue
+            if merit is None or _eps_norm(ev, merit[1]) < merit[0]:
+                return q_new, ev
+            delta = 0.5 * delta
+        if merit is not None:
+            return None
+        q_new = pin.integrate(model, q, delta)
+        return q_new, self._eval(q_new, x_ref)
 
     def _iterate(self, state: KinematicState, k: int) -> StepResult:
         p = self.params
@@ -890,7 +1060,8 @@ class ExtendedJacobianNewton(_EJMBase):
             ev = self._eval(q, x_ref)
         except _Penetration as err:
             return StepResult(np.zeros(model.nv), "failed", 0, message=str(err))
-        it = 0
+        self._remember_start(ev[1])
+        it, held, relaxed = 0, 0, False
         while True:
             e, JE, _, _, _, _, fc, Jc = ev
             eps[:m] = e
@@ -910,14 +1081,26 @@ class ExtendedJacobianNewton(_EJMBase):
             if delta is None or not np.all(np.isfinite(delta)):
                 status, message = "singular", f"J_ext is singular at iteration {it} (‖ε‖ = {nrm:.3g})"
                 break
+            if self.safety is not None:
+                # a pair in the way: the Gauss-Newton step min ‖J_ext δ − ε‖ under the distances, within step_limit
+                step, held, filtered = self._safe(delta, J_ext, np.full(model.nv, p.step_limit))
+                relaxed = relaxed or filtered == "relaxed"
+                if held and float(np.abs(step).max()) <= SAFE_STEP_TOL:
+                    status, message = "ok", ""  # converged on the safety distances
+                    break
+                delta = step if step is not delta else delta
             big = float(np.abs(delta).max())
             if big > p.step_limit:
                 delta *= p.step_limit / big
-            q = pin.integrate(model, q, delta)
             it += 1
             try:
-                ev = self._eval(q, x_ref)
+                moved = self._advance(q, delta, x_ref, (nrm, fcd) if held else None)
             except _Penetration as err:
                 return StepResult(np.zeros(model.nv), "failed", it, message=str(err))
+            if moved is None:
+                status, message = "ok", ""  # no step along the safety distances lowers ‖ε‖: converged on them
+                break
+            q, ev = moved
         dq = pin.difference(model, q0, q)
-        return StepResult(dq, status, it, (nrm,), info=self._info(q0, q, ev, nrm), message=message)
+        info = self._info(q0, q, ev, nrm)
+        return self._safety_result(StepResult(dq, status, it, (nrm,), info=info, message=message), held, relaxed)

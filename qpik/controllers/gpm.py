@@ -7,9 +7,19 @@ Per sample k, from θ = θ(k−1):
     z  = Σ_j F_j,  F_j = −∂U_j/∂θ = η (1/ρ_j − 1/ρ0)(1/ρ_j²) ∇ρ_j   for ρ_j ≤ ρ0   (eqs. 2.3–2.5)
     δθ = J⁺ δx + P z,   θ(k) = θ ⊕ δθ
 
-The control points j are the scenario's (the paper's J3 and J4) or the origins of the frames named
-in ``control_points``; ρ_j is their distance to each obstacle's surface, so every point/obstacle pair
-contributes a force.
+Where the potential acts (``avoid``):
+
+- ``"points"`` (the paper's): the fixed control points, the scenario's (J3 and J4 on ``paper``) or the
+  origins of the frames named in ``control_points``; ρ_j is their distance to each obstacle's surface.
+- ``"links"`` (the 3D form, Maciejewski & Klein 1985): the closest point of every robot body to every
+  obstacle (:mod:`qpik.closest_points`: link segments, or collision bodies by coal), with ∇ρ_j the row
+  n_jᵀJ(p_j) at the moving witness point; every pair within ρ0 contributes its force.
+- ``"auto"`` (default): "points" when control points are named (the ``points`` argument or the
+  ``control_points`` parameter), else "links".
+
+With a safety distance ``d_s`` (off by default, the paper's method), pairs the step would bring closer
+than d_s (d_s_self for self pairs) take priority over the task (:mod:`qpik.controllers.safety`): the
+hand's own bodies, which the null space cannot move, leave the path instead of entering the obstacle.
 
 Choices where the paper is silent:
 
@@ -35,20 +45,38 @@ from typing import Any
 
 import numpy as np
 
+from qpik.closest_points import ClosestPoints, PairDistances, link_distance_model
 from qpik.constraints import check_obstacles
-from qpik.constraints.damper import _RoundPairs
+from qpik.constraints.damper import SELF_SAFETY_DISTANCE
 from qpik.controllers.base import build_params
+from qpik.controllers.safety import SafetyFilter, check_safety
 from qpik.controllers.step_limit import StepLimit
 from qpik.distances import DistanceModel
-from qpik.exceptions import InputError
+from qpik.exceptions import InputError, UnknownNameError
 from qpik.geometry import Obstacle
 from qpik.planar import PlanarGPM, check_kinematics, select_planar
-from qpik.potentials import repulsive_field, select_control_points
+from qpik.potentials import select_control_points
 from qpik.result import StepResult
 from qpik.robot import BodyPoint, Robot
 from qpik.state import KinematicState
 from qpik.tasks.frame import FrameTask
 from qpik.vecmath import all_finite, solve_small_spd
+
+#: where the potential acts: the links' closest points, the fixed control points, or "auto" (see the module doc)
+AVOID = ("auto", "links", "points")
+
+
+def resolve_avoid(avoid: str, named_points: bool) -> str:
+    """ "links" or "points" for ``avoid`` ("auto": "points" when control points are named, else "links").
+
+    Raises:
+        UnknownNameError: not one of AVOID.
+    """
+    if avoid not in AVOID:
+        raise UnknownNameError("avoid", avoid, AVOID)
+    if avoid == "auto":
+        return "points" if named_points else "links"
+    return avoid
 
 
 @dataclass(frozen=True)
@@ -60,12 +88,16 @@ class GPMParams:
         rho0: ρ0, the distance of influence [m].
         damping: λ of damped least squares for the task term [m] (0: the paper's J⁺).
         rate_form: apply P z dt (z a joint velocity) instead of P z per sample.
+        avoid: where the potential acts: "links" (every body's closest point to each obstacle), "points"
+            (the fixed control points: the paper's) or "auto" (points when some are named, else links).
         control_points: frames whose origins are the control points (empty: the scenario's).
         rho_floor: distances below it are taken as it in U and F (a point inside the obstacle) [m].
         rank_tol: singular values of J below rank_tol·σ_max count as zero in the exact projector.
         kinematics: "auto" (the closed-form planar path of :mod:`qpik.planar` when it applies: a planar
             chain, an xy task, circles), "planar" (required) or "pinocchio" (always the general path).
-            Both give the same δθ up to rounding.
+            Both give the same δθ up to rounding. The planar path covers the points form without d_s.
+        d_s: safety distance [m] of the priority bound (module doc); None: off (the paper's method).
+        d_s_self: safety distance of the distance model's self pairs [m] (with d_s).
         limit_step: scale a step beyond the URDF velocity limits down to them (status "limited"); off, it
             is kept and flagged "over_velocity" (the paper's scenes run the faithful method).
     """
@@ -74,14 +106,19 @@ class GPMParams:
     rho0: float = 1.5
     damping: float = 0.0
     rate_form: bool = False
+    avoid: str = "auto"
     control_points: tuple[str, ...] = ()
     rho_floor: float = 1e-3
     rank_tol: float = 1e-10
     kinematics: str = "auto"
+    d_s: float | None = None
+    d_s_self: float = SELF_SAFETY_DISTANCE
     limit_step: bool = True
 
     def validate(self) -> None:
         check_kinematics(self.kinematics)
+        resolve_avoid(self.avoid, False)
+        check_safety(self.d_s, self.d_s_self, "GradientProjection")
         if not self.eta > 0:
             raise InputError(f"eta (η) must be > 0, got {self.eta}")
         if not self.rho0 > 0:
@@ -122,9 +159,13 @@ class GradientProjection:
     Args:
         robot: the robot.
         task: the task (its target set by the caller); m = task.dim < nv.
-        obstacles: the obstacles the control points are repelled from.
-        points: the control points Khatib's potential acts on (BodyPoint, or frame names; default: the
+        obstacles: the obstacles the bodies (or control points) are repelled from.
+        points: the control points of ``avoid="points"`` (BodyPoint, or frame names; default: the
             ``control_points`` parameter, else :func:`qpik.potentials.default_control_points`).
+        distances: the link model of ``avoid="links"`` and of the safety bound (the interface of
+            :class:`qpik.distances.DistanceModel`, e.g. a scenario's ``link_distances()``; default
+            :func:`qpik.closest_points.link_distance_model`: coal on the collision bodies, else the link
+            segments). Given with ``obstacles``, it is set to them.
         **params: :class:`GPMParams` by name.
 
     Raises:
@@ -139,6 +180,7 @@ class GradientProjection:
         task: FrameTask,
         obstacles: Sequence[Obstacle] = (),
         points: Sequence[BodyPoint | str] = (),
+        distances: Any = None,
         **params: Any,
     ):
         self.robot, self.task = robot, task
@@ -146,17 +188,43 @@ class GradientProjection:
         m, n = task.dim, robot.nv
         if n <= m:
             raise InputError(f"GPM needs a redundant arm (n > m): {n} joints for {m} task rows")
-        self.points = select_control_points(robot, points, p.control_points)
         obstacles = check_obstacles(list(obstacles), "GradientProjection")
-        self.distances = DistanceModel(self.points, obstacles)
-        self._round = _RoundPairs(self.distances, robot.model) if _RoundPairs.applicable(self.distances) else None
-        self._eye = np.eye(n)
+        #: "links" or "points": where the potential acts
+        self.avoid = resolve_avoid(p.avoid, bool(points) or bool(p.control_points))
+        #: the links' closest points (avoid="links", and the safety bound), or None
+        self.links: ClosestPoints | None = None
+        if self.avoid == "links" or p.d_s is not None:
+            if distances is None:
+                distances = link_distance_model(robot, obstacles)
+            elif obstacles:
+                distances.set_obstacles(obstacles)
+            reach = max(p.rho0 if self.avoid == "links" else 0.0, p.d_s or 0.0)
+            self.links = ClosestPoints(robot, distances, reach)
+        #: the distance model the potential reads (control points, or the link model)
+        self.distances: Any
+        self._potential: ClosestPoints | None
+        if self.avoid == "points":
+            self.points = select_control_points(robot, points, p.control_points)
+            self.distances = DistanceModel(self.points, obstacles)
+            self._potential = ClosestPoints(robot, self.distances, math.inf)
+        else:
+            self.points = ()
+            self.distances = self.links.model if self.links is not None else None
+            self._potential = self.links
+        self.safety = SafetyFilter(p.d_s, p.d_s_self) if p.d_s is not None else None
+        if self.safety is not None and self.links is not None:
+            self.safety.prepare(self.links.obstacle_pairs, self.links.pair_count, n)
+        self._pairs: PairDistances | None = None
         self.limit = StepLimit(robot, p.limit_step)
-        self._planar = select_planar(
-            p.kinematics,
-            lambda: PlanarGPM(robot, task, self.points, obstacles, p.eta, p.rho0, p.rho_floor),
-            "gpm",
-        )
+        self._planar: Any = None
+        if self.avoid == "points" and self.safety is None:
+            self._planar = select_planar(
+                p.kinematics,
+                lambda: PlanarGPM(robot, task, self.points, obstacles, p.eta, p.rho0, p.rho_floor),
+                "gpm",
+            )
+        elif p.kinematics == "planar":
+            raise InputError("kinematics='planar' does not apply to gpm: it covers avoid=points without d_s")
 
     def reset(self, state: KinematicState) -> None:
         """Before the first step: the planar path reads only q, so the state may defer Pinocchio's work."""
@@ -165,44 +233,44 @@ class GradientProjection:
 
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
         """Obstacles moved."""
-        self.distances.set_obstacles(check_obstacles(list(obstacles), "GradientProjection.set_obstacles"))
-        applicable = _RoundPairs.applicable(self.distances)
-        if self._round is not None and applicable:
-            self._round.set_obstacles(self.distances.obstacles)
-        else:
-            self._round = _RoundPairs(self.distances, self.robot.model) if applicable else None
+        obstacles = check_obstacles(list(obstacles), "GradientProjection.set_obstacles")
+        for pairs in {id(x): x for x in (self._potential, self.links) if x is not None}.values():
+            pairs.set_obstacles(obstacles)
         if self._planar is not None:
             try:
-                self._planar.set_obstacles(self.distances.obstacles)
+                self._planar.set_obstacles(obstacles)
             except InputError:
                 self._planar = None
 
     def null_space_vector(self, state: KinematicState) -> tuple[np.ndarray, float]:
         """(z, ΣU) at ``state``: the sum of the repulsive forces (eq. 2.4) and the total potential.
 
-        Round obstacles (spheres, circles) are measured by the dampers' vectorised pairs (compiled when
-        the distance kernel is built) and the field summed on floats; other shapes by the distance model.
+        The pairs are those of :attr:`avoid` (control points or the links' closest points), measured by
+        :class:`qpik.closest_points.ClosestPoints`; the field is summed on floats over the pairs within ρ0.
         """
-        p = self.params
-        if self._round is not None:
-            d, _, rows = self._round.evaluate(state, fresh=False)
-            eta, rho0, floor = p.eta, p.rho0, p.rho_floor
-            inv0 = 1.0 / rho0
-            weights, U = [], 0.0
-            for di in d.tolist():
-                rho = di if di > floor else floor
-                if rho > rho0:
-                    weights.append(0.0)
-                    continue
-                k = 1.0 / rho - inv0
-                U += 0.5 * eta * k * k
-                weights.append(eta * k / (rho * rho))
-            return np.dot(weights, rows) if weights else np.zeros(self.robot.nv), U
-        dset = self.distances.evaluate(state, with_rows=True)
-        if len(dset) == 0:
+        pairs = self._potential.evaluate(state) if self._potential is not None else None
+        self._pairs = pairs if self._potential is self.links else None
+        if pairs is None:
             return np.zeros(self.robot.nv), 0.0
-        field = repulsive_field(dset, p.eta, p.rho0, p.rho_floor)
-        return field.z, field.total
+        return self._field(pairs.obstacle_d, pairs.obstacle_rows)
+
+    def _field(self, d: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, float]:
+        """(z, ΣU) of Khatib's field (eqs. 2.3–2.5) over the pairs (d [m], rows ∇d [m/rad]) within ρ0."""
+        p = self.params
+        eta, rho0, floor = p.eta, p.rho0, p.rho_floor
+        inv0 = 1.0 / rho0
+        near, weights, U = [], [], 0.0
+        for j, di in enumerate(d.tolist()):
+            rho = di if di > floor else floor
+            if rho > rho0:
+                continue
+            k = 1.0 / rho - inv0
+            U += 0.5 * eta * k * k
+            near.append(j)
+            weights.append(eta * k / (rho * rho))
+        if not near:
+            return np.zeros(self.robot.nv), U
+        return np.dot(weights, rows[near]), U
 
     def solve(self, state: KinematicState, dt: float) -> StepResult:
         """One step towards the task's target (z scaled by dt in the rate form)."""
@@ -232,7 +300,20 @@ class GradientProjection:
                     np.zeros(self.robot.nv), "failed", message=f"task {self.task.name!r}: non-finite error"
                 )
             z, U = self.null_space_vector(state)
-        return self._step(J, dx, z, U, scale)
+        result = self._step(J, dx, z, U, scale)
+        if self.safety is None or result.status != "ok":
+            return result
+        return self._filtered(state, result, J, dt)
+
+    def _filtered(self, state: KinematicState, result: StepResult, J: np.ndarray, dt: float) -> StepResult:
+        """The step through the safety filter (:mod:`qpik.controllers.safety`); ``info["held_pairs"]`` counts
+        the pairs it holds on their safety distance (0: the method's own step)."""
+        pairs = self._pairs if self._pairs is not None else self.links.evaluate(state)  # type: ignore[union-attr]
+        dq, status, held = self.safety.apply(  # type: ignore[union-attr]
+            pairs.d, pairs.rows, pairs.obstacle_pairs, result.dq, J, self.limit.box(dt)
+        )
+        message = "the safety distances conflict: some softened" if status == "relaxed" else ""
+        return StepResult(dq, status, 1, info={**result.info, "held_pairs": float(held)}, message=message)
 
     def _step_planar(self, state: KinematicState, target: np.ndarray, scale: float) -> StepResult:
         """:meth:`_step` with damping = 0 for an xy task, on floats (:meth:`qpik.planar.PlanarGPM.gpm_step`)."""

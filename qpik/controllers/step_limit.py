@@ -33,6 +33,10 @@ class StepLimit:
         self._inv: list[float] = []
         self._lo = self._hi = self.v_max
 
+    def box(self, dt: float) -> np.ndarray | None:
+        """q̇_max dt per joint [rad] (inf where free) when steps are scaled into it, else None (no bound)."""
+        return self.v_max * dt if self.scale and self.active else None
+
     def apply(self, result: StepResult, dt: float) -> StepResult:
         """``result`` with its Δq scaled into the box (status "limited" when it had to be)."""
         if not self.active:

@@ -59,6 +59,9 @@ PEER_BODIES = (
 UR5_Q0 = (0.0, -1.2, 1.6, -1.97, -1.57, 0.0)
 #: the peer benchmark's posture task: weight w_p [m²/rad²] and gain (the whole q0 ⊖ q per sample)
 PEER_POSTURE = {"posture": 1e-3, "posture_gain": 1.0}
+#: GPM's potential at the scale of these arms: η [m²·rad] per sample, ρ0 [m] (the paper's η = 0.2, ρ0 = 1.5 m
+#: are for its 2 m links); the scenes' d_s then switches on the methods' safety filter
+PAPER_METHODS_3D = {"eta": 1e-5, "rho0": 0.1}
 
 
 def example_robot_data_dir() -> Path:
@@ -145,7 +148,7 @@ def panda_sphere() -> Scenario:
         links=tuple(robot.chain_segments("panda_hand")),
         control_points=_panda_control_points(robot),
         tolerance=0.12,
-        controller={"type": "qp", "d_s": 0.02, "d_infl": 0.10, "xi": 0.04},
+        controller={"type": "qp", "d_s": 0.02, "d_infl": 0.10, "xi": 0.04, **PAPER_METHODS_3D},
         distance_model=coal_distance_factory(self_collision=True, srdf=panda_srdf()),
     )
 
@@ -175,7 +178,7 @@ def ur5_box() -> Scenario:
         links=tuple(robot.chain_segments("tool0")),
         control_points=(robot.body_point("forearm_link"), robot.body_point("wrist_1_link"), robot.body_point("tool0")),
         tolerance=0.05,
-        controller={"type": "qp", "d_s": 0.02},
+        controller={"type": "qp", "d_s": 0.02, **PAPER_METHODS_3D},
         distance_model=coal_distance_factory(self_collision=True, srdf=ur5_srdf()),
     )
 
