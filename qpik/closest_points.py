@@ -14,7 +14,7 @@ point moves along the body as the arm moves, but by the envelope theorem that sl
 to first order, so this row is the gradient of d at the moving witness point.
 
 Pairs come obstacle pairs first, then the model's self pairs (body × body, when it has them: coal with
-an SRDF); the potential and the objective read the obstacle pairs, the safety bound
+an SRDF); the potential and the objective read the obstacle pairs, the safety filter
 (:mod:`qpik.controllers.safety`) all of them.
 """
 
@@ -32,6 +32,8 @@ from qpik.exceptions import InputError
 from qpik.geometry import Obstacle
 from qpik.robot import Robot
 from qpik.state import KinematicState
+
+__all__ = ["ClosestPoints", "PairDistances", "link_distance_model"]
 
 #: an activation distance beyond any scene [m]: every pair measured exactly (a coal model refuses +inf)
 EVERY_PAIR = 1e6
@@ -67,6 +69,10 @@ def link_distance_model(robot: Robot, obstacles: Sequence[Obstacle]) -> Any:
     """The default link model of an arm: coal on its collision bodies when it has them, else its link segments
     (:func:`qpik.distances.link_segments`) measured analytically.
 
+    Args:
+        robot: the arm.
+        obstacles: the obstacles (a list of :mod:`qpik.geometry` shapes with distinct names).
+
     Raises:
         InputError: a robot with neither collision geometry nor link segments.
     """
@@ -96,7 +102,6 @@ class ClosestPoints:
             model.activation_distance = float(min(reach, EVERY_PAIR))
         self._pin_model = robot.model
         self._round = _RoundPairs(model, robot.model) if _RoundPairs.applicable(model) else None
-        self._lean = hasattr(model, "damper_terms")
         self._count()
 
     def obstacle_only(self) -> ClosestPoints:
@@ -132,7 +137,11 @@ class ClosestPoints:
         return list(self.model.obstacles)
 
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
-        """Obstacles moved (or changed: the pairs follow)."""
+        """Obstacles moved (or changed: the pairs follow).
+
+        Args:
+            obstacles: the obstacles, moved or replaced (a list of `qpik.geometry` obstacles with distinct names).
+        """
         self.model.set_obstacles(list(obstacles))
         applicable = _RoundPairs.applicable(self.model)
         if self._round is not None and applicable:
@@ -145,14 +154,10 @@ class ClosestPoints:
         """d and ∇d of every pair at ``state`` (its kinematics and joint Jacobians up to date).
 
         Round obstacles on link segments run the dampers' vectorised pairs (compiled when the distance
-        kernel is built), coal's sphere-only scenes its direct path; anything else the model's ``evaluate``.
+        kernel is built); anything else the model's ``evaluate`` (one witness point per pair).
         """
         if self._round is not None:
             d, _, rows = self._round.evaluate(state, fresh=False)
             return PairDistances(d, rows, self.obstacle_pairs)
-        if self._lean:
-            terms = self.model.damper_terms(state)
-            if terms is not None:
-                return PairDistances(terms[0], terms[1], self.obstacle_pairs)
         ds = self.model.evaluate(state, with_rows=True)
         return PairDistances(ds.d, ds.rows, self.obstacle_pairs)

@@ -18,6 +18,7 @@ CORE = (
     "distances",
     "collision",
     "closest_points",
+    "support",
     "potentials",
     "planar",
     "kernels",

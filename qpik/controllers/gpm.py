@@ -17,9 +17,10 @@ Where the potential acts (``avoid``):
 - ``"auto"`` (default): "points" when control points are named (the ``points`` argument or the
   ``control_points`` parameter), else "links".
 
-With a safety distance ``d_s`` (off by default, the paper's method), pairs the step would bring closer
-than d_s (d_s_self for self pairs) take priority over the task (:mod:`qpik.controllers.safety`): the
-hand's own bodies, which the null space cannot move, leave the path instead of entering the obstacle.
+With a safety distance ``d_s`` (off by default, the paper's method), a step that would bring a pair
+closer than d_s (d_s_self for self pairs) goes through the safety filter of :mod:`qpik.controllers.safety`
+(the closest step in the task's metric that keeps every pair): the hand's own bodies, which the null
+space cannot move, leave the path instead of entering the obstacle.
 
 Choices where the paper is silent:
 
@@ -96,7 +97,7 @@ class GPMParams:
         kinematics: "auto" (the closed-form planar path of :mod:`qpik.planar` when it applies: a planar
             chain, an xy task, circles), "planar" (required) or "pinocchio" (always the general path).
             Both give the same δθ up to rounding. The planar path covers the points form without d_s.
-        d_s: safety distance [m] of the priority bound (module doc); None: off (the paper's method).
+        d_s: safety distance [m] of the safety filter (module doc); None: off (the paper's method).
         d_s_self: safety distance of the distance model's self pairs [m] (with d_s).
         limit_step: scale a step beyond the URDF velocity limits down to them (status "limited"); off, it
             is kept and flagged "over_velocity" (the paper's scenes run the faithful method).
@@ -162,7 +163,7 @@ class GradientProjection:
         obstacles: the obstacles the bodies (or control points) are repelled from.
         points: the control points of ``avoid="points"`` (BodyPoint, or frame names; default: the
             ``control_points`` parameter, else :func:`qpik.potentials.default_control_points`).
-        distances: the link model of ``avoid="links"`` and of the safety bound (the interface of
+        distances: the link model of ``avoid="links"`` and of the safety filter (the interface of
             :class:`qpik.distances.DistanceModel`, e.g. a scenario's ``link_distances()``; default
             :func:`qpik.closest_points.link_distance_model`: coal on the collision bodies, else the link
             segments). Given with ``obstacles``, it is set to them.
@@ -191,7 +192,7 @@ class GradientProjection:
         obstacles = check_obstacles(list(obstacles), "GradientProjection")
         #: "links" or "points": where the potential acts
         self.avoid = resolve_avoid(p.avoid, bool(points) or bool(p.control_points))
-        #: the links' closest points (avoid="links", and the safety bound), or None
+        #: the links' closest points (avoid="links", and the safety filter), or None
         self.links: ClosestPoints | None = None
         if self.avoid == "links" or p.d_s is not None:
             if distances is None:
@@ -232,7 +233,12 @@ class GradientProjection:
             state.lazy = True  # the planar step reads only q: Pinocchio runs when someone reads its data
 
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
-        """Obstacles moved."""
+        """Obstacles moved.
+
+        Args:
+            obstacles: the obstacles, moved or replaced (a list of `qpik.geometry` obstacles with distinct
+                names).
+        """
         obstacles = check_obstacles(list(obstacles), "GradientProjection.set_obstacles")
         for pairs in {id(x): x for x in (self._potential, self.links) if x is not None}.values():
             pairs.set_obstacles(obstacles)
