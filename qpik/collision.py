@@ -20,6 +20,12 @@ obstacle, whose motion is fed forward through ``obstacle_velocity`` instead). Wi
 joint Jacobian columns (v_c, ω_c) of ``data.J`` the row is nᵀv_c + (p × n)ᵀω_c over the columns that
 move the body, computed for all pairs with two matrix products.
 
+Damper rows. A pair's damper row is its distance row, except for a body paired with an obstacle that has flat
+faces (a half-space, a box, a capsule's or cylinder's side: ``Obstacle.flat``): such a pair holds rows at the
+body's ``contact_points`` lowest support points along n (:mod:`qpik.support`), so that a body resting on a face
+does not switch its one witness vertex from step to step (``damper_terms``, ``row_names``; the DistanceSet keeps
+one witness per pair).
+
 Broadphase. Each body and obstacle has a bounding sphere; a pair whose spheres are farther apart than
 ``activation_distance`` is not measured when rows are asked for: it reports the bounding-sphere gap (a
 lower bound of d, larger than the activation distance) along the line of centres, with a zero row, so
@@ -47,7 +53,10 @@ from qpik.exceptions import InputError, RobotLoadError, UnknownNameError
 from qpik.geometry import Circle, Obstacle, Shape3D, Sphere
 from qpik.robot import Robot
 from qpik.state import KinematicState
+from qpik.support import CONTACT_POINTS, RowLayout, SupportPoints, geometry_support_points, support_rows
 from qpik.vecmath import cross_rows
+
+__all__ = ["CoalDistanceModel", "convex_collision_model", "load_arm", "srdf_disabled_pairs"]
 
 log = logging.getLogger(__name__)
 
@@ -66,6 +75,9 @@ def convex_collision_model(geometry_model: pin.GeometryModel) -> pin.GeometryMod
 
     Primitive shapes (boxes, spheres, cylinders, capsules) are kept. Distances on convex hulls cost a
     few hundred nanoseconds per pair (GJK), against several microseconds on triangle meshes.
+
+    Args:
+        geometry_model: a Pinocchio collision model (left unchanged).
 
     Raises:
         RobotLoadError: a mesh whose convex hull cannot be built.
@@ -90,6 +102,8 @@ def load_arm(
     locked_joints: Sequence[str] = (),
     q_reference: np.ndarray | None = None,
     convex: bool = True,
+    root_joint: str | None = None,
+    mimic: str = "refuse",
 ) -> Robot:
     """Load a URDF arm with its collision geometry (convex hulls by default), ready for coal distances.
 
@@ -99,11 +113,15 @@ def load_arm(
         locked_joints: joints fixed at ``q_reference`` (e.g. a gripper's fingers).
         q_reference: configuration (of the full model) where locked joints are fixed (default neutral).
         convex: replace meshes by their convex hulls (built once, here).
+        root_joint: None or "fixed" (bolted down), "planar" (a mobile base) or "floating" (a free flyer);
+            see :meth:`qpik.robot.Robot.from_urdf`.
+        mimic: "refuse" (default) or "free" (movable ``<mimic>`` joints load on their own, for
+            ``qpik.constraints.JointCoupling.mimic(robot)`` to tie).
 
     Raises:
         RobotLoadError: missing files, or a URDF without collision geometry.
     """
-    robot = Robot.from_urdf(urdf, package_dirs, True, locked_joints, q_reference)
+    robot = Robot.from_urdf(urdf, package_dirs, True, locked_joints, q_reference, root_joint, mimic)
     if robot.collision_model is None or robot.collision_model.ngeoms == 0:
         raise RobotLoadError(f"URDF {urdf} has no collision geometry")
     if convex:
@@ -123,6 +141,9 @@ def _body_names(model: pin.Model, gmodel: pin.GeometryModel) -> list[str]:
 
 def srdf_disabled_pairs(srdf: str | os.PathLike) -> set[frozenset[str]]:
     """The link pairs an SRDF's ``<disable_collisions>`` entries name.
+
+    Args:
+        srdf: the SRDF file's path.
 
     Raises:
         RobotLoadError: missing or unreadable file.
@@ -288,9 +309,11 @@ class CoalDistanceModel:
         self_exclude: more link pairs to leave out.
         gjk_tolerance: coal's GJK tolerance [m]; distances are accurate to about this, so their
             finite differences match the rows (the default 1e-6 of coal is too coarse for that).
+        contact_points: support points a body holds damper rows for against a flat-faced obstacle
+            (:mod:`qpik.support`; 1: the witness point alone).
 
     Raises:
-        InputError: no collision model, a negative activation distance.
+        InputError: no collision model, a negative activation distance, contact_points not a positive integer.
         UnknownNameError: a body name that names no link or geometry.
     """
 
@@ -304,6 +327,7 @@ class CoalDistanceModel:
         srdf: str | os.PathLike | None = None,
         self_exclude: Sequence[tuple[str, str]] = (),
         gjk_tolerance: float = 1e-9,
+        contact_points: int = CONTACT_POINTS,
     ):
         self.robot = robot
         model = robot.model
@@ -312,6 +336,8 @@ class CoalDistanceModel:
         if not np.isfinite(activation_distance) or activation_distance < 0:
             raise InputError(f"activation_distance must be a non-negative number of metres, got {activation_distance}")
         self.activation_distance = float(activation_distance)
+        if isinstance(contact_points, bool) or not isinstance(contact_points, (int, np.integer)) or contact_points < 1:
+            raise InputError(f"contact_points must be a positive integer, got {contact_points!r}")
         objs = list(self._robot_gmodel.geometryObjects)
         all_names = _body_names(model, self._robot_gmodel)
         if bodies is None:
@@ -346,6 +372,9 @@ class CoalDistanceModel:
             geom.computeLocalAABB()
             centers.append(objs[i].placement.act(np.array(geom.aabb_center)))
             radii.append(float(geom.aabb_radius))
+        self._contact = SupportPoints(
+            [(objs[i].parentJoint, *geometry_support_points(objs[i])) for i in used], int(contact_points)
+        )
         self._local_centers = np.array(centers).reshape(-1, 3)
         self._local_h = np.concatenate([self._local_centers, np.ones((len(used), 1))], axis=1)[:, :, None]
         self._radii = np.array(radii)
@@ -368,6 +397,10 @@ class CoalDistanceModel:
         names and shapes), keep the geometry model, the pairs and their names; only what their positions and
         velocities fix is updated (:meth:`_place`). Other obstacles (added, removed, renamed, reshaped)
         rebuild everything (:meth:`_build`) first.
+
+        Args:
+            obstacles: the obstacles, moved or replaced (a list of `qpik.geometry` obstacles with distinct
+                names).
         """
         obstacles = list(obstacles)
         keys = [o.shape_key for o in obstacles]
@@ -422,13 +455,28 @@ class CoalDistanceModel:
         obstacle)."""
         n_o, n_b = len(self.obstacles), len(self._obstacle_bodies)
         body = [self.body_names[b] for b in self._obstacle_bodies]
-        self.names = tuple(f"{b}/{o.name}" for o in self.obstacles for b in body) + tuple(
-            f"{self.body_names[a]}/{self.body_names[b]}" for a, b in zip(self._self_a, self._self_b, strict=True)
-        )
+        self._pair_parts = [(b, o.name) for o in self.obstacles for b in body] + [
+            (self.body_names[a], self.body_names[b]) for a, b in zip(self._self_a, self._self_b, strict=True)
+        ]
+        self.names = tuple(f"{a}/{b}" for a, b in self._pair_parts)
         self._pair_a = np.concatenate([np.tile(self._obstacle_bodies, n_o), self._self_a]).astype(int)
         self._pair_b = np.concatenate([np.full(n_o * n_b, -1), self._self_b]).astype(int)
         self._n_obstacle_pairs = n_o * n_b
         self._pair_a.setflags(write=False)
+        self._build_rows()
+
+    def _build_rows(self) -> None:
+        """The damper rows (:class:`~qpik.support.RowLayout`): K per body × flat-obstacle pair whose body has two
+        support points or more (:mod:`qpik.support`), one per other pair."""
+        K, n_b = self._contact.count, len(self._obstacle_bodies)
+        multi: list[int] = []
+        if K > 1:
+            several = self._contact.sizes[self._obstacle_bodies] > 1
+            for k, o in enumerate(self.obstacles):
+                if o.flat:
+                    multi.extend((k * n_b + np.flatnonzero(several)).tolist())
+        self._layout = RowLayout(self._pair_parts, np.array(multi, dtype=int), K)
+        self.row_names = self._layout.names
 
     def _place_velocities(self) -> None:
         """Each pair's obstacle velocity (P, 3) [m/s], zero for self pairs (read-only: DistanceSets share it)."""
@@ -461,6 +509,9 @@ class CoalDistanceModel:
     def pairs_within(self, state: KinematicState, distance: float) -> list[str]:
         """Names of the self pairs closer than ``distance`` [m] at ``state`` (every self pair measured exactly):
         e.g. the pairs that start inside a self-collision safety distance, to warn about once.
+
+        Args:
+            distance: the distance [m] below which a self pair is listed.
 
         Raises:
             InputError: a distance that is not a finite number.
@@ -571,13 +622,15 @@ class CoalDistanceModel:
                 direction[h] = self._half_n
         return gap, direction, ca
 
-    def evaluate(self, state: KinematicState, with_rows: bool = True) -> DistanceSet:
+    def evaluate(self, state: KinematicState, with_rows: bool = True, activation: float | None = None) -> DistanceSet:
         """Distances, witness points, normals and (with ``with_rows``) the rows nᵀJ of every pair.
 
         Args:
             state: the kinematic state (its ``update`` ran FK and the joint Jacobians).
             with_rows: compute the distance rows and use the broadphase; False measures every pair
                 exactly and leaves ``rows`` empty (P, 0).
+            activation: the broadphase threshold of this call [m], at most ``activation_distance`` (default:
+                that), e.g. a damper's d_infl where the pairs beyond it do not matter.
         """
         model, data = self._model, state.data
         nv = model.nv
@@ -593,10 +646,11 @@ class CoalDistanceModel:
         far: Any
         active: Any
         if with_rows:
+            threshold = self.activation_distance if activation is None else min(activation, self.activation_distance)
             centers = self._world_centers(state)
             gap, _, _ = self._gaps(centers, directions=False)
-            any_far = gap.max() > self.activation_distance
-            far = gap > self.activation_distance if any_far else None
+            any_far = gap.max() > threshold
+            far = gap > threshold if any_far else None
         else:
             far, any_far = np.zeros(P, dtype=bool), False
         if any_far:
@@ -671,48 +725,6 @@ class CoalDistanceModel:
         return (np.array([r.min_distance for r in results]), np.array([r.normal for r in results]),
                 np.array([r.getNearestPoint1() for r in results]))  # fmt: skip
 
-    def influence_terms(self, state: KinematicState, threshold: float) -> tuple | None:
-        """(d [m], rows nᵀJ [m/rad], normals, obstacle velocities or None at rest) of every pair, measuring only
-        the pairs whose bounding spheres are within ``threshold`` [m] of each other: the others report their
-        bounding-sphere gap (a lower bound of d, above ``threshold``), a zero row and a zero normal. A damper's
-        faster variant where the pairs beyond its influence distance do not matter (qpik.problem.horizon);
-        None where :meth:`evaluate` must be used (no pairs, or the direct sphere path)."""
-        P = len(self.names)
-        if not P or self._sphere_path:
-            return None
-        model, data = self._model, state.data
-        gap, _, _ = self._gaps(self._world_centers(state), directions=False)
-        near = np.flatnonzero(gap <= threshold)
-        d = gap
-        normal = np.zeros((P, 3))
-        rows = np.zeros((P, model.nv))
-        if near.size:
-            gmodel, gdata, results = self._gmodel, self._gdata, self._results
-            pin.updateGeometryPlacements(model, data, gmodel, gdata)
-            compute = pin.computeDistance
-            measured = []
-            for k in near.tolist():
-                compute(gmodel, gdata, k)
-                measured.append(results[k])
-            dist, n, p = self._read(measured, near)
-            norm = np.sqrt(np.einsum("ij,ij->i", n, n))
-            flat = norm <= 1e-9
-            if flat.any():  # a zero normal (touching): the line of centres
-                _, direction, _ = self._gaps(self._world_centers(state))
-                n[flat] = -direction[near[flat]]
-                norm[flat] = 1.0
-            n /= -norm[:, None]
-            d[near] = dist
-            normal[near] = n
-            J = data.J
-            rows[near] = (np.concatenate((n, cross_rows(p, n)), axis=1) @ J) * self._support_a[near]
-            own = near >= self._n_obstacle_pairs
-            if own.any():  # self pairs: minus the row of B's witness point p − d n
-                ns, ps = n[own], p[own] - dist[own, None] * n[own]
-                support_b = self._support_b[near[own] - self._n_obstacle_pairs]
-                rows[near[own]] -= (np.concatenate((ns, cross_rows(ps, ns)), axis=1) @ J) * support_b
-        return d, rows, normal, (self._velocity if self._moving else None)
-
     def _evaluate_spheres(self, state: KinematicState) -> DistanceSet | None:
         """The direct path for sphere obstacles (``_prepare_sphere_path``); None when a sphere's centre
         is inside a body (then the normal is not (p − c)/(r + d) and the general path reads it).
@@ -735,16 +747,38 @@ class CoalDistanceModel:
             p_obstacle += self._sp_c
         return DistanceSet(self.names, d, p_robot, p_obstacle, normal, rows, self._velocity, self._pair_a)
 
-    def damper_terms(self, state: KinematicState) -> tuple | None:
-        """(d [m], rows nᵀJ [m/rad], normals, obstacle velocities or None at rest) for the velocity damper,
-        without the DistanceSet (the direct sphere path only; None where :meth:`evaluate` must be used)."""
-        if not self._sphere_path or not len(self.names):
-            return None
-        terms = self._sphere_terms(state)
-        if terms is None:
-            return None
-        d, _, normal, rows = terms
-        return d, rows, normal, (self._velocity if self._moving else None)
+    def damper_terms(self, state: KinematicState, cutoff: float = np.inf, activation: float | None = None) -> tuple:
+        """(d [m], rows nᵀJ [m/rad], normals, obstacle velocities [m/s] or None at rest) of every damper row
+        (:attr:`row_names`): a pair's distance row, or, for a body × flat-obstacle pair, its support points' heights
+        above the contact plane and their rows (module doc).
+
+        Args:
+            state: the kinematic state (its ``update`` ran FK and the joint Jacobians).
+            cutoff: the dampers' influence distance [m]: support points are held for pairs closer than this.
+            activation: the broadphase threshold of this call (:meth:`evaluate`) [m].
+        """
+        if self._sphere_path and len(self.names):
+            terms = self._sphere_terms(state)
+            if terms is not None:
+                d, _, normal, rows = terms
+                return d, rows, normal, (self._velocity if self._moving else None)
+        ds = self.evaluate(state, activation=activation)
+        moving = self._velocity if self._moving else None
+        layout = self._layout
+        if not len(layout.multi):
+            return ds.d, ds.rows, ds.normal, moving
+        d, rows, normal = layout.expand(ds.d, ds.rows, ds.normal)
+        near = layout.multi[ds.d[layout.multi] < cutoff]
+        if len(near):
+            heights, points = self._contact.select(
+                _joint_frames(state), self._pair_a[near], ds.normal[near], ds.p_obstacle[near], cutoff
+            )
+            at = layout.rows_of(near)
+            rows[at] = support_rows(
+                state.data.J, normal[at], points.reshape(-1, 3), self._support_a[self._layout.pair[at]]
+            )
+            d[at] = heights.reshape(-1)
+        return d, rows, normal, (None if moving is None else moving[layout.pair])
 
     def _sphere_terms(self, state: KinematicState) -> tuple | None:
         """(d, witness points on the robot, normals, rows) of every pair on the direct sphere path (module
@@ -789,6 +823,14 @@ class CoalDistanceModel:
         """Indices of the pairs the broadphase keeps at ``state`` (the kinematics must be up to date)."""
         gap, _, _ = self._gaps(self._world_centers(state), directions=False)
         return np.flatnonzero(gap <= self.activation_distance)
+
+
+def _joint_frames(state: KinematicState) -> np.ndarray:
+    """The joint placements (njoints, 12), R column-major then t: the state's live view, or a copy of them."""
+    frames = state.joint_frames
+    if frames is None:
+        frames = np.array([np.concatenate([M.rotation.T.reshape(-1), M.translation]) for M in state.data.oMi])
+    return frames
 
 
 #: the fields of one coal.DistanceResult that :func:`_results_view` reads, in doubles from its min_distance:
@@ -872,6 +914,7 @@ def coal_distance_factory(
     self_collision: bool = False,
     srdf: str | os.PathLike | None = None,
     self_exclude: Sequence[tuple[str, str]] = (),
+    contact_points: int = CONTACT_POINTS,
 ):
     """A ``Scenario.distance_model`` factory: scenario → CoalDistanceModel on its robot and obstacles."""
     bodies = None if bodies is None else tuple(bodies)
@@ -879,13 +922,15 @@ def coal_distance_factory(
 
     def factory(scenario) -> CoalDistanceModel:
         return CoalDistanceModel(
-            scenario.robot, scenario.obstacles, bodies, activation_distance, self_collision, srdf, self_exclude
-        )
+            scenario.robot, scenario.obstacles, bodies, activation_distance, self_collision, srdf, self_exclude,
+            contact_points=contact_points,
+        )  # fmt: skip
 
     factory.settings = {  # type: ignore[attr-defined]
         "bodies": bodies,
         "activation_distance": activation_distance,
         "self_collision": self_collision,
         "srdf": None if srdf is None else str(srdf),
+        "contact_points": contact_points,
     }
     return factory

@@ -173,16 +173,17 @@ def test_the_dampers_stage_rows_are_their_rows():
             full, lean = damper.evaluate(state, 0.01), damper.influence_rows(state, 0.01)
             rows = np.isfinite(full.h)
             assert np.array_equal(rows, np.isfinite(lean.h))
-            assert np.allclose(full.G[rows], lean.G[rows], atol=1e-14) and np.allclose(full.h[rows], lean.h[rows])
+            # to coal's accuracy (its searches start from the shapes' last ones: the two paths measure different
+            # pairs before, so their witness points agree to its tolerance, not to rounding)
+            assert np.abs(full.G[rows] - lean.G[rows]).max(initial=0.0) < 1e-4
+            assert np.abs(full.h[rows] - lean.h[rows]).max(initial=0.0) < 1e-9
             active += int(rows.sum())
         assert active > 20
 
 
 @pytest.mark.parametrize("stride", [1, 3])
 def test_relinearising_less_often_evaluates_fewer_rows(stride):
-    scenario, controller = prepare_run(
-        "panda-sphere", "mpc", None, {"horizon": 8, "stride": stride, "relinearise": 3}
-    )
+    scenario, controller = prepare_run("panda-sphere", "mpc", None, {"horizon": 8, "stride": stride, "relinearise": 3})
     mpc = controller.method
     state = KinematicState(scenario.robot, scenario.q0)
     controller.reset(state)

@@ -17,6 +17,8 @@ CORE = (
     "geometry",
     "distances",
     "collision",
+    "closest_points",
+    "support",
     "potentials",
     "planar",
     "kernels",

@@ -1,8 +1,9 @@
 """The constraint interface: typed rows on the joint displacement Δq, one name per row.
 
 Δq [rad] is the displacement of one sample (velocity = Δq/dt). A constraint's ``evaluate(state, dt)``
-returns either an :class:`Inequality` (G Δq ≤ h; a row with h = +inf is inactive) or a :class:`Bounds`
-box (lower ≤ Δq ≤ upper), always with one name per row, so that a conflict can be reported by name.
+returns an :class:`Inequality` (G Δq ≤ h; a row with h = +inf is inactive), a :class:`Bounds` box
+(lower ≤ Δq ≤ upper) or an :class:`Equality` (A Δq = b: hard equality rows, such as a joint coupling),
+always with one name per row, so that a conflict can be reported by name.
 The number of rows is fixed for the life of a problem (an inactive row keeps its place with h = +inf),
 so persistent solvers keep their sizes from sample to sample.
 
@@ -46,7 +47,11 @@ class Inequality:
         return np.isfinite(self.h)
 
     def violation(self, dq: np.ndarray) -> np.ndarray:
-        """max(0, G Δq − h) per row (0 for inactive rows), in the units of h."""
+        """max(0, G Δq − h) per row (0 for inactive rows), in the units of h.
+
+        Args:
+            dq: a step Δq (nv) [rad].
+        """
         if not len(self.names):
             return np.zeros(0)
         return np.maximum(self.G @ dq - self.h, 0.0)
@@ -55,6 +60,35 @@ class Inequality:
         """Only the active rows."""
         mask = self.active
         return Inequality(self.G[mask], self.h[mask], tuple(n for n, a in zip(self.names, mask, strict=True) if a))
+
+
+@dataclass(frozen=True)
+class Equality:
+    """Rows A Δq = b, hard: a problem meets them exactly whenever it can (relaxing them only when they cannot
+    hold with the other hard rows, naming them in the conflicts).
+
+    Attributes:
+        A: (m, nv) [unit of b]/[rad].
+        b: (m,) in the units the producing constraint states ([rad] for a joint coupling).
+        names: one name per row.
+    """
+
+    A: np.ndarray
+    b: np.ndarray
+    names: tuple[str, ...]
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def violation(self, dq: np.ndarray) -> np.ndarray:
+        """|A Δq − b| per row, in the units of b.
+
+        Args:
+            dq: a step Δq (nv) [rad].
+        """
+        if not len(self.names):
+            return np.zeros(0)
+        return np.abs(self.A @ dq - self.b)
 
 
 @dataclass(frozen=True)
@@ -75,12 +109,16 @@ class Bounds:
         return len(self.names)
 
     def violation(self, dq: np.ndarray) -> np.ndarray:
-        """max(0, lower − Δq, Δq − upper) per coordinate [rad]."""
+        """max(0, lower − Δq, Δq − upper) per coordinate [rad].
+
+        Args:
+            dq: a step Δq (nv) [rad].
+        """
         return np.maximum(np.maximum(self.lower - dq, dq - self.upper), 0.0)
 
 
 class Constraint(ABC):
-    """Base class: ``names`` (one per row) and ``evaluate(state, dt)`` → Inequality or Bounds."""
+    """Base class: ``names`` (one per row) and ``evaluate(state, dt)`` → Inequality, Bounds or Equality."""
 
     names: tuple[str, ...]
     #: never softened when a problem must relax its rows (a box that always holds Δq = 0)
@@ -89,7 +127,7 @@ class Constraint(ABC):
     resizable: ClassVar[bool] = False
 
     @abstractmethod
-    def evaluate(self, state: KinematicState, dt: float) -> Inequality | Bounds:
+    def evaluate(self, state: KinematicState, dt: float) -> Inequality | Bounds | Equality:
         """The rows at ``state`` for sample time ``dt`` [s]."""
 
     def __repr__(self) -> str:
@@ -97,7 +135,12 @@ class Constraint(ABC):
 
 
 def velocity_names(robot: Robot, prefix: str) -> tuple[str, ...]:
-    """``prefix:JOINT`` per velocity coordinate (``JOINT[i]`` for multi-dof joints)."""
+    """``prefix:JOINT`` per velocity coordinate (``JOINT[i]`` for multi-dof joints).
+
+    Args:
+        robot: the robot.
+        prefix: the names' prefix (the constraint's name).
+    """
     names = []
     model = robot.model
     for j in range(1, model.njoints):

@@ -20,6 +20,7 @@ added or removed; a problem then lays itself out again).
 
 from __future__ import annotations
 
+import inspect
 import logging
 import math
 from collections.abc import Sequence
@@ -51,6 +52,10 @@ VIOLATION_TOLERANCE = 1e-3
 
 def check_obstacles(obstacles: object, owner: str) -> list[Obstacle]:
     """``obstacles`` as a list of :class:`~qpik.geometry.Obstacle`, with distinct names.
+
+    Args:
+        obstacles: what was given as the obstacles.
+        owner: who asks, for the message.
 
     Raises:
         InputError: not a list or tuple of obstacles, or two obstacles with one name.
@@ -263,7 +268,7 @@ class VelocityDamper(Constraint):
         #: the distance model gives the damper's terms without a DistanceSet (coal's sphere path)
         self._lean = hasattr(distances, "damper_terms")
         #: the distance model measures only the pairs within a threshold (coal's: ``influence_rows`` uses it)
-        self._narrows = hasattr(distances, "influence_terms")
+        self._narrows = _takes(getattr(distances, "damper_terms", None), "activation")
         self._warned_inside = False
         self._warned_fast: set[str] = set()
         self._name_rows(self._distance_pair_names())
@@ -272,8 +277,9 @@ class VelocityDamper(Constraint):
         self.last_d = np.full(len(self.names), np.inf)
 
     def _distance_pair_names(self) -> tuple[str, ...]:
-        """The distance model's pair names ("body/obstacle", then the self pairs "body/body")."""
-        pair_names = getattr(self.distances, "names", None)
+        """The names of the distance model's damper rows: its pairs ("body/obstacle", then the self pairs
+        "body/body"), or its ``row_names`` where a pair holds several rows ("body#2/obstacle", qpik.support)."""
+        pair_names = getattr(self.distances, "row_names", None) or getattr(self.distances, "names", None)
         if pair_names is None:
             body = tuple(self.distances.body_names)
             pair_names = tuple(f"{b}/{o.name}" for o in self.distances.obstacles for b in body)
@@ -303,6 +309,10 @@ class VelocityDamper(Constraint):
         :attr:`~qpik.geometry.Obstacle.shape_key`), keep the rows and their names; the distance model then
         updates only the placements and velocities, which a control loop may do every cycle.
 
+        Args:
+            obstacles: the obstacles, moved or replaced (a list of `qpik.geometry` obstacles with distinct
+                names).
+
         Raises:
             InputError: not a list of obstacles, or two with one name.
         """
@@ -324,19 +334,20 @@ class VelocityDamper(Constraint):
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
         """(d [m], rows nᵀJ [m/rad], normals, obstacle velocities [m/s] or None when all are at rest).
 
-        With ``influence_only``, a coal model measures only the pairs whose bounding spheres are within d_infl
-        (the others report a lower bound of d beyond d_infl, a zero row and a zero normal).
+        Args:
+            state: the kinematic state.
+            influence_only: a coal model measures only the pairs whose bounding spheres are within d_infl (the
+                others report a lower bound of d beyond d_infl and a zero row).
         """
         fast = self._fast
         if fast is not None:
             d, n, rows = fast.evaluate(state)
             return d, rows, n, (fast.velocity if fast.moving else None)
         if self._lean:
-            terms = self.distances.damper_terms(state)
-            if terms is not None:
-                return terms
-        if influence_only and self._narrows:
-            terms = self.distances.influence_terms(state, self.d_infl)
+            if influence_only and self._narrows:
+                terms = self.distances.damper_terms(state, self.d_infl, activation=self.d_infl)
+            else:
+                terms = self.distances.damper_terms(state, self.d_infl)
             if terms is not None:
                 return terms
         ds = self.distances.evaluate(state)
@@ -346,7 +357,12 @@ class VelocityDamper(Constraint):
     def influence_rows(self, state: KinematicState, dt: float) -> Inequality:
         """The rows of :meth:`evaluate` with only the pairs that may lie within d_infl measured: the same G and
         h on every active row (the others are inactive either way, with h = +inf); ``last_d`` is left alone.
-        A faster variant for the stages of a horizon (qpik.problem.horizon)."""
+        A faster variant for the stages of a horizon (qpik.problem.horizon).
+
+        Args:
+            state: the kinematic state.
+            dt: the sample time [s].
+        """
         return self._rows(*self.measure(state, influence_only=True), dt)
 
     def evaluate(self, state: KinematicState, dt: float) -> Inequality:
@@ -401,6 +417,14 @@ class VelocityDamper(Constraint):
                     speed * dt,
                     margin,
                 )
+
+
+def _takes(function: Any, keyword: str) -> bool:
+    """``function`` takes the keyword argument ``keyword``."""
+    try:
+        return keyword in inspect.signature(function).parameters
+    except (TypeError, ValueError):
+        return False
 
 
 def _speeds(obstacles: Sequence[Obstacle]) -> dict[str, float]:

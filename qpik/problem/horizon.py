@@ -59,8 +59,8 @@ stages 0 and N − 1 are evaluated every cycle, about (N − 2)/R others.
 The tasks' targets for a stage are set by ``preview(offset)``, offset = the samples past this cycle's
 (``preview(0)``: this cycle's), before its terms are read; a number it returns multiplies that stage's tracking
 weight (stages 1 … N − 1; e.g. 0 for a target known to be out of reach). Without a preview the current targets
-hold over the horizon. After a solve the tasks hold the targets of ``preview(0)`` and the constraints their values at the
-current state.
+hold over the horizon. After a solve the tasks hold the targets of ``preview(0)`` and the constraints their
+values at the current state.
 """
 
 from __future__ import annotations
@@ -173,13 +173,13 @@ class HorizonProblem:
         preview: ``preview(offset)`` sets the tasks' targets of the sample ``offset`` samples past this cycle's
             (0: this cycle's), e.g. from a path, and may return a factor of that stage's tracking weight; None:
             the targets set before the solve hold over the horizon.
-        horizon: N, stages planned [1 … MAX_HORIZON].
-        stride: S, samples per stage after the first [1 … MAX_HORIZON].
+        horizon: N, the stages planned, 1 … 200 [stages].
+        stride: S, the samples of each stage after the first, 1 … 200 [samples].
         stage_weight: ω of the tracking cost at stages 1 … N − 2, relative to stage 0's [1].
         terminal_weight: ω of the last stage [1].
         relinearise: R, most cycles a stage's inequality rows are kept before they are evaluated again [cycles].
         solver: the QP backend (default daqp: native, warm-started from the shifted active set).
-        damping: λ, weight of ½‖u_s‖² at every stage (> 0).
+        damping: λ, weight of ½‖u_s‖² at every stage, > 0 [m²/rad²].
         slack_weight: ρ of the later stages' soft rows and of the one-step problem's relaxation [1/m²].
 
     Raises:
@@ -256,6 +256,12 @@ class HorizonProblem:
         # the dampers' faster variant for the stages: only the pairs that may lie within d_infl measured
         sources = {id(c): c.influence_rows for c in self.level.constraints if hasattr(c, "influence_rows")}
         terms = LevelTerms(self.level, 0, self.nv, state, dt, sources)
+        if terms.equalities:
+            raise InputError(
+                "HorizonProblem: equality rows ("
+                + ", ".join(repr(s.constraint) for s in terms.equalities)
+                + ") are not planned over a horizon; put them in a Problem"
+            )
         self._terms = terms
         self._layout_of = one
         self._states = [KinematicState(self.robot, state.q) for _ in range(self.horizon)]
