@@ -27,6 +27,7 @@ MODULES = (
     "qpik",
     "qpik.collision",
     "qpik.closest_points",
+    "qpik.rigid",
     "qpik.tasks",
     "qpik.constraints",
     "qpik.controllers",

@@ -42,12 +42,16 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
 from qpik.collision import CoalDistanceModel
 from qpik.constraints.damper import SELF_SAFETY_DISTANCE
+from qpik.distances import obstacle_velocity3
+from qpik.presets import controller_class
+from qpik.rigid import frame_body_clearance
 from qpik.runs import PreparedRun, build_controller, execute, parameter_names, prepare_run
 from qpik.state import KinematicState
-from qpik.studies.campaign.panda import SETTINGS, Problem, draw, hand_on_path_clearance, problem_scenario
+from qpik.studies.campaign.panda import SETTINGS, Problem, draw, path_body_clearance, problem_scenario
 from qpik.studies.campaign.statistics import median, wilson_interval
 from qpik.studies.parallel import run_tasks
 
@@ -63,10 +67,37 @@ MEDIAN_KEYS = (
 )
 
 
-def run_one(task: tuple[Problem, str, str, str]) -> dict[str, Any]:
+#: the margin over d_s by which the hand's body, placed on the reference, must clear the sphere for a sample to
+#: count as reachable in the fair far-tracking column [m] (--reach-margin)
+REACH_MARGIN = 0.010
+
+
+def sphere_at(sphere: Any, k: np.ndarray, dt: float) -> np.ndarray:
+    """The sphere's centre at samples ``k`` (K, 3) [m] (it moves at its velocity)."""
+    velocity = obstacle_velocity3(sphere)
+    return np.asarray(sphere.center3)[None, :] + np.asarray(k, dtype=float)[:, None] * dt * velocity[None, :]
+
+
+def reference_body_clearance(scene: Any, progress: np.ndarray) -> np.ndarray:
+    """The sphere's distance to the hand's body placed on the reference at each recorded sample (the path's point
+    at the sample's progress, the start orientation turned by the path), the sphere where it is at that sample [m]."""
+    robot, path, sphere = scene.robot, scene.path, scene.obstacles[0]
+    start = KinematicState(robot, scene.q0).frame_placement(robot.frame_id(scene.end_effector))
+    poses = []
+    for s in progress.tolist():
+        position, rotation = path.at(min(float(s), float(path.samples)))
+        poses.append(pin.SE3(rotation @ start.rotation, position))
+    velocity = obstacle_velocity3(sphere)
+    if not np.any(velocity):
+        return frame_body_clearance(robot, scene.end_effector, poses, [sphere])
+    moved = [[sphere.moved(velocity * path.dt * k)] for k in range(len(poses))]
+    return frame_body_clearance(robot, scene.end_effector, poses, moved)
+
+
+def run_one(task: tuple[Problem, str, str, str, str, float]) -> dict[str, Any]:
     """Run one controller on one problem: the DESIGN §2 metrics plus the campaign's own figures."""
-    problem, name, follow, task_type = task
-    scene = problem_scenario(problem, task_type)
+    problem, name, follow, task_type, blocker, margin = task
+    scene = problem_scenario(problem, task_type, blocker)
     params: dict[str, Any] = {k: v for k, v in SETTINGS.items() if k in parameter_names(name)}
     if follow != "trajectory":
         params["follow"] = follow
@@ -75,22 +106,31 @@ def run_one(task: tuple[Problem, str, str, str]) -> dict[str, Any]:
     model = CoalDistanceModel(scene.robot, scene.obstacles)
     state = KinematicState(scene.robot, scene.q0)
     obstacle = []
-    for q in traj.q:
+    for q, obstacles in zip(traj.q, _scenes(scene, len(traj.q)), strict=True):
+        if obstacles is not None:
+            model.set_obstacles(obstacles)
         state.update(q)
         obstacle.append(model.evaluate(state, with_rows=False).d.min())
-    far = sphere.segment_distance(traj.x_ref, traj.x_ref).d > SETTINGS["d_infl"]
+    k = np.arange(len(traj.q))
+    centers = sphere_at(sphere, k, scene.dt)
+    far = np.linalg.norm(traj.x_ref - centers, axis=1) - sphere.radius > SETTINGS["d_infl"]
     error = traj.contour_error if follow == "path" else traj.tracking_error
     # the hand's own body on the path: exact tracking is out of reach below d_s − 2 mm
-    hand = hand_on_path_clearance(problem)
+    hand = path_body_clearance(scene)
     points = np.array([scene.path.at(float(k))[0] for k in range(len(hand))])
-    path_far = sphere.segment_distance(points, points).d > SETTINGS["d_infl"]
+    path_far = np.linalg.norm(points - sphere_at(sphere, np.arange(len(hand)), scene.dt), axis=1) - sphere.radius \
+        > SETTINGS["d_infl"]  # fmt: skip
     progress = traj.progress if follow == "path" else np.arange(len(error), dtype=float)
     body_far = far & (hand[np.clip(np.rint(progress).astype(int), 0, len(hand) - 1)] > SETTINGS["d_infl"])
+    # the fair column: far samples where the hand's body, placed on the reference, clears the sphere by d_s + margin
+    reachable = far & (reference_body_clearance(scene, progress) >= SETTINGS["d_s"] + margin)
     row.update(
         problem=problem.index,
         min_clearance_obstacle=float(min(obstacle)),
         far_samples=int(far.sum()),
         far_tracking_error_max=float(error[far].max()) if far.any() else None,
+        far_reachable_samples=int(reachable.sum()),
+        far_reachable_error_max=float(error[reachable].max()) if reachable.any() else None,
         hand_on_path_clearance_far=float(hand[path_far].min()) if path_far.any() else None,
         far_reachable=bool(not path_far.any() or hand[path_far].min() >= SETTINGS["d_s"] - 2e-3),
         body_far_error_max=float(error[body_far].max()) if body_far.any() else None,
@@ -100,13 +140,21 @@ def run_one(task: tuple[Problem, str, str, str]) -> dict[str, Any]:
             and traj.clearance_links.min() >= SELF_SAFETY_DISTANCE - 1e-3  # the self pairs' own d_s
         ),
         run=f"{name}/{follow}" if follow != "trajectory" else name,
+        blocker=blocker,
     )
     return row
 
 
-def failed(task: tuple[Problem, str, str, str], message: str) -> dict[str, Any]:
+def _scenes(scene: Any, samples: int) -> list[Any]:
+    """The obstacles of each recorded sample (None where they are the scene's, at rest)."""
+    if not any(np.any(getattr(o, "velocity", 0)) for o in scene.obstacles):
+        return [None] * samples
+    return [[o.moved(np.asarray(o.velocity) * scene.dt * k) for o in scene.obstacles] for k in range(samples)]
+
+
+def failed(task: tuple[Problem, str, str, str, str, float], message: str) -> dict[str, Any]:
     """The row of a run that raised (one problem must not lose the campaign)."""
-    problem, name, follow, _ = task
+    problem, name, follow = task[:3]
     return {"problem": problem.index, "controller": name, "run": name if follow == "trajectory" else f"{name}/{follow}",
             "error": message}  # fmt: skip
 
@@ -126,6 +174,8 @@ def summarise(rows: list[dict[str, Any]], controllers: list[str]) -> list[dict[s
         reachable_ok = sum(1 for r in reachable if r["far_tracking_error_max"] <= 2e-3)
         body = [r for r in mine if r.get("body_far_error_max") is not None]
         body_ok = sum(1 for r in body if r["body_far_error_max"] <= 2e-3)
+        fair = [r for r in mine if r.get("far_reachable_error_max") is not None]
+        fair_ok = sum(1 for r in fair if r["far_reachable_error_max"] <= 2e-3)
         out.append(
             {
                 "controller": name,
@@ -146,6 +196,9 @@ def summarise(rows: list[dict[str, Any]], controllers: list[str]) -> list[dict[s
                 "body_far_runs": len(body),
                 "body_far_within_2mm": body_ok,
                 "body_far_wilson_95": wilson_interval(body_ok, len(body)),
+                "fair_runs": len(fair),
+                "fair_within_2mm": fair_ok,
+                "fair_wilson_95": wilson_interval(fair_ok, n),
                 "medians": {k: median(r.get(k) for r in mine) for k in MEDIAN_KEYS},
                 "completion_ratio_median": median(r.get("completion_ratio") for r in mine),
                 "completion_ratio_p90": _percentile([r.get("completion_ratio") for r in mine], 90),
@@ -179,9 +232,10 @@ def markdown(summary: list[dict[str, Any]]) -> str:
 
     lines = [
         "| controller | success (95% CI) | completed (95% CI) | safe (95% CI) | far tracking ≤ 2 mm (95% CI) "
-        "| … where reachable (95% CI) | far from the hand's body ≤ 2 mm (95% CI) | median max error [mm] "
-        "| median far error [mm] | median min clearance [mm] | median step [µs] | completion ratio median / p90 |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| … where reachable (95% CI) | far from the hand's body ≤ 2 mm (95% CI) | far & reachable ≤ 2 mm (95% CI) "
+        "| median max error [mm] | median far error [mm] | median min clearance [mm] | median step [µs] "
+        "| completion ratio median / p90 |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for s in summary:
         m = s["medians"]
@@ -192,6 +246,7 @@ def markdown(summary: list[dict[str, Any]]) -> str:
             f"| {rate(s['far_within_2mm'], s['far_runs'], s['far_wilson_95'])} "
             f"| {rate(s['far_reachable_within_2mm'], s['far_reachable_runs'], s['far_reachable_wilson_95'])} "
             f"| {rate(s['body_far_within_2mm'], s['body_far_runs'], s['body_far_wilson_95'])} "
+            f"| {rate(s['fair_within_2mm'], s['runs'], s['fair_wilson_95'])} "
             f"| {mm(m['tracking_error_max'])} | {mm(m['far_tracking_error_max'])} "
             f"| {mm(m['min_clearance_links'])} | {m['step_time_median_us']:.0f} "
             f"| {s['completion_ratio_median']:.2f} / {s['completion_ratio_p90']:.2f} |"
@@ -245,6 +300,10 @@ def main() -> None:
     parser.add_argument("--follow", default="trajectory", help="trajectory, path or both (comma-separated)")
     parser.add_argument("--task", choices=("pose", "position"), default="pose",
                         help="the hand holds its orientation (pose, the campaign's) or not (position)")  # fmt: skip
+    parser.add_argument("--blocker", choices=("static", "moving"), default="static",
+                        help="the sphere at rest (the campaign's) or crossing the path and leaving")  # fmt: skip
+    parser.add_argument("--reach-margin", type=float, default=REACH_MARGIN,
+                        help="margin over d_s [m] of the fair far-tracking column's reachable samples")  # fmt: skip
     parser.add_argument("--out", type=Path, help="write problems.json, runs.json, summary.json, summary.md")
     parser.add_argument("--builtin", action="store_true", help="only print the panda-sphere and ur5-box figures")
     args = parser.parse_args()
@@ -256,15 +315,18 @@ def main() -> None:
     t0 = time.perf_counter()
     problems = [draw(args.seed, i) for i in range(args.problems)]
     modes = [f.strip() for f in args.follow.split(",") if f.strip()]
-    tasks = [(p, c, f, args.task) for p in problems for c in controllers for f in modes]
-    controllers = [c if f == "trajectory" else f"{c}/{f}" for c in controllers for f in modes]
+    # follow=path for the controllers that can follow a path (mpc plans the clock's samples)
+    runs = [(c, f) for c in controllers for f in modes if f == "trajectory" or controller_class(c).follows_paths]
+    tasks = [(p, c, f, args.task, args.blocker, args.reach_margin) for p in problems for c, f in runs]
+    controllers = [c if f == "trajectory" else f"{c}/{f}" for c, f in runs]
     batch = run_tasks(run_one, tasks, failure=failed, workers=args.workers, progress=True, label="panda campaign")
     rows = [r for r in batch.results if r is not None]
     summary = summarise(rows, controllers)
     wall = time.perf_counter() - t0
     table = markdown(summary)
     print(
-        f"{args.problems} problems (seed {args.seed}, {args.task} task), {len(controllers)} controllers, "
+        f"{args.problems} problems (seed {args.seed}, {args.task} task, {args.blocker} sphere), "
+        f"{len(controllers)} runs, "
         f"{args.workers} workers: {wall:.0f} s; draws per problem: mean "
         f"{np.mean([p.draws for p in problems]):.2f}; far samples per problem: median "
         f"{np.median([r.get('far_samples', 0) for r in rows if r['run'] == controllers[0]]):.0f}"

@@ -32,6 +32,7 @@ CORE = (
     "controllers",
     "result",
     "validation",
+    "rigid",
 )
 #: the application: built on the core, never imported by it
 APPLICATION = (
