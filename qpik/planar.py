@@ -733,6 +733,10 @@ class PlanarFused:
             )
         if len(dampers) > 1 or len(jls) > 1 or len(vls) > 1 or len(constraints) != len(dampers) + len(jls) + len(vls):
             raise InputError("the planar path covers one damper and the joint and velocity limits only")
+        if any(getattr(x, "lm_damping", 0.0) for x in (*tasks, *problem.levels)):
+            raise InputError("the planar path has no error-scaled (lm_damping) damping")
+        if any(getattr(t, "jacobian_kind", "world") != "world" for t in frames):
+            raise InputError("the planar path covers a frame task with jacobian='world' only")
         levels_of = {id(x): k for k, level in enumerate(problem.levels) for x in (*level.tasks, *level.constraints)}
         # in a cascade the posture is a level of its own, evaluated by the task
         posture = postures[0] if postures and len(problem.levels) == 1 else None

@@ -50,6 +50,10 @@ class PaddedTask(Task):
     def gain(self) -> float:  # type: ignore[override]
         return self.task.gain
 
+    @property
+    def lm_damping(self) -> float:  # type: ignore[override]
+        return float(getattr(self.task, "lm_damping", 0.0))
+
     def error(self, state: Any) -> np.ndarray:
         return self.task.error(state)
 

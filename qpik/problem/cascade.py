@@ -53,6 +53,7 @@ import pinocchio as pin
 
 from qpik.kernels import qp as _qpk
 from qpik.problem.terms import CONFLICT_TOL, LevelTerms
+from qpik.problem.weighted import lm_scale
 from qpik.result import StepResult
 from qpik.solvers import QPSolver, Solution, make_solver
 from qpik.state import KinematicState
@@ -150,6 +151,10 @@ class _Plan:
     n_ec: int = 0
     #: the QP of the least-squares relaxation of the level's equalities (made when first needed)
     relax_solver: QPSolver | None = None
+    #: the level's error-scaled damping at this sample, Σ (μ + μ_t)‖W^{1/2} b_t‖², added to ε
+    mu: float = 0.0
+    #: the frozen rows E = I of a single identity task were overwritten (a row of weight 0 was not frozen)
+    identity_dirty: bool = False
 
 
 class Cascade:
@@ -235,6 +240,8 @@ class Cascade:
             mi += t.n_in
             me += t.n_eq
         self.plans = plans
+        #: each level's error-scaled damping μ (``Level.lm_damping``)
+        self._lm = [float(getattr(t.level, "lm_damping", 0.0)) for t in levels]
         self._frozen_G = np.zeros((mi, nv))
         self._frozen_up = np.full(mi, inf)
         self._frozen_E = np.zeros((me, nv))
@@ -275,6 +282,8 @@ class Cascade:
         H = lp.H[:nv, :nv]
         np.matmul(EtW, E, out=H)
         H += self._reg
+        if lp.mu:
+            H.reshape(-1)[:: nv + 1] += lp.mu
         g = lp.g[:nv]
         np.matmul(EtW, lp.bc, out=g)
         np.negative(g, out=g)
@@ -343,13 +352,22 @@ class Cascade:
         return self._solver(lp).solve(lp.H, lp.g, lp.A, lp.lo, lp.up, lp.lb, lp.ub)
 
     def _freeze(self, lp: _Plan, x: np.ndarray) -> None:
-        """Freeze the level's tasks for the levels below: E x = E x* (E = I, set once, for a single identity)."""
+        """Freeze the level's tasks for the levels below: E x = E x* (E = I, set once, for a single identity); a row
+        of weight 0 is disabled, and frozen as 0 = 0."""
         rows = slice(lp.me, lp.me + lp.n_eq)
-        if lp.single_identity:
+        block = lp.terms.rows
+        if lp.single_identity and block.positive:
+            if lp.identity_dirty:
+                self._frozen_E[rows] = self._eye
+                lp.identity_dirty = False
             self._frozen_f[rows] = x
             return
-        self._frozen_E[rows] = lp.Ec
-        np.matmul(lp.Ec, x, out=self._frozen_f[rows])
+        if block.positive:
+            self._frozen_E[rows] = lp.Ec
+        else:
+            np.multiply(lp.Ec, (block.w > 0.0)[:, None], out=self._frozen_E[rows])
+            lp.identity_dirty = lp.single_identity
+        np.matmul(self._frozen_E[rows], x, out=self._frozen_f[rows])
 
     def _relax_equalities(self, lp: _Plan, A_eq: np.ndarray, b_eq: np.ndarray) -> Solution | None:
         """The point nearest to the level's equalities under the rows of the levels above,
@@ -419,6 +437,8 @@ class Cascade:
                 lower, upper, outside = t.box(state, dt)
             if lp.n_eq:
                 lp.Ec, lp.bc = t.task_rows(state)
+                damped = self._lm[lp.k] or any(getattr(s.task, "lm_damping", 0.0) for s in t.tasks)
+                lp.mu = lm_scale(t.rows, lp.bc, self._lm[lp.k]) if damped else 0.0
             A_eq = b_eq = None
             if lp.n_ec:  # the level's equalities: hard rows of its QP, beside the frozen ones of the levels above
                 A_eq, b_eq = t.equality_rows(state, dt)
@@ -462,7 +482,7 @@ class Cascade:
                     frozen = (
                         (frozen_G[:mi], frozen_up[:mi], self._active[:mi]) if mi and not idle else (None, None, None)
                     )
-                    if _qpk.level_qp(lp.Ec, lp.bc, self.eps, *above, *frozen, box_lo, box_hi, x_cf) != 1:
+                    if _qpk.level_qp(lp.Ec, lp.bc, self.eps + lp.mu, *above, *frozen, box_lo, box_hi, x_cf) != 1:
                         x_cf = None
                 elif idle:
                     x_cf = self._closed_form(lp, self._frozen_E[: lp.me], self._frozen_f[: lp.me])

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 from qpik.constraints.base import Constraint
 from qpik.exceptions import InputError
-from qpik.tasks.base import Task
+from qpik.tasks.base import Task, check_lm_damping
 
 
 def _check_task(task: object, where: str) -> None:
@@ -42,14 +42,17 @@ class Level:
         tasks: the level's tasks (:class:`qpik.tasks.Task`).
         constraints: the level's constraints (:class:`qpik.constraints.Constraint`).
         name: a label for messages (default ``level K``).
+        lm_damping: μ ≥ 0 of the level's error-scaled (Levenberg-Marquardt) damping: μ‖W^{1/2} k e‖² over all its
+            tasks' rows is added to the damping of its ½‖Δq‖² (large far from the targets, nothing at them) [1].
 
     Raises:
-        InputError: a level with nothing in it, or an object that is not a task or a constraint.
+        InputError: a level with nothing in it, an object that is not a task or a constraint, or a bad lm_damping.
     """
 
     tasks: Sequence[Task] = field(default=())
     constraints: Sequence[Constraint] = field(default=())
     name: str | None = None
+    lm_damping: float = 0.0
 
     def __post_init__(self) -> None:
         if isinstance(self.tasks, Task) or not isinstance(self.tasks, (list, tuple)):
@@ -63,5 +66,6 @@ class Level:
             raise InputError(f"{where} has nothing in it: give it tasks=[...] and/or constraints=[...]")
         for t in self.tasks:
             _check_task(t, where)
+        object.__setattr__(self, "lm_damping", check_lm_damping(self.lm_damping, where))
         for c in self.constraints:
             _check_constraint(c, where)

@@ -32,6 +32,14 @@ from qpik.solvers import check_solver
 from qpik.state import KinematicState
 from qpik.vecmath import all_finite
 
+#: the default damping λ of a problem of one level (tasks converge as fast as the peers')
+DAMPING_ONE_LEVEL = 1e-7
+#: the default damping ε of each level of a cascade. Smaller ε lets a level's point sit where the frozen rows of
+#: the levels above are nearly dependent, and daqp then calls a feasible lower level infeasible (the step keeps
+#: the levels above): on the README's loop (400 samples, three levels) once at 1e-5, never at 1e-3 to 3e-5; on 8
+#: Panda circles around a ball (3200 samples) 4 times at 1e-7, never at 1e-5 or 1e-3
+DAMPING_CASCADE = 1e-3
+
 
 class Problem:
     """Tasks and constraints in priority levels, for one robot.
@@ -40,7 +48,12 @@ class Problem:
         robot: the robot every task and constraint is built for.
         levels: the levels, highest priority first (a single Level may be given as is).
         solver: the QP backend (:func:`qpik.solvers.installed_solvers`; default daqp).
-        damping: λ (one level) or ε (cascade), the weight of ½‖Δq‖² that keeps each QP strictly convex.
+        damping: λ (one level) or ε (each level of a cascade), the weight of ½‖Δq‖² that keeps each QP strictly
+            convex [unit of the tasks' cost per rad²]; None: :data:`DAMPING_ONE_LEVEL` (1e-7) for one level,
+            :data:`DAMPING_CASCADE` (1e-3) for a cascade. λ biases a step by λ/σ² of the error along a singular
+            value σ of the tasks' Jacobian: negligible on an arm, so tasks converge in as few iterations as the
+            peers' (``tests/test_peer_convergence.py``; 1e-3 took 4 steps where Pink takes 3). Raise it, or give
+            the levels an error-scaled ``lm_damping``, for targets out of reach near singularities.
         slack_weight: ρ of the one-level relaxation, weight of ½‖s‖² on slacks [1/m²].
         priority_tolerance: τ, how much a lower level may worsen a higher level's true task error at
             q ⊕ Δq (its second-order effect; the cascade scales the lower level's step until it holds)
@@ -57,7 +70,7 @@ class Problem:
         robot: Robot,
         levels: Sequence[Level] | Level,
         solver: str | None = None,
-        damping: float = 1e-3,
+        damping: float | None = None,
         slack_weight: float = 1e6,
         priority_tolerance: float | None = 1e-4,
     ):
@@ -70,6 +83,8 @@ class Problem:
         for i, level in enumerate(levels):
             if not isinstance(level, Level):
                 raise InputError(f"Problem levels must be Level objects; item {i} is {type(level).__name__}")
+        if damping is None:
+            damping = DAMPING_ONE_LEVEL if len(levels) == 1 else DAMPING_CASCADE
         for what, value in (("damping", damping), ("slack_weight", slack_weight)):
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
                 raise InputError(f"Problem {what} must be a finite number ≥ 0, got {value!r}")

@@ -94,6 +94,8 @@ class RowBlock:
         self.b = np.zeros(r)
         self.w = np.ones(r)
         self.unit_weights = True
+        #: every row has a weight > 0 (a cascade freezes only those rows for the levels below)
+        self.positive = True
         self._weights: list[object] = [None] * len(self.slots)
         for slot, rows in self.slots:
             if getattr(slot.task, "constant_jacobian", False):
@@ -120,13 +122,14 @@ class RowBlock:
             weight = slot.task.weight
             if weight is not self._weights[i]:
                 w = np.asarray(weight, dtype=float)
-                if not np.all(np.isfinite(w) & (w > 0)):
-                    raise InputError(f"task {slot.task.name!r}: weight must be positive and finite, got {weight!r}")
+                if not np.all(np.isfinite(w) & (w >= 0)):
+                    raise InputError(f"task {slot.task.name!r}: weight must be finite and ≥ 0, got {weight!r}")
                 self.w[rows] = w
                 self._weights[i] = weight
                 changed = True
         if changed:
             self.unit_weights = bool(np.all(self.w == 1.0))
+            self.positive = bool(np.all(self.w > 0.0))
 
     def evaluate(self, state: KinematicState) -> tuple[np.ndarray, np.ndarray]:
         """(A, b) at ``state`` (a single task's own arrays as they are, contiguous, when its gain is 1).

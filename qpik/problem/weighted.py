@@ -6,7 +6,10 @@
 
 with e_t = x_target − x the tasks' errors, k_t their gains, W_t their weights and λ the damping
 (keeps the problem strictly convex). H = Σ J_tᵀW_tJ_t + λI and g = −Σ J_tᵀW_t k_t e_t; a task whose
-Jacobian is the identity with a scalar weight w (a posture) adds w I to H and −w k e to g.
+Jacobian is the identity with a scalar weight w (a posture) adds w I to H and −w k e to g. With error-scaled
+(Levenberg-Marquardt) damping, the level's μ and each task's μ_t add Σ_t (μ + μ_t)‖W_t^{1/2} k_t e_t‖² to λ:
+large far from the targets (a step that cannot reach them stays moderate), nothing at them (no slow-down of
+the convergence).
 
 Infeasibility (documented order). The hard problem is solved first. When it has no solution, the
 inequality rows are softened with slacks s ≥ 0 penalised by ½ρ‖s‖² (``slack_weight``), and the equality rows
@@ -113,6 +116,8 @@ class WeightedLevel:
         self._tail_diagonal = self._H.reshape(-1)[d * (nv + 1) :: nv + 1]
         #: a fused evaluator of (H, g, G, h, lower, upper, outside), or None (qpik.planar)
         self.fused: Any = None
+        self._lm_level = float(getattr(terms.level, "lm_damping", 0.0))
+        self._task_objects = [s.task for s in terms.tasks]
 
     def reset(self) -> None:
         """Forget the warm starts."""
@@ -127,6 +132,7 @@ class WeightedLevel:
         pc: float = 0.0
         p: Any = None
         tail = 0.0  # the folded weights that do not reach the entries past a leading identity (aux variables)
+        lm = self._lm_level != 0.0 or any(getattr(task, "lm_damping", 0.0) for task in self._task_objects)
         if t.identity_tasks:
             if len(t.identity_tasks) == 1:
                 slot = t.identity_tasks[0]
@@ -134,6 +140,8 @@ class WeightedLevel:
                 reg += wi
                 pc = wi * slot.task.gain
                 p = slot.error(state)
+                if lm:
+                    reg += self._lm_folded(slot, p)
                 if slot.folds < self.nv:
                     tail = wi
                     self._p[: slot.folds] = p
@@ -144,7 +152,10 @@ class WeightedLevel:
                 for slot in t.identity_tasks:
                     wi = float(slot.task.weight)
                     reg += wi
-                    p[: slot.folds] += (wi * slot.task.gain) * slot.error(state)
+                    e_i = slot.error(state)
+                    p[: slot.folds] += (wi * slot.task.gain) * e_i
+                    if lm:
+                        reg += self._lm_folded(slot, e_i)
                     if slot.folds < self.nv:
                         tail += wi
                 pc = 1.0
@@ -155,6 +166,8 @@ class WeightedLevel:
         if t.row_tasks:
             J, e = t.unfolded.evaluate(state)
             w = None if t.unfolded.unit_weights else t.unfolded.w
+            if lm:
+                reg += lm_scale(t.unfolded, e, self._lm_level)
         if _qpk is not None and J is not None:
             _qpk.ls_objective(J, e, w, reg, pc, p, H, g)
             if tail:
@@ -174,6 +187,12 @@ class WeightedLevel:
         if tail:
             self._tail_diagonal -= tail  # the folded weights off the entries past the leading block
         return H, g
+
+    def _lm_folded(self, slot: Any, e: np.ndarray) -> float:
+        """(μ + μ_t) w_t k_t² ‖e_t‖² of a folded identity task (its error e_t)."""
+        mu = self._lm_level + getattr(slot.task, "lm_damping", 0.0)
+        k = slot.task.gain
+        return mu * float(slot.task.weight) * k * k * float(e @ e) if mu else 0.0
 
     def rows(self, state: KinematicState, dt: float) -> tuple:
         """(H, g, G, h, lower, upper, outside) of the level at ``state``."""
@@ -276,3 +295,16 @@ class WeightedLevel:
             conflicts=tuple(violated),
             message=f"no QP solution ({first.status}), even relaxed; Δq = 0",
         )
+
+
+def lm_scale(block: Any, b: np.ndarray, level_mu: float) -> float:
+    """Σ_t (μ + μ_t) ‖W_t^{1/2} b_t‖² over the tasks of a row block, with b = k e its stacked rows (the
+    error-scaled damping of a level of damping μ, its tasks' μ_t)."""
+    total = 0.0
+    unit = block.unit_weights
+    for slot, rows in block.slots:
+        mu = level_mu + getattr(slot.task, "lm_damping", 0.0)
+        if mu:
+            r = b[rows]
+            total += mu * float(r @ r if unit else r @ (block.w[rows] * r))
+    return total

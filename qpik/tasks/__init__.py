@@ -4,12 +4,25 @@
 - :class:`FrameTask`: position and/or orientation of a frame towards an absolute world target.
 - :class:`PostureTask`: the joints towards a reference configuration.
 - :class:`DistancePotentialTask`: descent of g = Σ 1/d over control points (the EJM objective).
+- :class:`RelativeFrameTask`: one frame's pose in another frame of the robot.
+- :class:`CenterOfMassTask`: the centre of mass towards a world target.
 """
 
 from qpik.tasks.base import Task
+from qpik.tasks.com import CenterOfMassTask
 from qpik.tasks.frame import ROWS, FrameTask
 from qpik.tasks.path import PathTask
 from qpik.tasks.posture import PostureTask
 from qpik.tasks.potential import DistancePotentialTask
+from qpik.tasks.relative_frame import RelativeFrameTask
 
-__all__ = ["ROWS", "DistancePotentialTask", "FrameTask", "PathTask", "PostureTask", "Task"]
+__all__ = [
+    "ROWS",
+    "CenterOfMassTask",
+    "DistancePotentialTask",
+    "FrameTask",
+    "PathTask",
+    "PostureTask",
+    "RelativeFrameTask",
+    "Task",
+]

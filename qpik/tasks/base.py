@@ -12,6 +12,7 @@ base constructor needs to be called (``weight`` and ``gain`` default to 1).
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, ClassVar
@@ -30,8 +31,11 @@ class Task(ABC):
     Attributes:
         dim: number of rows.
         name: the task's name (used in messages, residuals and conflicts).
-        weight: positive weight of the rows in a weighted level: a scalar or one per row [1/unit²].
+        weight: weight of the rows in a weighted level, ≥ 0 (0 disables a row): a scalar or one per row
+            [1/unit²].
         gain: fraction of the error corrected per sample, 0 ≤ gain ≤ 1 [1].
+        lm_damping: μ ≥ 0 of the error-scaled (Levenberg-Marquardt) damping: the task adds
+            μ‖W^{1/2} k e‖² to the damping of its level's ½‖Δq‖² [1] (0: none).
         constant_jacobian: True when J does not depend on the state (a problem then writes it once).
     """
 
@@ -39,6 +43,7 @@ class Task(ABC):
     name: str
     weight: float | np.ndarray = 1.0
     gain: float = 1.0
+    lm_damping: float = 0.0
     constant_jacobian: ClassVar[bool] = False
 
     @abstractmethod
@@ -54,28 +59,44 @@ class Task(ABC):
 
 
 def check_weight(weight: float | Sequence[float] | np.ndarray, dim: int, name: str) -> float | np.ndarray:
-    """A positive finite scalar, or ``dim`` of them (copied, read-only).
+    """A finite scalar ≥ 0, or ``dim`` of them (copied, read-only); 0 disables a row (it adds nothing to its
+    level, and a cascade does not freeze it for the levels below).
 
     Raises:
-        InputError: a non-positive or non-finite weight, or the wrong count.
+        InputError: a negative or non-finite weight, or the wrong count.
     """
     if isinstance(weight, bool):
-        raise InputError(f"task {name!r}: weight must be a positive number or {dim} of them, got {weight!r}")
+        raise InputError(f"task {name!r}: weight must be a number ≥ 0 or {dim} of them, got {weight!r}")
     try:
         w = np.array(weight, dtype=float)
     except (TypeError, ValueError):
-        raise InputError(f"task {name!r}: weight must be a positive number or {dim} of them, got {weight!r}") from None
+        raise InputError(f"task {name!r}: weight must be a number ≥ 0 or {dim} of them, got {weight!r}") from None
     if w.ndim == 0:
-        if not (np.isfinite(w) and w > 0):
-            raise InputError(f"task {name!r}: weight must be a positive finite number, got {weight!r}")
+        if not (np.isfinite(w) and w >= 0):
+            raise InputError(f"task {name!r}: weight must be a finite number ≥ 0 (0 disables the task), got {weight!r}")
         return float(w)
     w = w.reshape(-1)
     if w.size != dim:
         raise InputError(f"task {name!r}: weight needs 1 or {dim} entries (one per row), got {w.size}")
-    if not np.all(np.isfinite(w) & (w > 0)):
-        raise InputError(f"task {name!r}: weights must be positive finite numbers, got {w.tolist()}")
+    if not np.all(np.isfinite(w) & (w >= 0)):
+        raise InputError(f"task {name!r}: weights must be finite numbers ≥ 0 (0 disables a row), got {w.tolist()}")
     w.setflags(write=False)
     return w
+
+
+def check_lm_damping(value: float, name: str) -> float:
+    """μ ≥ 0 of a task's error-scaled (Levenberg-Marquardt) damping, finite.
+
+    Raises:
+        InputError: negative, not finite or not a number.
+    """
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float, np.floating))
+        or not (math.isfinite(value) and value >= 0)
+    ):
+        raise InputError(f"task {name!r}: lm_damping must be a finite number ≥ 0, got {value!r}")
+    return float(value)
 
 
 def check_gain(gain: float, name: str) -> float:

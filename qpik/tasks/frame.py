@@ -1,8 +1,19 @@
 """FrameTask: the position and/or orientation of one frame, in world axes, towards an absolute target.
 
 Rows are taken from [x, y, z, ωx, ωy, ωz]: the position error p_target − p [m] and the orientation
-error log₃(R_target Rᵀ) [rad], both in world axes. The rate of the orientation error is −ω to first
-order, so the rows of J for it are the world angular Jacobian (``LOCAL_WORLD_ALIGNED``).
+error e_R = log₃(R_target Rᵀ) [rad], both in world axes. With the frame turning at ω (world axes), E = R_target Rᵀ
+moves as E exp(−[ω]× dt), so ė_R = −Jlog₃(E) ω: the orientation rows of J are
+
+- ``jacobian="world"`` (default): J_ω, the world angular Jacobian (``LOCAL_WORLD_ALIGNED``): the rate of e_R at
+  the target (Jlog₃(I) = I) and its first-order rate near it; a step asks the frame to turn about the error's
+  axis by its angle (the axis is an eigenvector of Jlog₃(E), so a pure rotation error is corrected along the
+  geodesic). One matrix less per solve.
+- ``jacobian="jlog"``: Jlog₃(E) J_ω, the exact derivative of e_R everywhere (the peers' frame tasks).
+
+Both converge to the same target; on the peers' convergence tests both need no more iterations than the
+peers (tests/test_peer_convergence.py), the orientation errors there being small. Far from the target (more
+than about a radian) "jlog" follows the linearisation of the log₃ error exactly, "world" the rotation's own
+rate.
 """
 
 from __future__ import annotations
@@ -16,7 +27,7 @@ import pinocchio as pin
 
 from qpik.exceptions import InputError, UnknownNameError
 from qpik.kernels import qp as _qpk
-from qpik.tasks.base import Task, check_gain, check_weight
+from qpik.tasks.base import Task, check_gain, check_lm_damping, check_weight
 from qpik.validation import real_array
 
 if TYPE_CHECKING:
@@ -59,6 +70,48 @@ def frame_rows(rows: str | Sequence[int]) -> np.ndarray:
     if not idx or min(idx) < 0 or max(idx) > 5 or len(set(idx)) != len(idx):
         raise InputError(f"frame task rows must be distinct indices in 0..5 of [x y z ωx ωy ωz], got {list(rows)}")
     return np.array(sorted(idx), dtype=int)
+
+
+#: the orientation rows of a frame task's Jacobian (module doc)
+JACOBIANS = ("world", "jlog")
+
+
+def check_jacobian(kind: str, name: str) -> str:
+    """``kind`` if it names an orientation Jacobian of :data:`JACOBIANS`.
+
+    Raises:
+        UnknownNameError: another name.
+    """
+    if kind not in JACOBIANS:
+        raise UnknownNameError(f"orientation Jacobian of task {name!r}", str(kind), JACOBIANS)
+    return kind
+
+
+def parse_target(
+    target: object, position: object, rotation: object, name: str, what: tuple[str, str]
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """(position, rotation) of a pose target given as a ``pin.SE3`` or by sides, checked (None: a side not given).
+
+    Args:
+        target: a ``pin.SE3``, or None.
+        position: the position (3,) [m], or None.
+        rotation: the rotation (3×3), or None.
+        name: the task's name (messages).
+        what: how messages call the position and the rotation.
+
+    Raises:
+        InputError: a target that is not an SE3, nothing given, a non-finite position or not a rotation.
+    """
+    if target is not None:
+        if not isinstance(target, pin.SE3):
+            raise InputError(f"task {name!r}: set_target takes a pin.SE3 or position=/rotation=, got {target!r}")
+        position, rotation = target.translation, target.rotation
+    if position is None and rotation is None:
+        raise InputError(f"task {name!r}: set_target needs a pin.SE3, position= or rotation=")
+    return (
+        None if position is None else check_position(position, what[0]),
+        None if rotation is None else check_rotation(rotation, what[1]),
+    )
 
 
 def check_position(value: object, what: str) -> np.ndarray:
@@ -125,16 +178,20 @@ class FrameTask(Task):
         frame: the frame's name.
         rows: "position", "orientation", "pose", "position2d" (x, y), "pose2d" (x, y, ωz) or indices
             into [x, y, z, ωx, ωy, ωz].
-        weight: a scalar or one positive weight per row [1/m², 1/rad²].
+        weight: a scalar or one weight per row [1/m², 1/rad²] (0 disables a row).
         gain: fraction of the error corrected per sample [0, 1].
         name: the task's name (default ``frame:FRAME``).
+        jacobian: the orientation rows' Jacobian: "world" (J_ω) or "jlog" (Jlog₃(R_target Rᵀ) J_ω, exact); see
+            the module doc.
+        lm_damping: μ of the error-scaled (Levenberg-Marquardt) damping μ‖W^{1/2} k e‖² this task adds [1].
 
     The target is set with :meth:`set_target` (position [m] and rotation, world frame); until then the
     task has none and a problem refuses to solve it.
 
     Raises:
         FrameNotFound: ``frame`` is not a frame of the robot.
-        InputError: bad rows, weight or gain.
+        InputError: bad rows, weight, gain or lm_damping.
+        UnknownNameError: an unknown ``jacobian``.
     """
 
     def __init__(
@@ -145,6 +202,8 @@ class FrameTask(Task):
         weight: float | Sequence[float] = 1.0,
         gain: float = 1.0,
         name: str | None = None,
+        jacobian: str = "world",
+        lm_damping: float = 0.0,
     ):
         self.robot = robot
         self.frame = frame
@@ -156,6 +215,9 @@ class FrameTask(Task):
         self.name = name or f"frame:{frame}"
         self.weight = check_weight(weight, self.dim, self.name)
         self.gain = check_gain(gain, self.name)
+        self.jacobian_kind = check_jacobian(jacobian, self.name)
+        self.lm_damping = check_lm_damping(lm_damping, self.name)
+        self._jlog = self.jacobian_kind == "jlog" and self.rotation_rows.size > 0
         self.target_position: np.ndarray | None = None
         self.target_rotation: np.ndarray | None = None
         self._labels = self._label(self.name)
@@ -182,19 +244,12 @@ class FrameTask(Task):
         Raises:
             InputError: a non-finite position, a matrix that is not a rotation, or nothing given.
         """
-        if target is not None:
-            if not isinstance(target, pin.SE3):
-                raise InputError(
-                    f"task {self.name!r}: set_target takes a pin.SE3 or position=/rotation=, got {target!r}"
-                )
-            position, rotation = target.translation, target.rotation
-        if position is None and rotation is None:
-            raise InputError(f"task {self.name!r}: set_target needs a pin.SE3, position= or rotation=")
         labels = self._labels if self._labels[0] == self.name else self._label(self.name)
-        if position is not None:
-            self.target_position = check_position(position, labels[1])
-        if rotation is not None:
-            self.target_rotation = check_rotation(rotation, labels[2])
+        p, R = parse_target(target, position, rotation, self.name, labels[1:])
+        if p is not None:
+            self.target_position = p
+        if R is not None:
+            self.target_rotation = R
 
     def _label(self, name: str) -> tuple[str, str, str]:
         """(name, what the target position is, what the target rotation is) for error messages, made once
@@ -244,8 +299,14 @@ class FrameTask(Task):
         return np.concatenate(((self.target_position - p)[self.position_rows], e_r[self.rotation_rows]))
 
     def jacobian(self, state: KinematicState) -> np.ndarray:
-        """World-aligned frame Jacobian rows (dim, nv)."""
+        """World-aligned frame Jacobian rows (dim, nv); with ``jacobian="jlog"`` the orientation rows are
+        Jlog₃(R_target Rᵀ) J_ω."""
         J = pin.getFrameJacobian(state.model, state.data, self.frame_id, _LWA)
+        if self._jlog:
+            if self.target_rotation is None:
+                raise self._missing()
+            R, _ = state.frame_views(self.frame_id)
+            J[3:] = pin.Jlog3(self.target_rotation @ R.T) @ J[3:]
         if self._full_pose:
             return J
         if self.rotation_rows.size == 0:
