@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 import pinocchio as pin
@@ -23,6 +23,9 @@ class JointPositionLimits(Constraint):
     Args:
         robot: the robot whose URDF limits are applied.
     """
+
+    #: the box moves against the state: lower(q ⊕ p) = lower(q) − p (qpik.problem.horizon)
+    state_gain: ClassVar[float] = 1.0
 
     def __init__(self, robot: Robot):
         model = robot.model
