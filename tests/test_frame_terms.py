@@ -202,5 +202,5 @@ def test_a_weight_of_zero_disables_a_task(make):
     posture_like = FrameTask(robot, "arm_right_7_link", rows="position")
     posture_like.set_target(position=state.frame_position(robot.frame_id("arm_right_7_link")) + 0.2)
     cascade = Problem(robot, [Level(tasks=[task]), Level(tasks=[posture_like])])
-    free = Problem(robot, [Level(tasks=[posture_like])])
+    free = Problem(robot, [Level(tasks=[posture_like])], damping=cascade.damping)
     np.testing.assert_allclose(cascade.solve(state, 0.01).dq, free.solve(state, 0.01).dq, atol=1e-9)

@@ -119,5 +119,6 @@ def test_the_posture_leaves_a_floating_or_planar_base_alone_by_default(name):
     assert not dq[base].any() and np.abs(dq).max() > 0.1  # the joints move, the base does not
     with_base = PostureTask(robot, q_ref, base=True)
     assert with_base.dim == robot.nv
-    dq = Problem(robot, [Level(tasks=[with_base])]).solve(state, 0.01).dq
-    np.testing.assert_allclose(dq, full / (1 + 1e-3), atol=1e-9)  # H = (1 + λ) I: the whole error, base included
+    problem = Problem(robot, [Level(tasks=[with_base])])
+    dq = problem.solve(state, 0.01).dq
+    np.testing.assert_allclose(dq, full / (1 + problem.damping), atol=1e-9)  # H = (1 + λ) I: the base included
