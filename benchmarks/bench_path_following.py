@@ -4,8 +4,8 @@ The scene is ``peer-panda-sphere`` (the Panda of example-robot-data, pose task a
 the path, posture, dampers, joint and velocity limits: the problem of ``bench_peers.py``). Trajectory:
 a FrameTask whose target is the path's point k. Path: a PathTask on the same path (qpik.tasks.path), stepped
 by its cycle (on schedule the clock's step, and a second solve with the progress free when it leaves more
-than the lag tolerance; behind the schedule one solve with the progress free). Passes alternate, pinned to
-one core; the figures are medians per step.
+than the lag tolerance; behind the schedule one solve with the progress free). The two runs go in lockstep, a
+cycle of one then a cycle of the other, pinned to one core; the figures are medians per step.
 
     python benchmarks/bench_path_following.py [--passes 5]
 """
@@ -42,12 +42,11 @@ def build(follow: str):
     return scenario, hand, Problem(robot, [level], damping=p.damping), rotation0
 
 
-def run_pass(follow: str) -> tuple[float, float, int]:
-    """(median step [µs], fraction of cycles with the progress free, cycles) of one run."""
+def cycles(follow: str):
+    """One run, a cycle per ``next``: yields (cycle time [s], whether the progress was free)."""
     scenario, hand, problem, rotation0 = build(follow)
     model, dt = scenario.robot.model, scenario.dt
     state = KinematicState(scenario.robot, scenario.q0)
-    times, second = [], 0
     for k in range(1, 2 * scenario.samples + 1):
         if follow == "path":
             t0 = time.perf_counter()
@@ -55,9 +54,9 @@ def run_pass(follow: str) -> tuple[float, float, int]:
             hand.advance(result)
             state.update(pin.integrate(model, state.q, result.dq))
             t1 = time.perf_counter()
-            second += hand.free
+            yield t1 - t0, hand.free
             if hand.completed:
-                break
+                return
         else:
             ref = scenario.path.reference(min(k, scenario.samples))
             hand.set_target(position=ref.position, rotation=ref.rotation @ rotation0)
@@ -65,11 +64,26 @@ def run_pass(follow: str) -> tuple[float, float, int]:
             result = problem.solve(state, dt)
             state.update(pin.integrate(model, state.q, result.dq))
             t1 = time.perf_counter()
+            yield t1 - t0, False
             if k == scenario.samples:
-                times.append(t1 - t0)
-                break
-        times.append(t1 - t0)
-    return float(np.median(times) * 1e6), second / len(times), len(times)
+                return
+
+
+def run_pass() -> dict[str, tuple[float, float, int]]:
+    """Both runs in lockstep, a cycle of one then a cycle of the other (so that both see the same load of a
+    shared machine): per run (median step [µs], fraction of cycles with the progress free, cycles)."""
+    runs = {follow: cycles(follow) for follow in ("trajectory", "path")}
+    times: dict[str, list[float]] = {follow: [] for follow in runs}
+    free: dict[str, int] = dict.fromkeys(runs, 0)
+    while runs:
+        for follow in list(runs):
+            step = next(runs[follow], None)
+            if step is None:
+                del runs[follow]
+                continue
+            times[follow].append(step[0])
+            free[follow] += step[1]
+    return {f: (float(np.median(t) * 1e6), free[f] / len(t), len(t)) for f, t in times.items()}
 
 
 def same_states() -> tuple[float, float]:
@@ -105,8 +119,8 @@ def main() -> None:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[-1]})
     figures: dict[str, list[tuple[float, float, int]]] = {"trajectory": [], "path": []}
     for _ in range(args.passes):
-        for follow in figures:
-            figures[follow].append(run_pass(follow))
+        for follow, figure in run_pass().items():
+            figures[follow].append(figure)
     same = [same_states() for _ in range(args.passes)]
     clock = float(np.median([f[0] for f in figures["trajectory"]]))
     for follow, runs in figures.items():

@@ -8,6 +8,7 @@ position (``rotates = True``) or held fixed.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -83,6 +84,8 @@ def _vector(value, size: int, what: str) -> np.ndarray:
 
 _IDENTITY = np.eye(3)
 _IDENTITY.setflags(write=False)
+_ZERO3 = np.zeros(3)
+_ZERO3.setflags(write=False)
 
 
 def _rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -221,6 +224,32 @@ class CirclePath:
         alpha = self.start_angle + s * step
         dp = self.radius * step * (-np.sin(alpha) * u + np.cos(alpha) * v)
         return dp, (step * self.normal if self.rotates else np.zeros(3))
+
+    def frame_at(self, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(position, rotation, dp/ds, angular rate) at s: :meth:`at` and :meth:`rate` in one call (one cosine
+        and sine) [m, 1, m per sample, rad per sample].
+
+        Args:
+            s: the progress [samples], a real number in 0..samples.
+        """
+        floats = self.__dict__.get("_floats")
+        if floats is None:  # the centre and the basis as Python floats (a control loop calls this every cycle)
+            u, v = self.basis
+            floats = (self.center.tolist(), u.tolist(), v.tolist())
+            object.__setattr__(self, "_floats", floats)
+        center, u, v = floats
+        step = self.step_angle
+        delta = s * step
+        c, n = math.cos(self.start_angle + delta), math.sin(self.start_angle + delta)
+        r, rs = self.radius, self.radius * step
+        if float(s).is_integer() and 0 <= s <= self.samples:  # a sample's point, exactly :meth:`at`'s
+            position = self._positions[int(s)]
+        else:
+            position = np.array([center[i] + r * (c * u[i] + n * v[i]) for i in range(3)])
+        dp = np.array([rs * (c * v[i] - n * u[i]) for i in range(3)])
+        if not self.rotates:
+            return position, _IDENTITY, dp, _ZERO3
+        return position, _rotation_about(self.normal, delta), dp, step * self.normal
 
 
 @dataclass(frozen=True)

@@ -36,8 +36,8 @@ class MPCParams(QPParams):
 
     horizon: int = 8
     stride: int = 4
-    stage_weight: float = 1.0
-    terminal_weight: float = 1.0
+    stage_weight: float = 0.1
+    terminal_weight: float = 0.1
     relinearise: int = 1
 
     def validate(self) -> None:

@@ -164,6 +164,17 @@ def padded_levels(levels: tuple[Level, ...], nv: int) -> tuple[tuple[Level, ...]
     return tuple(out), slices, nx
 
 
+def aux_sources(levels: tuple[Level, ...]) -> dict[Any, Any]:
+    """The padded tasks' fast sources: a task that owns variables, spans x and gives its rows in buffers of its
+    own (``rows(state)``, e.g. :meth:`qpik.tasks.PathTask.rows`) hands them to its level as they are."""
+    out: dict[Any, Any] = {}
+    for level in levels:
+        for task in level.tasks:
+            if isinstance(task, PaddedTask) and task._spans and callable(getattr(task.task, "rows", None)):
+                out[id(task)] = task.task.rows
+    return out
+
+
 def padded_sources(levels: tuple[Level, ...], sources: dict[Any, Any]) -> dict[Any, Any]:
     """A fused evaluator's sources (qpik.planar, keyed by the original terms) for the padded terms of
     ``levels``: a frame task's (J, e) laid out over x, a path task's rows from its frame task's (J, e), a

@@ -21,7 +21,7 @@ import numpy as np
 
 from qpik.constraints.base import Constraint, Equality
 from qpik.exceptions import InputError
-from qpik.problem.aux import aux_tasks, padded_levels, padded_sources
+from qpik.problem.aux import aux_sources, aux_tasks, padded_levels, padded_sources
 from qpik.problem.cascade import Cascade, LevelQP
 from qpik.problem.level import Level
 from qpik.problem.terms import LevelTerms
@@ -156,6 +156,8 @@ class Problem:
         sources = fused.sources if fused is not None else {}
         if fused is not None and self._aux:
             sources = padded_sources(levels, sources)
+        elif self._aux:
+            sources = aux_sources(levels)
         terms = [LevelTerms(level, k, nx, state, dt, sources) for k, level in enumerate(levels)]
         self._counts = self._row_counts()
         layout: WeightedLevel | Cascade
@@ -250,8 +252,8 @@ class Problem:
         result = layout.solve(state, dt)
         if self._aux:
             x = result.dq
-            aux = {name: x[rows].copy() for name, rows in self._aux.items()}
-            result = StepResult(x[: self.robot.nv].copy(), result.status, result.iterations, result.residuals,
+            aux = {name: x[rows] for name, rows in self._aux.items()}  # views of the solver's fresh x
+            result = StepResult(x[: self.robot.nv], result.status, result.iterations, result.residuals,
                                 result.conflicts, result.info, result.message, aux)  # fmt: skip
         dq = result.dq
         if not all_finite(dq):

@@ -171,6 +171,21 @@ class RowBlock:
         )
 
 
+def _native(constraint: Constraint) -> RowSource:
+    """A constraint's rows source: a padded constraint's own rows (over Δq, written by the level into its wider
+    rows, qpik.problem.aux), any other constraint's ``evaluate``."""
+    if isinstance(constraint, PaddedConstraint):
+        return constraint.constraint.evaluate
+    return constraint.evaluate
+
+
+def _width(slot: ConstraintSlot, nv: int) -> int:
+    """The columns a constraint's source writes: Δq's for a padded constraint's own rows, else the level's."""
+    if isinstance(slot.constraint, PaddedConstraint) and slot.source == slot.constraint.constraint.evaluate:
+        return slot.constraint.nv
+    return nv
+
+
 class LevelTerms:
     """The terms of one level, laid out (see the module doc).
 
@@ -249,7 +264,7 @@ class LevelTerms:
                         f"expected one name per row and G of shape ({m}, {nv})"
                     )
                 self.inequalities.append(
-                    ConstraintSlot(c, "inequality", slice(r, r + m), sources.get(id(c)) or c.evaluate)
+                    ConstraintSlot(c, "inequality", slice(r, r + m), sources.get(id(c)) or _native(c))
                 )
                 r += m
             elif isinstance(value, Bounds):
@@ -265,11 +280,14 @@ class LevelTerms:
         self.row_names = tuple(n for s in self.inequalities for n in s.constraint.names)
         self.G = np.zeros((r, nv))
         self.h = np.full(r, np.inf)
-        #: per inequality constraint: (source, its rows of G and of h as views, its row count, the constraint)
+        #: per inequality constraint: (source, its rows of G and of h as views, its row count, the constraint);
+        #: a padded constraint (qpik.problem.aux) writes its own Δq columns into the level's wider rows
         self._stacking = [
-            (s.source, self.G[s.rows], self.h[s.rows], s.rows.stop - s.rows.start, s.constraint)
+            (s.source, self.G[s.rows, : _width(s, nv)], self.h[s.rows], s.rows.stop - s.rows.start, s.constraint)
             for s in self.inequalities
         ]
+        #: the one inequality constraint's arrays are the level's rows as they are (not a padded constraint's)
+        self._hand_on = len(self.inequalities) == 1 and _width(self.inequalities[0], nv) == nv
         #: the level's hard equality rows A_eq Δq = b_eq: their count, names and buffers
         self.n_ec = r_eq
         self.equality_names = tuple(n for s in self.equalities for n in s.constraint.names)
@@ -353,7 +371,7 @@ class LevelTerms:
         Raises:
             InputError: a constraint whose row count changed.
         """
-        if len(self.inequalities) == 1:
+        if self._hand_on:
             value = self.inequalities[0].source(state, dt)
             if len(value.h) != self.n_in:
                 raise self._resized(self.inequalities[0].constraint, len(value.h))

@@ -47,6 +47,11 @@ if TYPE_CHECKING:
     from qpik.state import KinematicState
 
 
+#: the μ bound of the clock's step, [0, 0] (read-only: the box copies it)
+_ZERO = np.zeros(1)
+_ZERO.setflags(write=False)
+
+
 def _positive(value: float, name: str, lower: float = 0.0, strict: bool = True) -> float:
     """A finite number above ``lower`` (or at least it when not ``strict``)."""
     ok = isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
@@ -113,10 +118,16 @@ class PathTask(Task):
         ft = self.frame_task
         if ft.rotation_rows.size and start_rotation is None:
             raise InputError(f"path task {self.name!r}: rows with orientation need start_rotation")
-        self.start_rotation = None if start_rotation is None else np.array(start_rotation, dtype=float)
+        self.start_rotation = None if start_rotation is None else np.array(start_rotation, dtype=float, order="C")
         self._rows = np.concatenate([ft.position_rows, 3 + ft.rotation_rows])  # into [x y z ωx ωy ωz]
         self._position_only = not ft.rotation_rows.size
+        #: the rows are all of x y z (position) or all six (pose): the tangent needs no indexing
+        self._all_rows = len(self._rows) in (3, 6) and np.array_equal(self._rows, np.arange(len(self._rows)))
         self._trusted = isinstance(path, (CirclePath, WaypointsPath))
+        #: the path's point, rotation and rates in one call, where it has one (qpik.paths)
+        self._frame_at = getattr(path, "frame_at", None) if self._trusted else None
+        #: the frame's target rotation when the path does not turn it (its start rotation, set once)
+        self._fixed_rotation = self.start_rotation is not None and self._trusted and not getattr(path, "rotates", True)
         self.reset()
 
     # ----------------------------------------------------------------- progress
@@ -134,6 +145,8 @@ class PathTask(Task):
         self._sqrt_progress = math.sqrt(self.progress_weight)
         #: μ's column of the rows, [−W^{1/2} t̂; √w_p] (zero where the path stands still)
         self._mu_column = np.zeros(self.dim)
+        #: the (J, e) buffers of :meth:`rows` (made at its first call, for the Jacobian's width)
+        self._buffers: tuple[np.ndarray, np.ndarray] | None = None
         self._aim(0.0)
 
     @property
@@ -144,28 +157,44 @@ class PathTask(Task):
     def _aim(self, goal: float) -> None:
         """The frame's target at progress ``goal``, the tangent t and the weighting W^{1/2} there."""
         self.goal = goal
-        position, rotation = self.path.at(goal)
         ft = self.frame_task
-        target_rotation = None if self.start_rotation is None else rotation @ self.start_rotation
+        if self._frame_at is not None:
+            position, rotation, dp, omega = self._frame_at(goal)
+        else:
+            position, rotation = self.path.at(goal)
+            dp, omega = self.path.rate(goal)
         if not self._trusted:
+            target_rotation = None if self.start_rotation is None else rotation @ self.start_rotation
             ft.set_target(position=position, rotation=target_rotation)
         else:  # a path of qpik.paths gives fresh, finite positions and rotations
             ft.target_position = position
-            if target_rotation is not None:
-                ft.target_rotation = target_rotation
-        dp, omega = self.path.rate(goal)
-        t = dp[self._rows] if self._position_only else np.concatenate([dp, omega])[self._rows]
-        norm = self._norm = math.sqrt(float(t @ t))
-        self._unit = t / norm if norm > 0 else t
+            if self._fixed_rotation:
+                if ft.target_rotation is not self.start_rotation:
+                    ft.target_rotation = self.start_rotation
+            elif self.start_rotation is not None:
+                ft.target_rotation = rotation @ self.start_rotation
+        if self._position_only:
+            t = dp if self._all_rows else dp[self._rows]
+        else:
+            t = np.concatenate([dp, omega])
+            if not self._all_rows:
+                t = t[self._rows]
+        values = t.tolist()
+        norm = self._norm = math.sqrt(sum(x * x for x in values))
         column = self._mu_column
+        if norm > 0.0 and self._scale is not None:  # W^{1/2} = scale · I (w_c = w_l): the frame task's rows
+            # on Python floats: one array write
+            self._unit = t / norm
+            factor = -self._scale / norm
+            column[:-1] = [factor * x for x in values]
+            column[-1] = self._sqrt_progress
+            return
+        self._unit = t / norm if norm > 0 else t
         if norm == 0.0:  # the path stands still here: μ has no column, and W^{1/2} = √w_c I
             column.fill(0.0)
             if self._scale is None:
                 self._sqrt_w = math.sqrt(self.contour_weight) * np.eye(len(t))
-        elif self._scale is not None:  # W^{1/2} = scale · I (w_c = w_l): exactly the frame task's rows
-            np.multiply(self._unit, -self._scale, out=column[:-1])
-            column[-1] = self._sqrt_progress
-        else:
+        else:  # W^{1/2} = √w_c (I − t̂t̂ᵀ) + √w_l t̂t̂ᵀ
             along = np.outer(t, t) / norm**2
             self._sqrt_w = np.sqrt(self.contour_weight) * (np.eye(len(t)) - along) + np.sqrt(self.lag_weight) * along
             np.matmul(self._sqrt_w, -self._unit, out=column[:-1])
@@ -181,9 +210,9 @@ class PathTask(Task):
         """(lower, upper) of μ = ‖t‖ σ [m or rad]: [0, 0] for the clock's step, once free
         [‖t‖ (max(s, k − max_lag/dt) − s_goal), 0]: never back, never more than max_lag behind the clock."""
         if not self.free:
-            return np.zeros(1), np.zeros(1)
+            return _ZERO, _ZERO
         lowest = max(self.s, self.cycle - self._max_behind)
-        return np.array([self._norm * min(lowest - self.goal, 0.0)]), np.zeros(1)
+        return np.array([self._norm * min(lowest - self.goal, 0.0)]), _ZERO
 
     def predicted_lag(self, state: KinematicState, dq: np.ndarray) -> float:
         """|t̂ᵀ(e − J Δq)|: the error the clock's step leaves along the path, to first order [m or rad].
@@ -227,7 +256,7 @@ class PathTask(Task):
         Args:
             result: the step the problem returned (its `aux[name]` holds μ).
         """
-        self.s = float(np.clip(self.goal + self.sigma(result), self.s, self.s_end))
+        self.s = min(max(self.goal + self.sigma(result), self.s), self.s_end)  # scalars: no numpy call
         return self.s
 
     def reference_position(self) -> np.ndarray:
@@ -242,6 +271,29 @@ class PathTask(Task):
     def jacobian(self, state: KinematicState) -> np.ndarray:
         """[[W^{1/2} J, −W^{1/2} t̂], [0, √w_p]], shape (dim, nv + 1): Δq's columns, then μ's."""
         return self.jacobian_from(self.frame_task.jacobian(state))
+
+    def rows(self, state: KinematicState) -> tuple[np.ndarray, np.ndarray]:
+        """(J, e) of :meth:`jacobian` and :meth:`error` in buffers of the task's own, valid until the next call: the
+        problem's hot path (qpik.problem.aux lays them out without a copy); μ's column and the last row are
+        written at each aim, J's block and e from the frame task's."""
+        ft = self.frame_task
+        J, e = ft.jacobian(state), ft.error(state)
+        buffers = self._buffers
+        if buffers is None or buffers[0].shape[1] != J.shape[1] + 1:
+            buffers = self._buffers = (np.zeros((self.dim, J.shape[1] + 1)), np.zeros(self.dim))
+        J_out, e_out = buffers
+        scale = self._scale
+        if scale is None:
+            np.matmul(self._sqrt_w, J, out=J_out[:-1, :-1])
+            np.matmul(self._sqrt_w, e, out=e_out[:-1])
+        elif scale == 1.0:
+            J_out[:-1, :-1] = J
+            e_out[:-1] = e
+        else:
+            np.multiply(J, scale, out=J_out[:-1, :-1])
+            np.multiply(e, scale, out=e_out[:-1])
+        J_out[:, -1] = self._mu_column
+        return J_out, e_out
 
     def error_from(self, e: np.ndarray) -> np.ndarray:
         """The task's error from its frame task's error e (a fused evaluator's, qpik.planar).
