@@ -340,7 +340,9 @@ def simulate(
             tolerance, or a failed step) instead of going on.
         progress: a progress bar on stderr when the run lasts longer than a couple of seconds (on a
             terminal only), and a log line every 10% (INFO).
-        obstacle_motion: move obstacles with their velocity (each sample, by velocity·dt).
+        obstacle_motion: move obstacles with their velocity (each sample, by velocity·dt): the controller is
+            told where they are when a step starts (with θ(k − 1); the dampers feed their motion over the step
+            forward), and the record pairs θ(k) with where they are at its end.
         callback: called after each step (untimed) with (state, k, obstacles), e.g. a live viewer.
 
     Returns:
@@ -370,8 +372,7 @@ def simulate(
     try:
         for k in range(1, total + 1):
             reference = scenario.path.reference(k)
-            if moving:
-                obstacles = tuple(o.moved(np.asarray(o.velocity) * scenario.dt) for o in obstacles)
+            if moving:  # where they are when the step starts, with θ(k − 1): the dampers feed their motion forward
                 set_obstacles(controller, obstacles)
             t0 = time.perf_counter()
             result: StepResult = controller.step(state, reference)
@@ -384,6 +385,8 @@ def simulate(
                 stop_reason = f"step {k}: controller returned a non-finite Δq ({result.status}: {result.message})"
                 log.error(stop_reason)
                 break
+            if moving:  # where they are at the end of the step, with θ(k)
+                obstacles = tuple(o.moved(np.asarray(o.velocity) * scenario.dt) for o in obstacles)
             record.record(k, state.q, reference, obstacles, result, t1 - t0)
             if path_task is not None:
                 record.refs[-1] = path_task.reference_position()

@@ -99,9 +99,10 @@ def test_moving_obstacle_is_handed_to_the_controller_and_avoided(flying_ball):
     controller = RecordingQP(flying_ball, {"d_s": D_S}, None)
     trajectory = simulate(controller, flying_ball)
     assert trajectory.completed_steps == flying_ball.samples
-    # moved every sample by v·dt, and the controller was told
+    # moved every sample by v·dt, and the controller was told where it is when each step starts (with θ(k − 1):
+    # the dampers feed its motion over the step forward), the record pairing θ(k) with where it is at the end
     start = flying_ball.obstacles[0].center
-    expected = start + np.outer(np.arange(1, flying_ball.samples + 1), [0.0, -SPEED * flying_ball.dt, 0.0])
+    expected = start + np.outer(np.arange(0, flying_ball.samples), [0.0, -SPEED * flying_ball.dt, 0.0])
     np.testing.assert_allclose(np.array(controller.received), expected, atol=1e-12)
     clearance = obstacle_clearance(flying_ball, trajectory)
     assert clearance.min() >= D_S - 1e-3
