@@ -228,3 +228,23 @@ def test_the_fused_planar_evaluator_carries_the_progress_column():
     np.testing.assert_allclose(fused.q, general.q, rtol=0, atol=1e-10)
     np.testing.assert_allclose(fused.progress, general.progress, rtol=0, atol=1e-9)
     assert fused.clearance_links.min() > 0.0
+
+
+@pytest.mark.parametrize("weights", [(1.0, 1.0), (4.0, 4.0), (1.0, 3.0)])
+def test_the_path_task_hands_its_rows_to_the_level_as_its_jacobian_and_error_give_them(weights):
+    """PathTask.rows (its own buffers, the layout's hot path) gives jacobian() and error() exactly, across aims;
+    CirclePath.frame_at gives at() and rate() exactly."""
+    robot = Robot.from_urdf(builtin_urdf("planar4.urdf"))
+    path = CirclePath(center=(2 * np.sqrt(3), 2.0, 0.0), radius=2.0, samples=90, arc=np.pi / 2)
+    task = PathTask(robot, "M_E", path, rows="position2d", contour_weight=weights[0], lag_weight=weights[1])
+    state = KinematicState(robot, np.radians([30.0, 30.0, 60.0, 30.0]))
+    for goal in (0.0, 3.5, 17.0, 60.25):
+        task._aim(goal)
+        J, e = task.rows(state)
+        np.testing.assert_array_equal(J, task.jacobian(state))
+        np.testing.assert_array_equal(e, task.error(state))
+        position, rotation, dp, omega = path.frame_at(goal)
+        np.testing.assert_array_equal(position, path.at(goal)[0])
+        np.testing.assert_array_equal(dp, path.rate(goal)[0])
+        np.testing.assert_array_equal(rotation, path.at(goal)[1])
+        np.testing.assert_array_equal(omega, path.rate(goal)[1])

@@ -157,6 +157,7 @@ class PathTask(Task):
     def _aim(self, goal: float) -> None:
         """The frame's target at progress ``goal``, the tangent t and the weighting W^{1/2} there."""
         self.goal = goal
+        self._column_stale = True
         ft = self.frame_task
         if self._frame_at is not None:
             position, rotation, dp, omega = self._frame_at(goal)
@@ -281,6 +282,7 @@ class PathTask(Task):
         buffers = self._buffers
         if buffers is None or buffers[0].shape[1] != J.shape[1] + 1:
             buffers = self._buffers = (np.zeros((self.dim, J.shape[1] + 1)), np.zeros(self.dim))
+            self._column_stale = True
         J_out, e_out = buffers
         scale = self._scale
         if scale is None:
@@ -292,7 +294,9 @@ class PathTask(Task):
         else:
             np.multiply(J, scale, out=J_out[:-1, :-1])
             np.multiply(e, scale, out=e_out[:-1])
-        J_out[:, -1] = self._mu_column
+        if self._column_stale:  # μ's column changes at an aim only
+            J_out[:, -1] = self._mu_column
+            self._column_stale = False
         return J_out, e_out
 
     def error_from(self, e: np.ndarray) -> np.ndarray:
