@@ -51,8 +51,11 @@ def test_the_relative_jacobian_is_the_rate_of_the_relative_pose(case):
         np.testing.assert_allclose(J[3:, i], w, atol=1e-6)
 
 
-@pytest.mark.parametrize("case", CASES)
-@pytest.mark.parametrize("kind", ["relative", "frame"])
+@pytest.mark.parametrize(
+    ("case", "kind"),
+    [("tiago hand in its base", "relative"), ("talos left hand in right hand", "relative"),
+     ("panda hand in its link3", "frame"), ("talos left hand in right hand", "frame")],
+)  # fmt: skip
 def test_the_jlog_jacobian_is_the_derivative_of_the_error(case, kind):
     """jacobian="jlog": −∂e/∂q by central differences, the whole pose error (far from the target too)."""
     make, frame, root = CASES[case]

@@ -125,6 +125,9 @@ class Constraint(ABC):
     hard: ClassVar[bool] = False
     #: the row count may change (through ``set_obstacles``): a problem then lays itself out again
     resizable: ClassVar[bool] = False
+    #: a box that may exclude Δq = 0 with nothing violated (an acceleration limit while the joints move): a level
+    #: does not take such a side for a row already violated at the state
+    moving: ClassVar[bool] = False
 
     @abstractmethod
     def evaluate(self, state: KinematicState, dt: float) -> Inequality | Bounds | Equality:

@@ -154,6 +154,28 @@ def _sigma_min(JJt: np.ndarray) -> float:
     return math.sqrt(max(lam, 0.0))
 
 
+def _check_objective(objective: Any, robot: Robot) -> Any:
+    """The null-space objective (None, or a task of nv rows whose Jacobian is the identity).
+
+    Raises:
+        InputError: not such a task.
+    """
+    if objective is None:
+        return None
+    for attr in ("dim", "name", "error", "jacobian"):
+        if not hasattr(objective, attr):
+            raise InputError(
+                f"GradientProjection objective must be a task (dim, name, error, jacobian), got {objective!r}"
+            )
+    J = np.asarray(objective.jacobian(KinematicState(robot)))
+    if objective.dim != robot.nv or not np.array_equal(J, np.eye(robot.nv)):
+        raise InputError(
+            f"GradientProjection objective {objective.name!r} must be a joint-space step ({robot.nv} rows, J = I), "
+            f"got {objective.dim} rows (e.g. ManipulabilityTask, DistancePotentialTask, PostureTask(base=True))"
+        )
+    return objective
+
+
 class GradientProjection:
     """δθ = J⁺ δx + (I − J⁺J) Σ_j F_j (eqs. 2.1–2.5; see the module docstring), for any task.
 
@@ -167,10 +189,14 @@ class GradientProjection:
             :class:`qpik.distances.DistanceModel`, e.g. a scenario's ``link_distances()``; default
             :func:`qpik.closest_points.link_distance_model`: coal on the collision bodies, else the link
             segments). Given with ``obstacles``, it is set to them.
+        objective: a joint-space objective projected into the null space beside Khatib's forces: a task with
+            J = I whose error is a step Δq₀ per sample [rad] (e.g. :class:`qpik.tasks.ManipulabilityTask`,
+            a :class:`qpik.tasks.PostureTask` with its base); δθ = J⁺ δx + P (z + Δq₀).
         **params: :class:`GPMParams` by name.
 
     Raises:
-        InputError: not a redundant arm, bad parameters, no control point.
+        InputError: not a redundant arm, bad parameters, no control point, an objective whose Jacobian is not
+            the identity.
     """
 
     name = "gpm"
@@ -182,9 +208,11 @@ class GradientProjection:
         obstacles: Sequence[Obstacle] = (),
         points: Sequence[BodyPoint | str] = (),
         distances: Any = None,
+        objective: Any = None,
         **params: Any,
     ):
         self.robot, self.task = robot, task
+        self.objective = _check_objective(objective, robot)
         self.params = p = build_params(GPMParams, params, "GradientProjection")
         m, n = task.dim, robot.nv
         if n <= m:
@@ -218,7 +246,7 @@ class GradientProjection:
         self._pairs: PairDistances | None = None
         self.limit = StepLimit(robot, p.limit_step)
         self._planar: Any = None
-        if self.avoid == "points" and self.safety is None:
+        if self.avoid == "points" and self.safety is None and self.objective is None:
             self._planar = select_planar(
                 p.kinematics,
                 lambda: PlanarGPM(robot, task, self.points, obstacles, p.eta, p.rho0, p.rho_floor),
@@ -306,7 +334,8 @@ class GradientProjection:
                     np.zeros(self.robot.nv), "failed", message=f"task {self.task.name!r}: non-finite error"
                 )
             z, U = self.null_space_vector(state)
-        result = self._step(J, dx, z, U, scale)
+        extra = self.objective.error(state) if self.objective is not None else None
+        result = self._step(J, dx, z, U, scale, extra)
         if self.safety is None or result.status != "ok":
             return result
         return self._filtered(state, result, J, dt)
@@ -332,10 +361,15 @@ class GradientProjection:
             return StepResult(np.zeros(self.robot.nv), "singular", message="J Jᵀ is numerically singular")
         return StepResult(dq, "ok", 1, info={"sigma_min_JE": math.sqrt(max(lam, 0.0)), "U": U, "z_norm": zn})
 
-    def _step(self, J: np.ndarray, dx: np.ndarray, z: np.ndarray, U: float, scale: float) -> StepResult:
-        """δθ = J⁺ δx + P z from the task Jacobian J, the task error δx and Khatib's z (times ``scale``)."""
+    def _step(
+        self, J: np.ndarray, dx: np.ndarray, z: np.ndarray, U: float, scale: float, extra: np.ndarray | None = None
+    ) -> StepResult:
+        """δθ = J⁺ δx + P z from the task Jacobian J, the task error δx and Khatib's z (times ``scale``), plus the
+        objective's step ``extra`` [rad] in the null space."""
         p = self.params
         z = z * scale
+        if extra is not None:
+            z = z + extra
         if p.damping == 0.0:
             JJt = J @ J.T
             # J⁺ z is the task-space part of z; P z = z − J⁺(J z) without forming P: δθ = Jᵀ y + z, J Jᵀ y = δx − J z

@@ -283,6 +283,8 @@ class LevelTerms:
         self.lower = np.full(nv, -np.inf)
         self.upper = np.full(nv, np.inf)
         self._box_source = self._fused_box(sources)
+        #: a Bounds that may exclude Δq = 0 with nothing violated (``Constraint.moving``) is in the box
+        self._moving = any(getattr(s.constraint, "moving", False) for s in self.bounds)
         self.constraint_names = tuple(n for c in level.constraints for n in c.names)
         self.row_counts = tuple(len(c.names) for c in level.constraints)
 
@@ -394,11 +396,16 @@ class LevelTerms:
         lo, hi = self.lower, self.upper
         lo.fill(-np.inf)
         hi.fill(np.inf)
+        outside = False
         for slot in self.bounds:
             value = slot.source(state, dt)
             np.maximum(lo, value.lower, out=lo)
             np.minimum(hi, value.upper, out=hi)
-        outside = bool(self.bounds) and (max(lo.tolist()) > CONFLICT_TOL or min(hi.tolist()) < -CONFLICT_TOL)
+            if self._moving and not getattr(slot.constraint, "moving", False):
+                excludes = max(value.lower.tolist()) > CONFLICT_TOL or min(value.upper.tolist()) < -CONFLICT_TOL
+                outside = outside or excludes
+        if not self._moving:
+            outside = bool(self.bounds) and (max(lo.tolist()) > CONFLICT_TOL or min(hi.tolist()) < -CONFLICT_TOL)
         return lo, hi, outside
 
     def box_names(self, state: KinematicState, dt: float) -> tuple[str, ...]:
@@ -443,7 +450,16 @@ class LevelTerms:
                 else:
                     hs = h[slot.rows].tolist()
                     out += [n for n, v in zip(slot.constraint.names, hs, strict=True) if v < 0.0]
-        if outside:
+        if outside and self._moving:  # the sides of the boxes that say a violation (not a moving one's)
+            for slot in self.bounds:
+                if not getattr(slot.constraint, "moving", False):
+                    v: Any = slot.constraint.evaluate(state, dt)
+                    out += [
+                        n
+                        for n, a, b in zip(v.names, v.lower.tolist(), v.upper.tolist(), strict=True)
+                        if a > CONFLICT_TOL or b < -CONFLICT_TOL
+                    ]
+        elif outside:
             lo, hi, _ = self.box(state, dt)
             names = self.box_names(state, dt)
             out += [

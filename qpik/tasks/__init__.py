@@ -6,11 +6,13 @@
 - :class:`DistancePotentialTask`: descent of g = Σ 1/d over control points (the EJM objective).
 - :class:`RelativeFrameTask`: one frame's pose in another frame of the robot.
 - :class:`CenterOfMassTask`: the centre of mass towards a world target.
+- :class:`ManipulabilityTask`: ascent of Yoshikawa's manipulability (a secondary objective).
 """
 
 from qpik.tasks.base import Task
 from qpik.tasks.com import CenterOfMassTask
 from qpik.tasks.frame import ROWS, FrameTask
+from qpik.tasks.manipulability import ManipulabilityTask
 from qpik.tasks.path import PathTask
 from qpik.tasks.posture import PostureTask
 from qpik.tasks.potential import DistancePotentialTask
@@ -21,6 +23,7 @@ __all__ = [
     "CenterOfMassTask",
     "DistancePotentialTask",
     "FrameTask",
+    "ManipulabilityTask",
     "PathTask",
     "PostureTask",
     "RelativeFrameTask",
