@@ -1,6 +1,6 @@
 """Randomised benchmark on the Panda: seeded circle targets with a sphere near the path, per controller.
 
-Run:  python experiments/panda_campaign.py --problems 200 --seed 7 --workers 2 [--out DIR]
+Run:  python experiments/panda_campaign.py --problems 200 --seed 7 --workers 2 [--out DIR] [--set KEY=VALUE ...]
       python experiments/panda_campaign.py --problems 200 --seed 7 --controllers qp,hqp --follow trajectory,path
       python experiments/panda_campaign.py ... --task position   (the same problems, the hand's orientation free)
       python experiments/panda_campaign.py --builtin     (the figures of panda-sphere and ur5-box)
@@ -45,8 +45,17 @@ import numpy as np
 
 from qpik.collision import CoalDistanceModel
 from qpik.constraints.damper import SELF_SAFETY_DISTANCE
-from qpik.runs import PreparedRun, build_controller, execute, parameter_names, prepare_run
+from qpik.runs import (
+    PreparedRun,
+    build_controller,
+    controller_settings,
+    execute,
+    parameter_names,
+    prepare_run,
+    split_settings,
+)
 from qpik.state import KinematicState
+from qpik.studies.campaign.failures import KINDS, failure_counts
 from qpik.studies.campaign.panda import SETTINGS, Problem, draw, hand_on_path_clearance, problem_scenario
 from qpik.studies.campaign.statistics import median, wilson_interval
 from qpik.studies.parallel import run_tasks
@@ -63,11 +72,15 @@ MEDIAN_KEYS = (
 )
 
 
-def run_one(task: tuple[Problem, str, str, str]) -> dict[str, Any]:
-    """Run one controller on one problem: the DESIGN §2 metrics plus the campaign's own figures."""
-    problem, name, follow, task_type = task
+def run_one(task: tuple[Problem, str, str, str] | tuple[Problem, str, str, str, dict[str, Any]]) -> dict[str, Any]:
+    """Run one controller on one problem: the DESIGN §2 metrics plus the campaign's own figures.
+
+    ``task`` is (problem, controller, follow, task type) and, optionally, parameters of the controller over the
+    campaign's (a parameter study's point)."""
+    problem, name, follow, task_type, *more = task
     scene = problem_scenario(problem, task_type)
     params: dict[str, Any] = {k: v for k, v in SETTINGS.items() if k in parameter_names(name)}
+    params.update(more[0] if more else {})
     if follow != "trajectory":
         params["follow"] = follow
     traj, row = execute(PreparedRun(scene, build_controller(scene, name, params, None)))
@@ -104,9 +117,9 @@ def run_one(task: tuple[Problem, str, str, str]) -> dict[str, Any]:
     return row
 
 
-def failed(task: tuple[Problem, str, str, str], message: str) -> dict[str, Any]:
+def failed(task: tuple[Problem, str, str, str] | tuple[Problem, str, str, str, dict], message: str) -> dict[str, Any]:
     """The row of a run that raised (one problem must not lose the campaign)."""
-    problem, name, follow, _ = task
+    problem, name, follow, *_ = task
     return {"problem": problem.index, "controller": name, "run": name if follow == "trajectory" else f"{name}/{follow}",
             "error": message}  # fmt: skip
 
@@ -149,6 +162,7 @@ def summarise(rows: list[dict[str, Any]], controllers: list[str]) -> list[dict[s
                 "medians": {k: median(r.get(k) for r in mine) for k in MEDIAN_KEYS},
                 "completion_ratio_median": median(r.get("completion_ratio") for r in mine),
                 "completion_ratio_p90": _percentile([r.get("completion_ratio") for r in mine], 90),
+                "failures": failure_counts(mine),
             }
         )
     return out
@@ -196,6 +210,16 @@ def markdown(summary: list[dict[str, Any]]) -> str:
             f"| {mm(m['min_clearance_links'])} | {m['step_time_median_us']:.0f} "
             f"| {s['completion_ratio_median']:.2f} / {s['completion_ratio_p90']:.2f} |"
         )
+    return "\n".join(lines)
+
+
+def failure_markdown(summary: list[dict[str, Any]]) -> str:
+    """Per controller, its runs by the kind of their first failure (qpik.studies.campaign.failures)."""
+    kinds = [k for k in KINDS if any(s["failures"].get(k) for s in summary)]
+    kinds += sorted({k for s in summary for k in s["failures"]} - set(kinds))
+    lines = ["| controller | " + " | ".join(kinds) + " |", "|---|" + "---|" * len(kinds)]
+    for s in summary:
+        lines.append(f"| {s['controller']} | " + " | ".join(str(s["failures"].get(k, 0)) for k in kinds) + " |")
     return "\n".join(lines)
 
 
@@ -247,6 +271,8 @@ def main() -> None:
                         help="the hand holds its orientation (pose, the campaign's) or not (position)")  # fmt: skip
     parser.add_argument("--out", type=Path, help="write problems.json, runs.json, summary.json, summary.md")
     parser.add_argument("--builtin", action="store_true", help="only print the panda-sphere and ur5-box figures")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="a parameter over the campaign's, for every controller that has it")  # fmt: skip
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
@@ -256,7 +282,8 @@ def main() -> None:
     t0 = time.perf_counter()
     problems = [draw(args.seed, i) for i in range(args.problems)]
     modes = [f.strip() for f in args.follow.split(",") if f.strip()]
-    tasks = [(p, c, f, args.task) for p in problems for c in controllers for f in modes]
+    extra = controller_settings(controllers, split_settings(args.set))
+    tasks = [(p, c, f, args.task, extra[c]) for p in problems for c in controllers for f in modes]
     controllers = [c if f == "trajectory" else f"{c}/{f}" for c in controllers for f in modes]
     batch = run_tasks(run_one, tasks, failure=failed, workers=args.workers, progress=True, label="panda campaign")
     rows = [r for r in batch.results if r is not None]
@@ -264,18 +291,21 @@ def main() -> None:
     wall = time.perf_counter() - t0
     table = markdown(summary)
     print(
-        f"{args.problems} problems (seed {args.seed}, {args.task} task), {len(controllers)} controllers, "
+        f"{args.problems} problems (seed {args.seed}, {args.task} task{''.join(', ' + s for s in args.set)}), "
+        f"{len(controllers)} controllers, "
         f"{args.workers} workers: {wall:.0f} s; draws per problem: mean "
         f"{np.mean([p.draws for p in problems]):.2f}; far samples per problem: median "
         f"{np.median([r.get('far_samples', 0) for r in rows if r['run'] == controllers[0]]):.0f}"
     )
     print(table)
+    print("\nFirst failure of each run, by kind:\n")
+    print(failure_markdown(summary))
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "problems.json").write_text(json.dumps([dataclasses.asdict(p) for p in problems], indent=1))
         (args.out / "runs.json").write_text(json.dumps(rows, indent=1))
         (args.out / "summary.json").write_text(json.dumps(summary, indent=1))
-        (args.out / "summary.md").write_text(table + "\n")
+        (args.out / "summary.md").write_text(table + "\n\n" + failure_markdown(summary) + "\n")
 
 
 if __name__ == "__main__":

@@ -237,3 +237,84 @@ def _same(got, want, where):
         assert got == pytest.approx(want, rel=1e-9, abs=1e-9), where
     else:
         assert got == want, where
+
+
+# ----------------------------------------------------------------------------- EJM over the links' closest points
+def _objective(robot, sphere, q):
+    """g = Σ 1/d over every body × sphere pair, from coal's exact distances (an independent model)."""
+    d = CoalDistanceModel(robot, [sphere]).evaluate(KinematicState(robot, q), with_rows=False).d
+    return float(np.sum(1.0 / d))
+
+
+def _numeric_gradient(f, robot, q, h=1e-6):
+    out = np.empty(robot.nv)
+    for k in range(robot.nv):
+        e = np.zeros(robot.nv)
+        e[k] = h
+        out[k] = (f(pin.integrate(robot.model, q, e)) - f(pin.integrate(robot.model, q, -e))) / (2 * h)
+    return out
+
+
+@pytest.mark.parametrize(("rows", "r"), [("pose", 1), ("position", 4)])
+def test_ejm_links_objective_on_the_panda(elbow_scene, rows, r):
+    """Any degree of redundancy: N is n × r with J_E N = 0, ∇g at the moving witness points is the gradient of
+    Σ 1/d (finite differences of coal's distances), f_c = Nᵀ∇g, and J_ext is square."""
+    from qpik.controllers import ExtendedJacobianNewton
+
+    robot, q, sphere = elbow_scene
+    task = FrameTask(robot, "panda_hand", rows=rows)
+    task.set_target_from_state(KinematicState(robot, q))
+    ejm = ExtendedJacobianNewton(robot, task, [sphere], objective="links")
+    assert ejm.objective == "links"
+    s = ejm.extended.evaluate(q)
+    assert s.N.shape == (7, r) and s.J_ext.shape == (7, 7)
+    np.testing.assert_allclose(s.JE @ s.N, 0, atol=1e-12 * np.abs(s.N).max())
+    assert s.g == pytest.approx(_objective(robot, sphere, q), rel=1e-9)
+    grad = _numeric_gradient(lambda x: _objective(robot, sphere, x), robot, q)
+    np.testing.assert_allclose(s.grad, grad, rtol=1e-5, atol=1e-6 * np.abs(grad).max())
+    np.testing.assert_allclose(s.fc, s.N.T @ s.grad, rtol=1e-12)
+
+
+def test_ejm_newton_reaches_an_optimum_of_g_on_the_self_motion(elbow_scene):
+    """Pose task (r = 1): one sample converges (‖ε‖ ≤ ε_d) to a configuration where ∇g, by finite differences of
+    coal's distances, has no component along the self-motion (the null vector of J_E by SVD); θ was not one, so
+    the faithful method jumps there in one sample (flagged over_velocity). From there the transpose iteration
+    (eq. 3.5) converges for the next reference."""
+    from qpik.controllers import ExtendedJacobian, ExtendedJacobianNewton
+
+    robot, q, sphere = elbow_scene
+    state = KinematicState(robot, q)
+    task = FrameTask(robot, "panda_hand", rows="pose")
+    task.set_target_from_state(state)
+    start = state.frame_position(task.frame_id)
+    task.target_position = start + np.array([0.003, -0.002, 0.001])
+    newton = ExtendedJacobianNewton(robot, task, [sphere], objective="links", limit_step=False)
+    newton.reset(state)
+    result = newton.solve(state, 0.01)
+    assert result.status == "over_velocity" and result.info["eps_norm"] <= 1e-3
+    q1 = pin.integrate(robot.model, q, result.dq)
+
+    def along_self_motion(x):
+        v = np.linalg.svd(task.jacobian(KinematicState(robot, x)))[2][-1]
+        grad = _numeric_gradient(lambda y: _objective(robot, sphere, y), robot, x)
+        return abs(v @ grad) / np.linalg.norm(grad)
+
+    assert along_self_motion(q1) < 1e-3 < 0.1 < along_self_motion(q)
+    task.target_position = start + np.array([0.005, -0.002, 0.001])
+    transpose = ExtendedJacobian(robot, task, [sphere], objective="links", limit_step=False)
+    state1 = KinematicState(robot, q1)
+    transpose.reset(state1)
+    step = transpose.solve(state1, 0.01)
+    assert step.status == "ok" and step.iterations > 1 and step.info["eps_norm"] <= 1e-3
+
+
+def test_ejm_newton_defaults_on_panda_sphere_keep_the_bodies_out():
+    """ejm-newton as `qpik run panda-sphere` builds it, past the samples where the hand meets the sphere: no
+    body inside it (coal on the saved motion), the singularity indicators recorded."""
+    run = prepare_run("panda-sphere", "ejm-newton", None, {})
+    assert run.controller.params.objective == "links" and run.controller.params.d_s == 0.02
+    traj, row = execute(run, steps=150)
+    obstacle, own = _coal_clearances(run, traj)
+    assert row["penetration_steps"] == 0 and obstacle >= 0.02 - 1e-3 and own > 0
+    assert traj.info["held_pairs"].max() >= 1  # the filter held the hand off the path
+    assert {"det_Jext", "det_Ja", "algorithmic_crossings"} <= set(row["indicators"])

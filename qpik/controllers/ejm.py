@@ -12,8 +12,9 @@ where J_a holds the first m columns of J_E and J_b the others, for any degree of
 paper's g = Σ 1/d_j over the control points (``objective="points"``, second derivatives in closed form),
 over the link segments (``objective="segments"``), or over the links' closest points to every
 obstacle (``objective="links"``, :mod:`qpik.closest_points`: the collision bodies by coal on a 3D arm),
-the 3D form; for the last two the second derivatives are central finite differences of f_c, since the
-closest point slides along the link. ``objective="auto"`` (default) is "points" when control points are
+the 3D form; for the last two the second derivatives are finite differences of f_c (central for the
+segments, forward for the links: n evaluations of coal's distances instead of 2n), since the closest point
+slides along the link. ``objective="auto"`` (default) is "points" when control points are
 named, else "links".
 
 Per sample k, from θ⁽⁰⁾ = θ(k−1), the transpose-Jacobian iteration of eq. 3.5:
@@ -324,12 +325,15 @@ class PinocchioExtended:
             h = self.fd_step
             n = self.model.nv
             Jc = np.empty((n - JE.shape[0], n))
+            fc = N.T @ obj.grad
             for k in range(n):
                 dq = np.zeros(n)
                 dq[k] = h
-                Jc[:, k] = (self.fc(pin.integrate(self.model, q, dq)) - self.fc(pin.integrate(self.model, q, -dq))) / (
-                    2 * h
-                )
+                up = self.fc(pin.integrate(self.model, q, dq))
+                if self.links_objective:  # forward differences: n evaluations of f_c (coal's) instead of 2n
+                    Jc[:, k] = (up - fc) / h
+                else:
+                    Jc[:, k] = (up - self.fc(pin.integrate(self.model, q, -dq))) / (2 * h)
         return ExtendedSystem(e, JE, N, det, obj.g, obj.grad, N.T @ obj.grad, Jc)
 
 
@@ -644,7 +648,8 @@ class EJMParams:
             algorithmic singularity; 2000 (≈ twice the typical count) keeps a full run to seconds.
         ramp_samples: K of Seraji's ramp f_cd(k) = (1 − s(k)) f_c(θ0) (0: f_cd = 0, the paper).
         kinematics: "auto" (closed-form planar path when it applies), "planar" or "pinocchio".
-        hessian: "analytic" or "fd" (central differences of f_c); the segments objective always uses "fd".
+        hessian: "analytic" or "fd" (central differences of f_c); the segments and links objectives always use
+            finite differences (forward for the links).
         fd_step: finite-difference step [rad].
         divergence: ‖ε‖ above this factor times its start value ends the sample as "failed".
         d_s: safety distance [m] of the safety filter on every iteration's step (module doc); None: off.

@@ -60,8 +60,10 @@ UR5_Q0 = (0.0, -1.2, 1.6, -1.97, -1.57, 0.0)
 #: the peer benchmark's posture task: weight w_p [m²/rad²] and gain (the whole q0 ⊖ q per sample)
 PEER_POSTURE = {"posture": 1e-3, "posture_gain": 1.0}
 #: GPM's potential at the scale of these arms: η [m²·rad] per sample, ρ0 [m] (the paper's η = 0.2, ρ0 = 1.5 m
-#: are for its 2 m links); the scenes' d_s then switches on the methods' safety filter
-PAPER_METHODS_3D = {"eta": 1e-5, "rho0": 0.1}
+#: are for its 2 m links): the best of experiments/panda_gpm_study.py on 20 Panda problems apart from the
+#: campaign's (every η from 1e-7 to 1e-2 with ρ0 from 0.05 to 0.3 m tied within 0.1 mm but η = 1e-2, ρ0 ≥ 0.1 m);
+#: the scenes' d_s then switches on the methods' safety filter
+PAPER_METHODS_3D = {"eta": 1e-5, "rho0": 0.05}
 
 
 def example_robot_data_dir() -> Path:
@@ -204,7 +206,7 @@ def _peer_scene(name: str, with_sphere: bool) -> Scenario:
         links=tuple(robot.chain_segments("panda_hand")),
         control_points=_panda_control_points(robot),
         tolerance=0.35,
-        controller={"type": "qp", **PEER_POSTURE, **({"d_s": 0.02} if with_sphere else {})},
+        controller={"type": "qp", **PEER_POSTURE, **({"d_s": 0.02} if with_sphere else {}), **PAPER_METHODS_3D},
         distance_model=coal_distance_factory(bodies=PEER_BODIES),
     )
 

@@ -22,7 +22,7 @@ from qpik.collision import CoalDistanceModel, coal_distance_factory, obstacle_sh
 from qpik.exceptions import InputError
 from qpik.geometry import Sphere
 from qpik.paths import CirclePath
-from qpik.scenarios.arms import PANDA_Q0, panda, panda_srdf
+from qpik.scenarios.arms import PANDA_Q0, PAPER_METHODS_3D, panda, panda_srdf
 from qpik.scenarios.base import Scenario
 from qpik.state import KinematicState
 
@@ -88,7 +88,7 @@ def problem_scenario(problem: Problem, task_type: str = "pose") -> Scenario:
             robot.body_point("panda_hand"),
         ),
         tolerance=TOLERANCE,
-        controller={"type": "qp", **SETTINGS},
+        controller={"type": "qp", **SETTINGS, **PAPER_METHODS_3D},
         distance_model=coal_distance_factory(self_collision=True, srdf=panda_srdf()),
     )
 
