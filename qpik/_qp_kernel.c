@@ -441,6 +441,79 @@ static PyObject *rotation_defect(PyObject *self, PyObject *const *args, Py_ssize
     return PyFloat_FromDouble(defect);
 }
 
+/*
+ * compact_rows(A, lo, up, eq, slot, used, A_out, lo_out, up_out) -> 0, or -1 when the slots are full
+ * qpik/solvers.py CompactRows: the rows of A (m, n) with a finite bound (or declared equalities, eq (m,) of 0/1, or
+ * None) handed on in slots of A_out (cap, n), lo_out, up_out (cap,). slot (m,) holds each row's slot (-1: none) and
+ * used (cap,) which slots are taken (0/1), both kept from call to call: a row that lost its bounds frees its slot
+ * (zeroed, unbounded), one that gained them takes the first free slot, and every bounded row is copied in.
+ */
+static PyObject *compact_rows(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (check_nargs(nargs, 9, "compact_rows(A, lo, up, eq, slot, used, A_out, lo_out, up_out)") < 0) return NULL;
+    Buf bufs[9], *const bA = bufs, *const bl = bufs + 1, *const bu = bufs + 2, *const be = bufs + 3,
+                 *const bs = bufs + 4, *const bused = bufs + 5, *const bAo = bufs + 6, *const blo = bufs + 7,
+                 *const buo = bufs + 8;
+    memset(bufs, 0, sizeof bufs);
+    PyObject *result = NULL;
+    if (get_buf(args[0], bA, 0, 0, 0, "A") < 0 || get_buf(args[1], bl, 0, 0, 0, "lo") < 0 ||
+        get_buf(args[2], bu, 0, 0, 0, "up") < 0 || get_buf(args[3], be, 0, 1, 0, "eq") < 0 ||
+        get_buf(args[4], bs, 1, 0, 0, "slot") < 0 || get_buf(args[5], bused, 1, 0, 0, "used") < 0 ||
+        get_buf(args[6], bAo, 1, 0, 0, "A_out") < 0 || get_buf(args[7], blo, 1, 0, 0, "lo_out") < 0 ||
+        get_buf(args[8], buo, 1, 0, 0, "up_out") < 0)
+        goto done;
+    const Py_ssize_t m = bl->len, cap = blo->len, n = m ? bA->len / m : 0;
+    if ((bA->len != m * n && size_error("A", bA->len, m * n) < 0) || (bu->len != m && size_error("up", bu->len, m) < 0) ||
+        (be->held && be->len != m && size_error("eq", be->len, m) < 0) ||
+        (bs->len != m && size_error("slot", bs->len, m) < 0) || (bused->len != cap && size_error("used", bused->len, cap) < 0) ||
+        (bAo->len != cap * n && size_error("A_out", bAo->len, cap * n) < 0) ||
+        (buo->len != cap && size_error("up_out", buo->len, cap) < 0))
+        goto done;
+    const double *A = bA->p, *lo = bl->p, *up = bu->p, *eq = be->p;
+    double *slot = bs->p, *used = bused->p, *Ao = bAo->p, *loo = blo->p, *upo = buo->p;
+    for (Py_ssize_t i = 0; i < m; i++) { /* rows that lost their bounds free their slots */
+        const int bounded = up[i] < INFINITY || lo[i] > -INFINITY || (eq != NULL && eq[i] != 0.0);
+        if (!bounded && slot[i] >= 0.0) {
+            const Py_ssize_t s = (Py_ssize_t)slot[i];
+            if (s >= cap) {
+                PyErr_Format(PyExc_ValueError, "row %zd holds slot %zd of %zd", i, s, cap);
+                goto done;
+            }
+            used[s] = 0.0;
+            memset(Ao + s * n, 0, sizeof(double) * (size_t)n);
+            loo[s] = -INFINITY;
+            upo[s] = INFINITY;
+            slot[i] = -1.0;
+        }
+    }
+    Py_ssize_t free_at = 0;
+    for (Py_ssize_t i = 0; i < m; i++) {
+        const int bounded = up[i] < INFINITY || lo[i] > -INFINITY || (eq != NULL && eq[i] != 0.0);
+        if (!bounded) continue;
+        if (slot[i] < 0.0) {
+            while (free_at < cap && used[free_at] != 0.0) free_at++;
+            if (free_at == cap) {
+                result = PyLong_FromLong(-1);
+                goto done;
+            }
+            slot[i] = (double)free_at;
+            used[free_at] = 1.0;
+        }
+        const Py_ssize_t s = (Py_ssize_t)slot[i];
+        if (s >= cap) {
+            PyErr_Format(PyExc_ValueError, "row %zd holds slot %zd of %zd", i, s, cap);
+            goto done;
+        }
+        memcpy(Ao + s * n, A + i * n, sizeof(double) * (size_t)n);
+        loo[s] = lo[i];
+        upo[s] = up[i];
+    }
+    result = PyLong_FromLong(0);
+done:
+    release_all(bufs, 9);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"level_qp", (PyCFunction)(void (*)(void))level_qp, METH_FASTCALL,
      "level_qp(Et, bt, eps, E, f, G, up, active, lower, upper, x) -> 1 accepted, 0 rejected, -1 singular: a "
@@ -453,6 +526,9 @@ static PyMethodDef methods[] = {
      "pose_error(p_target, R_target, p, R, e) -> None: e = [p_target − p ; log3(R_target Rᵀ)] into e (6,)."},
     {"residual_sq", (PyCFunction)(void (*)(void))residual_sq, METH_FASTCALL,
      "residual_sq(x, G, h, lower, upper, E, b, w) -> squared violations of G x <= h, the box and E x = b."},
+    {"compact_rows", (PyCFunction)(void (*)(void))compact_rows, METH_FASTCALL,
+     "compact_rows(A, lo, up, eq, slot, used, A_out, lo_out, up_out) -> 0, or -1 when full: the bounded rows of A "
+     "kept in their slots of A_out (qpik/solvers.py CompactRows)."},
     {"rotation_defect", (PyCFunction)(void (*)(void))rotation_defect, METH_FASTCALL,
      "rotation_defect(R) -> max |RᵀR − I| of a row-major 3×3 array (+inf: not finite, or det R <= 0)."},
     {NULL, NULL, 0, NULL},
@@ -471,7 +547,7 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT,
 /* LAYOUT: the version of the functions above; qpik.kernels hands the kernel out only when it knows it. */
 PyMODINIT_FUNC PyInit__qp_kernel(void) {
     PyObject *mod = PyModule_Create(&module);
-    if (mod != NULL && PyModule_AddIntConstant(mod, "LAYOUT", 3) < 0) {
+    if (mod != NULL && PyModule_AddIntConstant(mod, "LAYOUT", 4) < 0) {
         Py_DECREF(mod);
         return NULL;
     }

@@ -46,12 +46,14 @@ import coal
 import numpy as np
 import pinocchio as pin
 
+from qpik.broadphase import CAPSULE, HALF_SPACE, WORLD, XY_CAPSULE, Capsules, fit_capsule
 from qpik.distances import DistanceSet, obstacle_velocity3
 from qpik.exceptions import InputError, RobotLoadError, UnknownNameError
-from qpik.geometry import Circle, Obstacle, Shape3D, Sphere
+from qpik.geometry import Circle, HalfSpace, Obstacle, Shape3D, Sphere
+from qpik.kernels import distance as _dk
 from qpik.robot import Robot
 from qpik.state import KinematicState
-from qpik.support import CONTACT_POINTS, RowLayout, SupportPoints, geometry_support_points, support_rows
+from qpik.support import CONTACT_POINTS, RowLayout, SupportPoints, geometry_support_points
 from qpik.vecmath import cross_rows
 
 __all__ = ["CoalDistanceModel", "convex_collision_model", "load_arm", "srdf_disabled_pairs"]
@@ -370,9 +372,14 @@ class CoalDistanceModel:
             geom.computeLocalAABB()
             centers.append(objs[i].placement.act(np.array(geom.aabb_center)))
             radii.append(float(geom.aabb_radius))
+        support = [geometry_support_points(objs[i]) for i in used]
         self._contact = SupportPoints(
-            [(objs[i].parentJoint, *geometry_support_points(objs[i])) for i in used], int(contact_points)
+            [(objs[i].parentJoint, p, r) for i, (p, r) in zip(used, support, strict=True)], int(contact_points)
         )
+        #: each body's bounding capsule (a, b, r) in its joint's frame (the AABB's sphere without support points)
+        self._body_capsules = [
+            fit_capsule(p, r) if len(p) else (c, c, rad) for (p, r), c, rad in zip(support, centers, radii, strict=True)
+        ]
         self._local_centers = np.array(centers).reshape(-1, 3)
         self._local_h = np.concatenate([self._local_centers, np.ones((len(used), 1))], axis=1)[:, :, None]
         self._radii = np.array(radii)
@@ -415,6 +422,7 @@ class CoalDistanceModel:
         self._build_pairs()
         self._prepare_broadphase()
         self._prepare_sphere_path()
+        self._prepare_sparse()
 
     def _place(self) -> None:
         """What the obstacles' positions and velocities fix: the coal placements, the broadphase centres and
@@ -425,6 +433,7 @@ class CoalDistanceModel:
         if self._sphere_path:
             self._place_spheres()
         self._place_velocities()
+        self._place_capsules()
 
     def _build_geometry(self) -> None:
         """The geometry model: robot geometries, then one per obstacle; pairs in set order."""
@@ -484,6 +493,58 @@ class CoalDistanceModel:
         velocity.setflags(write=False)
         self._velocity = velocity
         self._moving = bool(velocity.any())
+
+    def _prepare_sparse(self) -> None:
+        """The damper rows' path (:meth:`damper_terms`): the bounding capsules of every body and obstacle and the
+        pairs between them (:mod:`qpik.broadphase`), a GeometryData of its own whose pairs are active only while
+        their capsules are within the cut-off, and the row buffers (valid until the next call)."""
+        B, O = len(self.body_names), len(self.obstacles)  # noqa: E741
+        n_b = len(self._obstacle_bodies)
+        pairs = [(int(self._obstacle_bodies[i]), B + k) for k in range(O) for i in range(n_b)]
+        pairs += [(int(a), int(b)) for a, b in zip(self._self_a, self._self_b, strict=True)]
+        self._capsules = Capsules(B + O, np.array(pairs, dtype=float).reshape(-1, 2))
+        for k, (a, b, r) in enumerate(self._body_capsules):
+            self._capsules.set(k, CAPSULE, int(self._body_joint[k]), a, b, r)
+        self._obstacle_capsules = [_local_capsule(o) for o in self.obstacles]
+        gdata = pin.GeometryData(self._gmodel)
+        for req in gdata.distanceRequests:
+            req.enable_signed_distance = True
+            req.gjk_tolerance = self.gjk_tolerance
+        gdata.deactivateAllCollisionPairs()
+        self._sparse_gdata = gdata
+        self._sparse_results = list(gdata.distanceResults)
+        self._sparse_on = np.zeros(len(self.names), dtype=bool)
+        self._last_active = b""  # the active pairs' bytes (an unchanged set is recognised at once)
+        R, nv = len(self.row_names), self._model.nv
+        self._out_d, self._out_rows, self._out_normal = np.full(R, np.inf), np.zeros((R, nv)), np.zeros((R, 3))
+        self._out_normal[:, 2] = 1.0
+        self._written = self._cleared = np.zeros(0, dtype=int)
+        #: how many times :meth:`damper_terms` filled the row buffers (their arrays change at each)
+        self.buffer_calls = 0
+        self._joint_a = self._body_joint[self._pair_a].astype(float)  # each pair's joints (−1: an obstacle)
+        self._joint_b = np.where(self._pair_b >= 0, self._body_joint[np.maximum(self._pair_b, 0)], -1).astype(float)
+
+    def _place_capsules(self) -> None:
+        """The obstacles' capsules in the world, and each damper row's obstacle velocity [m/s]."""
+        B = len(self.body_names)
+        for k, (o, local) in enumerate(zip(self.obstacles, self._obstacle_capsules, strict=True)):
+            kind, a, b, r = _world_capsule(o, local)
+            self._capsules.set(B + k, kind, WORLD, a, b, r)
+        velocity = self._velocity[self._layout.pair]
+        velocity.setflags(write=False)
+        self._row_velocity = velocity
+        # the pairs with a sphere: its centre gives their normal (p − c)/‖p − c‖ (:meth:`_narrow`)
+        n_b = len(self._obstacle_bodies)
+        self._round_pair = np.zeros(len(self.names), dtype=bool)
+        self._pair_centre = np.zeros((len(self.names), 3))
+        self._pair_radius = np.zeros(len(self.names))
+        for k, o in enumerate(self.obstacles):
+            if isinstance(o, Sphere) and not isinstance(o, Shape3D):
+                self._round_pair[k * n_b : (k + 1) * n_b] = True
+                self._pair_centre[k * n_b : (k + 1) * n_b] = o.center
+                self._pair_radius[k * n_b : (k + 1) * n_b] = o.radius
+        self._round_only = bool(len(self.names)) and bool(self._round_pair.all())
+        self._least_radius = float(self._pair_radius.min()) if len(self.names) else 0.0
 
     def joint_extents(self) -> dict[int, float]:
         """Joint → largest distance from the joint's origin to the bounding spheres of its measured bodies [m]."""
@@ -742,23 +803,109 @@ class CoalDistanceModel:
             if terms is not None:
                 d, _, normal, rows = terms
                 return d, rows, normal, (self._velocity if self._moving else None)
-        ds = self.evaluate(state)
-        moving = self._velocity if self._moving else None
+        return self._sparse_terms(state, cutoff)
+
+    @property
+    def buffered(self) -> bool:
+        """:meth:`damper_terms` fills row buffers of its own (the broad phase: every pair set but a few spheres)."""
+        return not self._sphere_path
+
+    def _sparse_terms(self, state: KinematicState, cutoff: float) -> tuple:
+        """:meth:`damper_terms` on the broad phase: the pairs whose capsules are within ``cutoff`` are measured by
+        coal, and those closer than ``cutoff`` get rows; the others keep d = +inf and a zero row (the buffers are
+        reused: valid until the next call)."""
+        frames = _joint_frames(state)
+        moving = self._row_velocity if self._moving else None
+        cand = self._capsules.near(frames, cutoff)
+        self._activate(cand)
+        clear, self._written = self._written, cand[:0]
+        self.buffer_calls += 1
+        self._cleared = clear
+        if len(cand):
+            d, n, p, pairs = self._narrow(state, cand, cutoff)
+        if not len(cand) or not len(pairs):
+            pair_rows(state, self._support, cand[:0], cand[:0], np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)),
+                      cand[:0], clear, False, self._out_d, self._out_normal, self._out_rows)  # fmt: skip
+            return self._out_d, self._out_rows, self._out_normal, moving
         layout = self._layout
-        if not len(layout.multi):
-            return ds.d, ds.rows, ds.normal, moving
-        d, rows, normal = layout.expand(ds.d, ds.rows, ds.normal)
-        near = layout.multi[ds.d[layout.multi] < cutoff]
+        at = layout.first[pairs]
+        if pair_rows(state, self._support, self._joint_a[pairs], self._joint_b[pairs], d, n, p, at, clear, True,
+                     self._out_d, self._out_normal, self._out_rows):  # fmt: skip
+            self._direct_zero_normals(state, pairs, n)  # touching with no direction: the bounding spheres' line
+            pair_rows(state, self._support, self._joint_a[pairs], self._joint_b[pairs], d, n, p, at, at[:0], False,
+                      self._out_d, self._out_normal, self._out_rows)  # fmt: skip
+        written = [at]
+        near = np.flatnonzero(layout.is_multi[pairs])
         if len(near):
-            heights, points = self._contact.select(
-                _joint_frames(state), self._pair_a[near], ds.normal[near], ds.p_obstacle[near], cutoff
-            )
-            at = layout.rows_of(near)
-            rows[at] = support_rows(
-                state.data.J, normal[at], points.reshape(-1, 3), self._support_a[self._layout.pair[at]]
-            )
-            d[at] = heights.reshape(-1)
-        return d, rows, normal, (None if moving is None else moving[layout.pair])
+            multi = pairs[near]
+            p_obstacle = p[near] - d[near, None] * n[near]
+            heights, points = self._contact.select(frames, self._pair_a[multi], n[near], p_obstacle, cutoff)
+            K = layout.count
+            many = layout.rows_of(multi)
+            pair_rows(state, self._support, np.repeat(self._joint_a[multi], K), np.full(len(many), -1.0),
+                      heights.reshape(-1), np.repeat(n[near], K, axis=0), points.reshape(-1, 3), many, many[:0],
+                      False, self._out_d, self._out_normal, self._out_rows)  # fmt: skip
+            written.append(many)
+        self._written = np.concatenate(written) if len(written) > 1 else at
+        return self._out_d, self._out_rows, self._out_normal, moving
+
+    def touched_rows(self) -> np.ndarray:
+        """The damper rows the last :meth:`damper_terms` on the broad phase changed in its buffers (those it reset and
+        those it wrote): a caller that keeps a copy of the rows updates only these, when it saw every call
+        (:attr:`buffer_calls` counts them)."""
+        return np.concatenate((self._cleared, self._written))
+
+    def _direct_zero_normals(self, state: KinematicState, pairs: np.ndarray, n: np.ndarray) -> None:
+        """Give the pairs whose coal normal is zero (touching) the line of their bounding spheres' centres."""
+        zero = np.einsum("ij,ij->i", n, n) < 0.5  # the others were made unit
+        _, centre_normal, _ = self._gaps(self._world_centers(state))
+        n[zero] = centre_normal[pairs[zero]]
+
+    def _activate(self, pairs: np.ndarray) -> None:
+        """Make ``pairs`` the active pairs of the damper rows' GeometryData (a call per pair that changes)."""
+        key = pairs.tobytes()
+        if key == self._last_active:
+            return
+        self._last_active = key
+        on = self._sparse_on
+        want = np.zeros(len(on), dtype=bool)
+        want[pairs] = True
+        change = np.flatnonzero(want != on)
+        if len(change):
+            gdata = self._sparse_gdata
+            for k in change.tolist():
+                if want[k]:
+                    gdata.activateCollisionPair(k)
+                else:
+                    gdata.deactivateCollisionPair(k)
+            on[change] = want[change]
+
+    def _narrow(self, state: KinematicState, cand: np.ndarray, cutoff: float) -> tuple:
+        """Coal on the active pairs ``cand``: (d (K,) [m], coal's normals (K, 3) (body A → the other, not unit),
+        witness points on A (K, 3) [m], the pairs) of those closer than ``cutoff`` (K of them)."""
+        gdata = self._sparse_gdata
+        pin.updateGeometryPlacements(self._model, state.data, self._gmodel, gdata)
+        pin.computeDistances(self._gmodel, gdata)
+        results = self._sparse_results
+        chosen = [results[k] for k in cand.tolist()]
+        d = [r.min_distance for r in chosen]
+        if max(d) >= cutoff:
+            close = [i for i, v in enumerate(d) if v < cutoff]
+            cand, d, chosen = cand[close], [d[i] for i in close], [chosen[i] for i in close]
+        p = np.array([r.getNearestPoint1() for r in chosen]).reshape(-1, 3)
+        d_arr = np.array(d)
+        if self._round_only:  # every pair on a sphere: its normal is along p − c (c − p points to it, as coal's)
+            if min(d) + self._least_radius > 1e-9:
+                return d_arr, self._pair_centre[cand] - p, p, cand
+            round_ = d_arr + self._pair_radius[cand] > 1e-9  # a centre inside the body: coal's normal there
+        else:
+            round_ = self._round_pair[cand]
+            if round_.any():
+                round_ &= d_arr + self._pair_radius[cand] > 1e-9
+        n = np.array([r.normal for r in chosen]).reshape(-1, 3)
+        if round_.any():
+            n[round_] = self._pair_centre[cand[round_]] - p[round_]
+        return d_arr, n, p, cand
 
     def _sphere_terms(self, state: KinematicState) -> tuple | None:
         """(d, witness points on the robot, normals, rows) of every pair on the direct sphere path (module
@@ -794,6 +941,84 @@ class CoalDistanceModel:
         """Indices of the pairs the broadphase keeps at ``state`` (the kinematics must be up to date)."""
         gap, _, _ = self._gaps(self._world_centers(state), directions=False)
         return np.flatnonzero(gap <= self.activation_distance)
+
+
+def pair_rows(
+    state: KinematicState,
+    support: np.ndarray,
+    joint_a: np.ndarray,
+    joint_b: np.ndarray,
+    d: np.ndarray,
+    normal: np.ndarray,
+    p: np.ndarray,
+    at: np.ndarray,
+    clear: np.ndarray,
+    normalise: bool,
+    d_out: np.ndarray,
+    n_out: np.ndarray,
+    rows_out: np.ndarray,
+) -> int:
+    """Write the damper rows of measured pairs into the row buffers (compiled: ``_distance_kernel.pair_rows``).
+
+    Rows ``clear`` are reset first (d = +inf, zero row). Pair k (bodies on joints joint_a[k] and joint_b[k], −1 for
+    an obstacle; distance d[k] [m], unit normal n towards body A, witness point p on A [m]) gets the row
+    nᵀ(J_A(p) − J_B(p − d n)) = [n ; p × n]ᵀ J (sup_A − sup_B), since (p − d n) × n = p × n, at row at[k], with its
+    d and n. With ``normalise``, ``normal`` holds coal's normals (A → the other), made unit towards A in place; a
+    zero one is left unwritten and counted.
+
+    Returns:
+        the number of zero normals (0 without ``normalise``).
+    """
+    if _dk is not None:
+        as_float = np.asarray
+        return _dk.pair_rows(state.jacobian_columns, support, as_float(joint_a, dtype=float),
+                             as_float(joint_b, dtype=float), as_float(d, dtype=float), normal, p,
+                             as_float(at, dtype=float), as_float(clear, dtype=float), normalise, d_out, n_out,
+                             rows_out)  # fmt: skip
+    clear, at = np.asarray(clear, dtype=int), np.asarray(at, dtype=int)
+    rows_out[clear] = 0.0
+    d_out[clear] = np.inf
+    ok = np.ones(len(d), dtype=bool)
+    if normalise:
+        norm = np.sqrt(np.einsum("ij,ij->i", normal, normal))
+        ok = norm > 1e-9
+        normal[ok] /= -norm[ok, None]
+    ja, jb = np.asarray(joint_a, dtype=int)[ok], np.asarray(joint_b, dtype=int)[ok]
+    n = normal[ok]
+    weight = support[ja] - np.where(jb[:, None] >= 0, support[np.maximum(jb, 0)], 0.0)
+    rows = (np.concatenate((n, cross_rows(p[ok], n)), axis=1) @ state.data.J) * weight
+    rows_out[at[ok]] = rows
+    d_out[at[ok]] = d[ok]
+    n_out[at[ok]] = n
+    return int((~ok).sum())
+
+
+def _local_capsule(obstacle: Obstacle) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """The bounding capsule (a, b, r) [m] of an obstacle's coal shape in its own frame (None: it is measured from
+    its fields each time: a sphere, a circle, a half-space)."""
+    if isinstance(obstacle, HalfSpace) or not isinstance(obstacle, Shape3D):
+        return None
+    shape, _ = obstacle_shape(obstacle)
+    points, radii = geometry_support_points(pin.GeometryObject("obstacle", 0, pin.SE3.Identity(), shape))
+    if not len(points):
+        shape.computeLocalAABB()
+        c = np.array(shape.aabb_center)
+        return c, c, float(shape.aabb_radius)
+    return fit_capsule(points, radii)
+
+
+def _world_capsule(obstacle: Obstacle, local) -> tuple[int, np.ndarray, np.ndarray, float]:
+    """(kind, a, b, r) of an obstacle's bounding capsule in the world (qpik.broadphase)."""
+    if isinstance(obstacle, HalfSpace):
+        return HALF_SPACE, np.asarray(obstacle.normal, dtype=float), np.array([obstacle.offset, 0.0, 0.0]), 0.0
+    if isinstance(obstacle, Circle):
+        return XY_CAPSULE, obstacle.center3, obstacle.center3, float(obstacle.radius)
+    if local is None:  # a sphere
+        c = np.asarray(cast(Any, obstacle).center, dtype=float)
+        return CAPSULE, c, c, float(cast(Any, obstacle).radius)
+    M = obstacle_placement(obstacle)
+    a, b, r = local
+    return CAPSULE, M.act(a), M.act(b), r
 
 
 def _joint_frames(state: KinematicState) -> np.ndarray:

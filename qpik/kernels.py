@@ -1,10 +1,11 @@
 """The optional compiled kernels, loaded once and checked against the layout this version of qpik calls.
 
 - ``planar``: ``qpik._planar_kernel`` (qpik/_planar_kernel.c), the per-sample terms of :mod:`qpik.planar`.
-- ``qp``: ``qpik._qp_kernel`` (qpik/_qp_kernel.c), a weighted level's objective and box, and the
-  cascade's level solve and residuals (qpik.problem).
+- ``qp``: ``qpik._qp_kernel`` (qpik/_qp_kernel.c), a weighted level's objective and box, the
+  cascade's level solve and residuals (qpik.problem), and the bounded rows handed to a backend (qpik.solvers).
 - ``distance``: ``qpik._distance_kernel`` (qpik/_distance_kernel.c), the dampers' segment × sphere/circle
-  distances and rows (qpik.constraints.damper), the support points of a contact (qpik.support).
+  distances and rows (qpik.constraints.damper), the support points of a contact (qpik.support), the broad
+  phase's gaps (qpik.broadphase).
 
 Each is None when it is not built (no C compiler at install) or stale (built from another version of its
 source: reinstall qpik); the modules that use them then run the same computations in Python or numpy.
@@ -20,7 +21,7 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 #: the layout (version of the functions and their packing) each kernel must report
-LAYOUTS = {"_planar_kernel": 2, "_qp_kernel": 3, "_distance_kernel": 2}
+LAYOUTS = {"_planar_kernel": 2, "_qp_kernel": 4, "_distance_kernel": 4}
 
 
 def _load(name: str):

@@ -302,7 +302,11 @@ def _outside(values: list, lower: list, upper: list) -> int:
 
 # --------------------------------------------------------------------------- daqp
 class DaqpSolver(QPSolver):
-    """Persistent ``daqp.Model``: ``setup`` once, ``update`` + ``solve`` every sample (warm active set)."""
+    """Persistent ``daqp.Model``: ``setup`` once, ``update`` + ``solve`` every sample (warm active set).
+
+    daqp 0.11's warm-started ``update`` returns NaN with success (flag 1) when a row of its working set has lost
+    its bound to ±inf (a damper pair that left d_infl while it bound); the same QP is then set up anew and solved
+    from a cold start (tests/test_broadphase.py), which costs nothing on the other samples."""
 
     name = "daqp"
     checks_finite = True
@@ -343,28 +347,40 @@ class DaqpSolver(QPSolver):
                 if eq.any() or self._any_eq:  # the equality pattern decides the constraint senses
                     rebuild = rebuild or not np.array_equal(eq, self._eq)
         if rebuild:
-            if self.m:
-                self._eq = eq
-                self._any_eq = bool(eq.any())
-                self._sense[n:] = np.where(eq, 5, 0)
-            model = self._daqp.Model()
-            model.settings = self._settings
-            flag, _ = model.setup(H, g, A, bu, bl, self._sense)
-            if flag < 0:
-                self._model = None
+            model = self._setup(H, g, A, eq if self.m else None)
+            if model is None:
                 return self._failed("failed", 0, t0)
-            self._model = model
         elif self.m:
             model.update(H, g, A, bu, bl)
         else:
             model.update(H, g, None, bu, bl)
         x, _, flag, info = model.solve()
         iterations = int(info["iterations"])
+        if flag >= 1 and not rebuild and not all_finite(x):
+            # daqp 0.11 after a warm update where a row of its working set lost its bound to ±inf: NaN with
+            # success; the same QP from a cold start is solved (tests/test_broadphase.py)
+            model = self._setup(H, g, A, self._eq if self.m else None)
+            if model is None:
+                return self._failed("failed", iterations, t0)
+            x, _, flag, info = model.solve()
+            iterations += int(info["iterations"])
         if flag < 1 or not all_finite(x):
             self._model = None  # a failed solve leaves a useless active set: start cold next time
             status = "infeasible" if flag == -1 else ("max_iter" if flag == -3 else "failed")
             return self._failed(status, iterations, t0)
         return Solution(x, "optimal", iterations, time.perf_counter() - t0, self.name, self.path)
+
+    def _setup(self, H, g, A, eq) -> Any:
+        """A new daqp.Model on the current bounds (constraint senses from ``eq``), or None when setup fails."""
+        if eq is not None:
+            self._eq = eq
+            self._any_eq = bool(eq.any())
+            self._sense[self.n :] = np.where(eq, 5, 0)
+        model = self._daqp.Model()
+        model.settings = self._settings
+        flag, _ = model.setup(H, g, A, self._bu, self._bl, self._sense)
+        self._model = model if flag >= 0 else None
+        return self._model
 
 
 # --------------------------------------------------------------------------- proxqp
@@ -628,8 +644,114 @@ def check_solver(name: str | None) -> str:
     raise UnknownNameError("QP solver", backend, known_solvers())
 
 
+# --------------------------------------------------------------------------- rows that cannot bind, left out
+#: problems with at least this many rows hand their backend only the rows with a finite bound (:class:`CompactRows`)
+COMPACT_ROWS = 64
+_FIRST_SLOTS = 16
+
+
+class CompactRows(QPSolver):
+    """A backend handed only the rows with a finite bound: a row with l = −inf and u = +inf (a damper's pair beyond
+    d_infl, h = +inf) is no constraint, and such rows are most of a problem with many pairs, while a backend's cost
+    grows with its rows (daqp's update: 36 µs for 1061 rows against 4.5 µs for 20, docs/performance.md).
+
+    A row keeps its slot in the backend's problem while it stays bounded, so that the backend's warm start refers
+    to the same rows; a row that leaves frees its slot (zero, unbounded), one that comes takes a free slot. When
+    more rows are bounded than there are slots, the slots double and the backend is made again (a cold start).
+    Declared equality rows keep the slots they first took. The rows left out cannot be violated, so the
+    backend's own guard (which checked x against the rows it was given) answers for the whole problem. For an
+    active-set backend (daqp: :func:`make_solver` wraps no other) a slot given to another row is one more row
+    its warm working set may have to drop.
+
+    Args:
+        name: the backend (a name :func:`make_solver` takes).
+        n: number of variables.
+        m: number of rows of A.
+    """
+
+    checks_finite = checks_rows = checks_box = True  # the backend's guard checked them; the other rows are free
+
+    def __init__(self, name: str, n: int, m: int):
+        super().__init__(n, m)
+        self._backend = name
+        self.name = name
+        self._inner: QPSolver | None = None
+        self._cap = 0
+        #: compile the slots' upkeep (qpik/_qp_kernel.c compact_rows) when the kernel is built
+        self.native = _qpk is not None
+
+    def reset(self) -> None:
+        self._inner = None
+
+    def _remake(self, A, lo, up) -> QPSolver:
+        """A backend with room for the bounded rows (slots by doubling; a cold start)."""
+        bounded = self._bounded(lo, up)
+        cap = max(_FIRST_SLOTS, self._cap)
+        while cap < int(bounded.sum()):
+            cap *= 2
+        self._cap = cap
+        self._slot = np.full(self.m, -1.0)  # each row's slot in the backend's problem (−1: not handed on)
+        self._used = np.zeros(cap)  # which slots are taken (0/1)
+        self._A = np.zeros((cap, self.n))
+        self._lo = np.full(cap, -np.inf)
+        self._up = np.full(cap, np.inf)
+        self._eq = None if self.equalities is None else self.equalities.astype(float)
+        self._place(A, lo, up)
+        inner = _backend(self._backend, self.n, cap)
+        if self.equalities is not None:
+            eq = np.zeros(cap, dtype=bool)
+            eq[self._slot[self.equalities].astype(int)] = True
+            inner.declare_equalities(eq)
+        self._inner = inner
+        return inner
+
+    def _bounded(self, lo: np.ndarray, up: np.ndarray) -> np.ndarray:
+        bounded = up < np.inf
+        bounded |= lo > -np.inf
+        if self.equalities is not None:
+            bounded |= self.equalities
+        return bounded
+
+    def _place(self, A, lo, up) -> bool:
+        """Free the slots of rows that lost their bounds, give free slots to rows that gained them, copy every
+        bounded row to its slot; False when the slots are full (the caller makes the backend again)."""
+        if self.native:
+            return _qpk.compact_rows(A, lo, up, self._eq, self._slot, self._used, self._A, self._lo, self._up) == 0
+        bounded, slot = self._bounded(lo, up), self._slot
+        gone = np.flatnonzero(~bounded & (slot >= 0))
+        if len(gone):
+            s = slot[gone].astype(int)
+            self._used[s] = 0.0
+            self._A[s] = 0.0
+            self._lo[s] = -np.inf
+            self._up[s] = np.inf
+            slot[gone] = -1.0
+        new = np.flatnonzero(bounded & (slot < 0))
+        if len(new):
+            free = np.flatnonzero(self._used == 0.0)
+            if len(free) < len(new):
+                return False
+            slot[new] = free[: len(new)]
+            self._used[free[: len(new)]] = 1.0
+        rows = np.flatnonzero(bounded)
+        s = slot[rows].astype(int)
+        self._A[s] = A[rows]
+        self._lo[s] = lo[rows]
+        self._up[s] = up[rows]
+        return True
+
+    def solve(self, H, g, A, lo, up, lb, ub) -> Solution:
+        inner = self._inner
+        if inner is None or not self._place(A, lo, up):
+            inner = self._remake(A, lo, up)
+        return inner.solve(H, g, self._A, self._lo, self._up, lb, ub)
+
+
 def make_solver(name: str | None, n: int, m: int) -> QPSolver:
-    """A QP solver for n variables and m rows: the native persistent path when there is one.
+    """A QP solver for n variables and m rows: the native persistent path when there is one; daqp from
+    :data:`COMPACT_ROWS` rows on wrapped in :class:`CompactRows` (it sees only the bounded rows). The other
+    backends get every row: their warm starts hold a dual per row, which a slot given to another row would
+    mislead (proxqp then declared feasible problems infeasible).
 
     Args:
         name: backend name (None: DEFAULT_SOLVER); ``qpsolvers:NAME`` forces the generic path.
@@ -640,6 +762,13 @@ def make_solver(name: str | None, n: int, m: int) -> QPSolver:
         SolverNotAvailable, UnknownNameError: see :func:`check_solver`.
     """
     name = check_solver(name)
+    if m >= COMPACT_ROWS and name == "daqp":
+        return CompactRows(name, n, m)
+    return _backend(name, n, m)
+
+
+def _backend(name: str, n: int, m: int) -> QPSolver:
+    """The backend ``name`` (checked) for n variables and m rows."""
     if name.startswith("qpsolvers:"):
         return QpsolversSolver(n, m, name.split(":", 1)[1])
     if name == "daqp":

@@ -34,7 +34,6 @@ import numpy as np
 import pinocchio as pin
 
 from qpik.kernels import distance as _dk
-from qpik.vecmath import cross_rows
 
 #: how many support points a body × flat-obstacle pair holds rows for (1: the witness point alone)
 CONTACT_POINTS = 4
@@ -174,8 +173,11 @@ class RowLayout:
         self.pair = np.repeat(np.arange(len(pairs)), counts)
         #: the pairs that hold several rows, ascending (M,)
         self.multi = np.asarray(multi, dtype=int)
-        first = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(int)
-        self._multi_rows = first[self.multi, None] + np.arange(self.count)[None, :]
+        #: the first row of each pair (P,)
+        self.first = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(int)
+        #: whether each pair holds several rows (P,)
+        self.is_multi = counts > 1
+        self._multi_rows = self.first[self.multi, None] + np.arange(self.count)[None, :]
         self.names = tuple(
             f"{a}/{b}" if i == 0 else f"{a}#{i + 1}/{b}"
             for (a, b), c in zip(pairs, counts.tolist(), strict=True)
@@ -189,9 +191,3 @@ class RowLayout:
     def expand(self, d: np.ndarray, rows: np.ndarray, normal: np.ndarray) -> tuple[np.ndarray, ...]:
         """Per-pair values (P,), (P, nv), (P, 3) repeated onto the rows (new arrays)."""
         return d[self.pair], rows[self.pair], normal[self.pair]
-
-
-def support_rows(J: np.ndarray, normals: np.ndarray, points: np.ndarray, support: np.ndarray) -> np.ndarray:
-    """Rows nᵀJ(p) (A, nv) of points p (A, 3) [m] fixed to their bodies, normals (A, 3): [n ; p × n]ᵀ J_world on
-    the columns that move each body (``support`` (A, nv) of 0/1; J the world Jacobian data.J, 6 × nv)."""
-    return (np.concatenate((normals, cross_rows(points, normals)), axis=1) @ J) * support

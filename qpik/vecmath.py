@@ -54,3 +54,13 @@ def all_finite(x: np.ndarray) -> bool:
     it NaN or ±inf), or, when the sum overflows, every entry is. On Python floats: for the few entries
     of a Δq this is cheaper than a numpy reduction."""
     return math.isfinite(sum(x.tolist())) or bool(np.all(np.isfinite(x)))
+
+
+#: arrays longer than this are reduced by numpy, shorter ones on Python floats (cheaper for a few entries)
+_SHORT = 48
+
+
+def least(x: np.ndarray) -> float:
+    """The smallest entry of a non-empty 1-D array: on Python floats for a few entries (≈0.3 µs against ≈1 µs
+    for a numpy reduction), by numpy for long ones (1061 entries: ≈2 µs against ≈15 µs through a list)."""
+    return min(x.tolist()) if len(x) <= _SHORT else float(x.min())

@@ -89,10 +89,11 @@ VELOCITIES = {
 
 def cold_start(damper: VelocityDamper) -> None:
     """coal's next queries start from its default GJK guess, whatever the damper measured before (module doc)."""
-    gdata = getattr(damper.distances, "_gdata", None)
-    for request in gdata.distanceRequests if gdata is not None else ():
-        request.cached_gjk_guess = np.array([1.0, 0.0, 0.0])
-        request.cached_support_func_guess = np.zeros(2, dtype=np.int32)
+    for name in ("_gdata", "_sparse_gdata"):  # the DistanceSet's pairs and the damper rows' (broad phase)
+        gdata = getattr(damper.distances, name, None)
+        for request in gdata.distanceRequests if gdata is not None else ():
+            request.cached_gjk_guess = np.array([1.0, 0.0, 0.0])
+            request.cached_support_func_guess = np.zeros(2, dtype=np.int32)
 
 
 def rows(damper: VelocityDamper, state: KinematicState):

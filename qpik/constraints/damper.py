@@ -42,6 +42,8 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 _EPS = 1e-12
+#: from this many rows on, h and G are formed in one compiled pass (a few numpy calls cost less on fewer rows)
+_MANY_ROWS = 64
 #: default safety distance of self pairs [m] (convex hulls of neighbouring links often sit a few mm apart)
 SELF_SAFETY_DISTANCE = 0.005
 #: a pair closer than its safety distance by more than this counts as violated (a step from there is
@@ -272,6 +274,8 @@ class VelocityDamper(Constraint):
         self._speeds = _speeds(self.distances.obstacles)
         #: distances [m] of the last evaluate (for diagnosis)
         self.last_d = np.full(len(self.names), np.inf)
+        self._buffers: tuple | None = None  # the level source's h, G and the distance buffers' call it saw
+        self._no_rows, self._no_h = np.zeros(0), np.zeros(0)
 
     def _distance_pair_names(self) -> tuple[str, ...]:
         """The names of the distance model's damper rows: its pairs ("body/obstacle", then the self pairs
@@ -343,15 +347,72 @@ class VelocityDamper(Constraint):
     def evaluate(self, state: KinematicState, dt: float) -> Inequality:
         """G = −nᵀJ (P, nv); h = ξ (d − d_s)/(d_infl − d_s) − nᵀ v_obs dt [m], +inf where d ≥ d_infl."""
         d, rows, n, v = self.measure(state)
+        if len(d) >= _MANY_ROWS:
+            return self._rows(d, rows, n, v, dt, np.empty(len(d)), np.empty(rows.shape), None)
         self.last_d = d
         h = self.gain * (d - self.d_s) if self._uniform else self._gain_rows * (d - self._d_s_rows)
-        if v is not None and self.feed_forward:
-            h -= dt * np.einsum("ij,ij->i", n, v)
-            self._warn_fast(dt)
         h[d >= self.d_infl] = np.inf
+        return self._finish(Inequality(-rows, h, self.names), d, n, v, dt)
+
+    def level_source(self) -> Any:
+        """What a problem's layout calls instead of :meth:`evaluate` (qpik.problem.terms): the same rows, into
+        buffers of the damper's own that stay valid until the next call; with a distance model that fills row
+        buffers of its own (the broad phase), only the rows it changed are copied. Few rows: :meth:`evaluate`."""
+        return self._buffered if len(self.names) >= _MANY_ROWS else self.evaluate
+
+    def _buffered(self, state: KinematicState, dt: float) -> Inequality:
+        d, rows, n, v = self.measure(state)
+        R = len(d)
+        if R < _MANY_ROWS:
+            return self.evaluate_terms(d, rows, n, v, dt)
+        buf = self._buffers
+        if buf is None or buf[0].shape != (R,):
+            buf = self._buffers = (np.empty(R), np.zeros(rows.shape), [-1])
+        h, G, seen = buf
+        touched = None
+        distances = self.distances
+        if getattr(distances, "buffered", False) and rows is distances._out_rows:
+            calls = distances.buffer_calls
+            touched = distances.touched_rows() if seen[0] == calls - 1 else None
+            seen[0] = calls
+        else:
+            seen[0] = -1
+        return self._rows(d, rows, n, v, dt, h, G, touched)
+
+    def evaluate_terms(self, d, rows, n, v, dt: float) -> Inequality:
+        """The Inequality of given terms (:meth:`measure`'s) on numpy (fresh arrays)."""
+        self.last_d = d
+        h = self.gain * (d - self.d_s) if self._uniform else self._gain_rows * (d - self._d_s_rows)
+        h[d >= self.d_infl] = np.inf
+        return self._finish(Inequality(-rows, h, self.names), d, n, v, dt)
+
+    def _rows(self, d, rows, n, v, dt: float, h: np.ndarray, G: np.ndarray, touched) -> Inequality:
+        """h = gain (d − d_s), +inf from d_infl on, into ``h``; G = −rows into ``G`` (only the ``touched`` rows when
+        given: G holds the others already). Compiled in one pass where the kernel is built."""
+        self.last_d = d
+        if touched is not None:
+            G[touched] = -rows[touched]
+            rows = None
+        if _dk is not None and rows is None:
+            _dk.damper_rows(d, self._no_rows, self._gain_rows, self._d_s_rows, self.d_infl, h, self._no_h)
+        elif _dk is not None and rows.flags.c_contiguous:
+            _dk.damper_rows(d, rows, self._gain_rows, self._d_s_rows, self.d_infl, h, G)
+        else:
+            np.subtract(d, self._d_s_rows, out=h)
+            h *= self._gain_rows
+            h[d >= self.d_infl] = np.inf
+            if rows is not None:
+                np.negative(rows, out=G)
+        return self._finish(Inequality(G, h, self.names), d, n, v, dt)
+
+    def _finish(self, ineq: Inequality, d, n, v, dt: float) -> Inequality:
+        """The obstacles' own approach subtracted from h, the warnings of the first evaluation."""
+        if v is not None and self.feed_forward:
+            ineq.h[...] -= dt * np.einsum("ij,ij->i", n, v)  # +inf stays +inf
+            self._warn_fast(dt)
         if not self._warned_inside:
             self._warn_inside(d)
-        return Inequality(-rows, h, self.names)
+        return ineq
 
     def violated(self) -> np.ndarray:
         """Which rows were violated at the last evaluation: the pairs more than :data:`VIOLATION_TOLERANCE`

@@ -28,12 +28,20 @@ from qpik.problem.aux import AuxBounds, PaddedConstraint
 from qpik.problem.level import Level
 from qpik.state import KinematicState
 from qpik.tasks.base import Task
+from qpik.vecmath import least
 
 #: a slack (or violation) above this counts as a conflict [m] or [rad]
 CONFLICT_TOL = 1e-7
 
 TaskSource = Callable[[KinematicState], tuple[np.ndarray, np.ndarray]]
 RowSource = Callable[[KinematicState, float], Any]
+
+
+def _level_source(constraint: Constraint) -> RowSource:
+    """What the level calls for a constraint's rows: its ``level_source()`` where it has one (the same rows into
+    buffers of its own, valid until the next call: a damper of many pairs), else its ``evaluate``."""
+    source = getattr(constraint, "level_source", None)
+    return source() if source is not None else constraint.evaluate
 
 
 @dataclass(eq=False)
@@ -232,7 +240,7 @@ class LevelTerms:
                         f"expected one name per row and G of shape ({m}, {nv})"
                     )
                 self.inequalities.append(
-                    ConstraintSlot(c, "inequality", slice(r, r + m), sources.get(id(c)) or c.evaluate)
+                    ConstraintSlot(c, "inequality", slice(r, r + m), sources.get(id(c)) or _level_source(c))
                 )
                 r += m
             elif isinstance(value, Bounds):
@@ -395,14 +403,13 @@ class LevelTerms:
         which of its rows are violated, ``violated()``, those: a damper's pairs inside their safety distance,
         not the rows a moving obstacle tightens), and box sides that exclude 0."""
         out: list[str] = []
-        if h is not None and self.n_in and min(h.tolist()) < 0.0:
+        if h is not None and self.n_in and least(h) < 0.0:
             for slot in self.inequalities:
                 own = getattr(slot.constraint, "violated", None)
                 if own is not None:
-                    out += [n for n, v in zip(slot.constraint.names, own().tolist(), strict=True) if v]
+                    out += [slot.constraint.names[i] for i in np.flatnonzero(own()).tolist()]
                 else:
-                    hs = h[slot.rows].tolist()
-                    out += [n for n, v in zip(slot.constraint.names, hs, strict=True) if v < 0.0]
+                    out += [slot.constraint.names[i] for i in np.flatnonzero(h[slot.rows] < 0.0).tolist()]
         if outside:
             lo, hi, _ = self.box(state, dt)
             names = self.box_names(state, dt)

@@ -28,6 +28,7 @@ from qpik.problem.terms import CONFLICT_TOL, LevelTerms
 from qpik.result import StepResult
 from qpik.solvers import QPSolver, Solution, make_solver
 from qpik.state import KinematicState
+from qpik.vecmath import least
 
 
 class SoftSolver:
@@ -179,7 +180,7 @@ class WeightedLevel:
             G, h = self.terms.inequality_rows(state, dt) if self.m else (self._A0, self._l)
         if self.m:
             sol = self.solver.solve(H, g, G, self._l, h, lo, hi)
-            inside = outside or min(h.tolist()) < 0.0
+            inside = outside or least(h) < 0.0
         else:
             sol = self.solver.solve(H, g, self._A0, self._l, self._l, lo, hi)
             inside = outside
