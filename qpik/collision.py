@@ -35,7 +35,9 @@ metrics) measures every pair exactly.
 
 from __future__ import annotations
 
+import ctypes
 import dataclasses
+import functools
 import logging
 import os
 from collections.abc import Sequence
@@ -455,6 +457,7 @@ class CoalDistanceModel:
             req.enable_signed_distance = True
             req.gjk_tolerance = self.gjk_tolerance
         self._results = list(self._gdata.distanceResults)
+        self._result_view = _results_view(self._gdata)
 
     def _build_pairs(self) -> None:
         """Pair names "body/obstacle" (obstacle-major) then "body/body", and each pair's bodies (B: −1 for an
@@ -513,6 +516,7 @@ class CoalDistanceModel:
         gdata.deactivateAllCollisionPairs()
         self._sparse_gdata = gdata
         self._sparse_results = list(gdata.distanceResults)
+        self._sparse_view = _results_view(gdata)
         self._sparse_on = np.zeros(len(self.names), dtype=bool)
         self._last_active = b""  # the active pairs' bytes (an unchanged set is recognised at once)
         R, nv = len(self.row_names), self._model.nv
@@ -533,18 +537,6 @@ class CoalDistanceModel:
         velocity = self._velocity[self._layout.pair]
         velocity.setflags(write=False)
         self._row_velocity = velocity
-        # the pairs with a sphere: its centre gives their normal (p − c)/‖p − c‖ (:meth:`_narrow`)
-        n_b = len(self._obstacle_bodies)
-        self._round_pair = np.zeros(len(self.names), dtype=bool)
-        self._pair_centre = np.zeros((len(self.names), 3))
-        self._pair_radius = np.zeros(len(self.names))
-        for k, o in enumerate(self.obstacles):
-            if isinstance(o, Sphere) and not isinstance(o, Shape3D):
-                self._round_pair[k * n_b : (k + 1) * n_b] = True
-                self._pair_centre[k * n_b : (k + 1) * n_b] = o.center
-                self._pair_radius[k * n_b : (k + 1) * n_b] = o.radius
-        self._round_only = bool(len(self.names)) and bool(self._round_pair.all())
-        self._least_radius = float(self._pair_radius.min()) if len(self.names) else 0.0
 
     def joint_extents(self) -> dict[int, float]:
         """Joint → largest distance from the joint's origin to the bounding spheres of its measured bodies [m]."""
@@ -653,6 +645,11 @@ class CoalDistanceModel:
             self._sp_c = np.repeat(np.array(centers), n_b, axis=0)
 
     def _world_centers(self, state: KinematicState) -> np.ndarray:
+        """The bodies' bounding-sphere centres in the world (B, 3) [m]."""
+        frames = state.joint_frames  # (njoints, 12): R column-major, then t
+        if frames is not None:
+            F = frames[self._body_joint]
+            return np.einsum("bij,bi->bj", F[:, :9].reshape(-1, 3, 3), self._local_centers) + F[:, 9:]
         H = state.joint_transforms(self._joint_key)[self._joint_slot]
         return np.matmul(H[:, :3], self._local_h)[:, :, 0]
 
@@ -675,13 +672,15 @@ class CoalDistanceModel:
                 direction[h] = self._half_n
         return gap, direction, ca
 
-    def evaluate(self, state: KinematicState, with_rows: bool = True) -> DistanceSet:
+    def evaluate(self, state: KinematicState, with_rows: bool = True, activation: float | None = None) -> DistanceSet:
         """Distances, witness points, normals and (with ``with_rows``) the rows nᵀJ of every pair.
 
         Args:
             state: the kinematic state (its ``update`` ran FK and the joint Jacobians).
             with_rows: compute the distance rows and use the broadphase; False measures every pair
                 exactly and leaves ``rows`` empty (P, 0).
+            activation: the broadphase threshold of this call [m], at most ``activation_distance`` (default:
+                that), e.g. a damper's d_infl where the pairs beyond it do not matter.
         """
         model, data = self._model, state.data
         nv = model.nv
@@ -697,10 +696,11 @@ class CoalDistanceModel:
         far: Any
         active: Any
         if with_rows:
+            threshold = self.activation_distance if activation is None else min(activation, self.activation_distance)
             centers = self._world_centers(state)
             gap, _, _ = self._gaps(centers, directions=False)
-            any_far = gap.max() > self.activation_distance
-            far = gap > self.activation_distance if any_far else None
+            any_far = gap.max() > threshold
+            far = gap > threshold if any_far else None
         else:
             far, any_far = np.zeros(P, dtype=bool), False
         if any_far:
@@ -725,9 +725,7 @@ class CoalDistanceModel:
                     compute(gmodel, gdata, k)
                     results.append(self._results[k])
             # coal's normal points from body 1 (robot body A) to body 2; ours points towards A
-            dist = np.array([r.min_distance for r in results])
-            n = np.array([r.normal for r in results])
-            points = np.array([r.getNearestPoint1() for r in results])
+            dist, n, points = self._read(results, active)
             norm = np.sqrt(np.einsum("ij,ij->i", n, n))
             if active is None:
                 d, p_robot = dist, points
@@ -767,6 +765,16 @@ class CoalDistanceModel:
                     rows[s[far[s]]] = 0.0
         return DistanceSet(self.names, d, p_robot, p_obstacle, normal, rows, self._velocity, self._pair_a)
 
+    def _read(self, results: list, pairs: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(distances, coal's normals, witness points on body 1) of ``results``, the results of ``pairs`` (None:
+        every pair): from the view of coal's results when there is one, else attribute by attribute."""
+        view = self._result_view
+        if view is not None:
+            rows = view if pairs is None else view[pairs]
+            return rows[:, 0].copy(), rows[:, 1:4].copy(), rows[:, 4:7].copy()
+        return (np.array([r.min_distance for r in results]), np.array([r.normal for r in results]),
+                np.array([r.getNearestPoint1() for r in results]))  # fmt: skip
+
     def _evaluate_spheres(self, state: KinematicState) -> DistanceSet | None:
         """The direct path for sphere obstacles (``_prepare_sphere_path``); None when a sphere's centre
         is inside a body (then the normal is not (p − c)/(r + d) and the general path reads it).
@@ -789,14 +797,19 @@ class CoalDistanceModel:
             p_obstacle += self._sp_c
         return DistanceSet(self.names, d, p_robot, p_obstacle, normal, rows, self._velocity, self._pair_a)
 
-    def damper_terms(self, state: KinematicState, cutoff: float = np.inf) -> tuple:
+    def damper_terms(self, state: KinematicState, cutoff: float = np.inf, activation: float | None = None) -> tuple:
         """(d [m], rows nᵀJ [m/rad], normals, obstacle velocities [m/s] or None at rest) of every damper row
         (:attr:`row_names`): a pair's distance row, or, for a body × flat-obstacle pair, its support points' heights
         above the contact plane and their rows (module doc).
 
+        Apart from a few spheres (the direct sphere path), only the pairs whose bounding capsules are closer than
+        ``cutoff`` are measured (:mod:`qpik.broadphase`); the others have d = +inf and a zero row.
+
         Args:
             state: the kinematic state (its ``update`` ran FK and the joint Jacobians).
-            cutoff: the dampers' influence distance [m]: support points are held for pairs closer than this.
+            cutoff: the dampers' influence distance [m]: the pairs beyond it get no row.
+            activation: accepted for the callers of the earlier broadphase threshold; the broad phase measures the
+                pairs within ``cutoff`` whatever it says.
         """
         if self._sphere_path and len(self.names):
             terms = self._sphere_terms(state)
@@ -882,30 +895,27 @@ class CoalDistanceModel:
 
     def _narrow(self, state: KinematicState, cand: np.ndarray, cutoff: float) -> tuple:
         """Coal on the active pairs ``cand``: (d (K,) [m], coal's normals (K, 3) (body A → the other, not unit),
-        witness points on A (K, 3) [m], the pairs) of those closer than ``cutoff`` (K of them)."""
+        witness points on A (K, 3) [m], the pairs) of those closer than ``cutoff`` (K of them), read from the view
+        of coal's results when there is one (:func:`_results_view`)."""
         gdata = self._sparse_gdata
         pin.updateGeometryPlacements(self._model, state.data, self._gmodel, gdata)
         pin.computeDistances(self._gmodel, gdata)
-        results = self._sparse_results
-        chosen = [results[k] for k in cand.tolist()]
+        view = self._sparse_view
+        if view is not None:
+            rows = view[cand]
+            if rows[:, 0].max() >= cutoff:
+                close = rows[:, 0] < cutoff
+                rows, cand = rows[close], cand[close]
+            contiguous = np.ascontiguousarray
+            return contiguous(rows[:, 0]), contiguous(rows[:, 1:4]), contiguous(rows[:, 4:7]), cand
+        chosen = [self._sparse_results[k] for k in cand.tolist()]
         d = [r.min_distance for r in chosen]
         if max(d) >= cutoff:
             close = [i for i, v in enumerate(d) if v < cutoff]
             cand, d, chosen = cand[close], [d[i] for i in close], [chosen[i] for i in close]
-        p = np.array([r.getNearestPoint1() for r in chosen]).reshape(-1, 3)
-        d_arr = np.array(d)
-        if self._round_only:  # every pair on a sphere: its normal is along p − c (c − p points to it, as coal's)
-            if min(d) + self._least_radius > 1e-9:
-                return d_arr, self._pair_centre[cand] - p, p, cand
-            round_ = d_arr + self._pair_radius[cand] > 1e-9  # a centre inside the body: coal's normal there
-        else:
-            round_ = self._round_pair[cand]
-            if round_.any():
-                round_ &= d_arr + self._pair_radius[cand] > 1e-9
         n = np.array([r.normal for r in chosen]).reshape(-1, 3)
-        if round_.any():
-            n[round_] = self._pair_centre[cand[round_]] - p[round_]
-        return d_arr, n, p, cand
+        p = np.array([r.getNearestPoint1() for r in chosen]).reshape(-1, 3)
+        return np.array(d), n, p, cand
 
     def _sphere_terms(self, state: KinematicState) -> tuple | None:
         """(d, witness points on the robot, normals, rows) of every pair on the direct sphere path (module
@@ -913,12 +923,21 @@ class CoalDistanceModel:
         model, data = self._model, state.data
         pin.updateGeometryPlacements(model, data, self._gmodel, self._gdata)
         pin.computeDistances(self._gmodel, self._gdata)
-        results = self._results
-        dist = [r.min_distance for r in results]
-        if min(dist) <= self._sp_inside:  # python's min/max on a short list cost less than numpy's
-            return None
-        d = np.array(dist)
-        p_robot = np.array([r.getNearestPoint1() for r in results])
+        view = self._result_view
+        if view is not None:  # every pair's distance and witness point in one read of coal's results
+            d = view[:, 0].copy()
+            if d.min() <= self._sp_inside:
+                return None
+            p_robot = view[:, 4:7].copy()
+            top = float(d.max())
+        else:
+            results = self._results
+            dist = [r.min_distance for r in results]
+            if min(dist) <= self._sp_inside:  # python's min/max on a short list cost less than numpy's
+                return None
+            d = np.array(dist)
+            p_robot = np.array([r.getNearestPoint1() for r in results])
+            top = max(dist)
         J = data.J
         single = self._sp_single
         if single is not None:  # one sphere: scalars and (3,) vectors broadcast at less cost
@@ -933,7 +952,7 @@ class CoalDistanceModel:
             for s, B_c in self._sp_blocks:
                 rows[s] = normal[s] @ (B_c @ J)
         rows *= self._support_a
-        if max(dist) > self.activation_distance:
+        if top > self.activation_distance:
             rows[d > self.activation_distance] = 0.0
         return d, p_robot, normal, rows
 
@@ -1027,6 +1046,81 @@ def _joint_frames(state: KinematicState) -> np.ndarray:
     if frames is None:
         frames = np.array([np.concatenate([M.rotation.T.reshape(-1), M.translation]) for M in state.data.oMi])
     return frames
+
+
+#: the fields of one coal.DistanceResult that :func:`_results_view` reads, in doubles from its min_distance:
+#: min_distance, normal (3), nearest_points[0] (3), nearest_points[1] (3)
+_RESULT_FIELDS = 10
+
+
+def _results_view(gdata: pin.GeometryData) -> np.ndarray | None:
+    """A read-only (P, fields) array over the memory of ``gdata``'s distance results (one row per pair: its
+    min_distance, the normal and the two witness points), or None.
+
+    coal keeps a DistanceResult as its min_distance followed by the normal and the nearest points (doubles),
+    and Pinocchio keeps them in one vector; the normal's array is a live view into that memory, so one array
+    over it reads every pair's result without three binding calls per pair (≈1.5 µs each). The layout is
+    checked on distances computed between three spheres of a model of their own (:func:`_result_layout`),
+    and on ``gdata`` by the addresses of its results and the values they hold (``gdata`` itself is not
+    computed on: coal starts its searches from the shapes' previous ones). Where either does not hold, None
+    (the caller reads the attributes one by one). The view is valid while ``gdata`` lives (the model keeps both
+    and replaces them together).
+    """
+    if _result_layout() is None:
+        return None
+    view = _view_over(gdata.distanceResults)
+    if view is None or view.strides[0] != _result_layout():
+        return None
+    view.setflags(write=False)
+    return view
+
+
+@functools.cache
+def _result_layout() -> int | None:
+    """The byte stride of coal's results in Pinocchio's vector, checked on three spheres' distances (None when
+    the view does not read what the attributes give)."""
+    gmodel = pin.GeometryModel()
+    for i, x in enumerate((0.0, 0.3, 1.1)):
+        shape = coal.Sphere(0.05 + 0.01 * i)
+        gmodel.addGeometryObject(pin.GeometryObject(f"s{i}", 0, pin.SE3(np.eye(3), np.array([x, 0.1 * i, 0.0])), shape))
+    for a, b in ((0, 1), (0, 2), (1, 2)):
+        gmodel.addCollisionPair(pin.CollisionPair(a, b))
+    model = pin.Model()
+    gdata = pin.GeometryData(gmodel)
+    pin.updateGeometryPlacements(model, model.createData(), gmodel, gdata)
+    pin.computeDistances(gmodel, gdata)
+    view = _view_over(gdata.distanceResults)
+    if view is None or not np.all(np.isfinite(view)) or len(set(view[:, 0].tolist())) != 3:
+        return None
+    return int(view.strides[0])
+
+
+def _view_over(results: Any) -> np.ndarray | None:
+    """The (P, _RESULT_FIELDS) view over a vector of coal results, checked against their attributes (None when
+    the layout does not hold)."""
+    P = len(results)
+    if P == 0:
+        return None
+    try:
+        addresses = [results[i].normal.__array_interface__["data"][0] for i in range(P)]
+        stride = addresses[1] - addresses[0] if P > 1 else 8 * _RESULT_FIELDS
+        if (
+            stride % 8
+            or stride < 8 * _RESULT_FIELDS
+            or any(a != addresses[0] + i * stride for i, a in enumerate(addresses))
+        ):
+            return None
+        memory = (ctypes.c_double * (stride // 8 * (P - 1) + _RESULT_FIELDS)).from_address(addresses[0] - 8)
+        flat = np.frombuffer(memoryview(memory).cast("B"), dtype=np.float64)
+        view = np.lib.stride_tricks.as_strided(flat, shape=(P, _RESULT_FIELDS), strides=(stride, 8))
+    except (AttributeError, KeyError, TypeError, ValueError, IndexError):
+        return None
+    for i in range(P):
+        r = results[i]
+        expected = [r.min_distance, *r.normal.tolist(), *r.getNearestPoint1().tolist(), *r.getNearestPoint2().tolist()]
+        if not np.array_equal(view[i], np.array(expected), equal_nan=True):  # NaN normals of coinciding shapes
+            return None
+    return view
 
 
 def coal_distance_factory(

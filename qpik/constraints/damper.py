@@ -20,6 +20,7 @@ added or removed; a problem then lays itself out again).
 
 from __future__ import annotations
 
+import inspect
 import logging
 import math
 from collections.abc import Sequence
@@ -268,6 +269,8 @@ class VelocityDamper(Constraint):
         self._fast = _RoundPairs(distances, robot.model) if _RoundPairs.applicable(distances) else None
         #: the distance model gives the damper's terms without a DistanceSet (coal's sphere path)
         self._lean = hasattr(distances, "damper_terms")
+        #: the distance model measures only the pairs within a threshold (coal's: ``influence_rows`` uses it)
+        self._narrows = _takes(getattr(distances, "damper_terms", None), "activation")
         self._warned_inside = False
         self._warned_fast: set[str] = set()
         self._name_rows(self._distance_pair_names())
@@ -330,29 +333,49 @@ class VelocityDamper(Constraint):
         if len(self.last_d) != len(self.names):
             self.last_d = np.full(len(self.names), np.inf)
 
-    def measure(self, state: KinematicState) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
-        """(d [m], rows nᵀJ [m/rad], normals, obstacle velocities [m/s] or None when all are at rest)."""
+    def measure(
+        self, state: KinematicState, influence_only: bool = False
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+        """(d [m], rows nᵀJ [m/rad], normals, obstacle velocities [m/s] or None when all are at rest).
+
+        Args:
+            state: the kinematic state.
+            influence_only: a coal model measures only the pairs whose bounding spheres are within d_infl (the
+                others report a lower bound of d beyond d_infl and a zero row).
+        """
         fast = self._fast
         if fast is not None:
             d, n, rows = fast.evaluate(state)
             return d, rows, n, (fast.velocity if fast.moving else None)
         if self._lean:
-            terms = self.distances.damper_terms(state, self.d_infl)
+            if influence_only and self._narrows:
+                terms = self.distances.damper_terms(state, self.d_infl, activation=self.d_infl)
+            else:
+                terms = self.distances.damper_terms(state, self.d_infl)
             if terms is not None:
                 return terms
         ds = self.distances.evaluate(state)
         v = ds.obstacle_velocity
         return ds.d, ds.rows, ds.normal, (v if len(v) and np.any(v) else None)
 
+    def influence_rows(self, state: KinematicState, dt: float) -> Inequality:
+        """The rows of :meth:`evaluate` with only the pairs that may lie within d_infl measured: the same G and
+        h on every active row (the others are inactive either way, with h = +inf); ``last_d`` is left alone.
+        A faster variant for the stages of a horizon (qpik.problem.horizon).
+
+        Args:
+            state: the kinematic state.
+            dt: the sample time [s].
+        """
+        return self._rows(*self.measure(state, influence_only=True), dt)
+
     def evaluate(self, state: KinematicState, dt: float) -> Inequality:
         """G = −nᵀJ (P, nv); h = ξ (d − d_s)/(d_infl − d_s) − nᵀ v_obs dt [m], +inf where d ≥ d_infl."""
         d, rows, n, v = self.measure(state)
-        if len(d) >= _MANY_ROWS:
-            return self._rows(d, rows, n, v, dt, np.empty(len(d)), np.empty(rows.shape), None)
         self.last_d = d
-        h = self.gain * (d - self.d_s) if self._uniform else self._gain_rows * (d - self._d_s_rows)
-        h[d >= self.d_infl] = np.inf
-        return self._finish(Inequality(-rows, h, self.names), d, n, v, dt)
+        if not self._warned_inside:
+            self._warn_inside(d)
+        return self._rows(d, rows, n, v, dt)
 
     def level_source(self) -> Any:
         """What a problem's layout calls instead of :meth:`evaluate` (qpik.problem.terms): the same rows, into
@@ -361,10 +384,12 @@ class VelocityDamper(Constraint):
         return self._buffered if len(self.names) >= _MANY_ROWS else self.evaluate
 
     def _buffered(self, state: KinematicState, dt: float) -> Inequality:
+        """:meth:`evaluate` into the damper's buffers (:meth:`level_source`)."""
         d, rows, n, v = self.measure(state)
+        self.last_d = d
+        if not self._warned_inside:
+            self._warn_inside(d)
         R = len(d)
-        if R < _MANY_ROWS:
-            return self.evaluate_terms(d, rows, n, v, dt)
         buf = self._buffers
         if buf is None or buf[0].shape != (R,):
             buf = self._buffers = (np.empty(R), np.zeros(rows.shape), [-1])
@@ -373,46 +398,43 @@ class VelocityDamper(Constraint):
         distances = self.distances
         if getattr(distances, "buffered", False) and rows is distances._out_rows:
             calls = distances.buffer_calls
-            touched = distances.touched_rows() if seen[0] == calls - 1 else None
+            touched = distances.touched_rows() if seen[0] == calls - 1 else None  # G holds the earlier call's rows
             seen[0] = calls
         else:
             seen[0] = -1
-        return self._rows(d, rows, n, v, dt, h, G, touched)
+        return self._rows(d, rows, n, v, dt, (h, G), touched)
 
-    def evaluate_terms(self, d, rows, n, v, dt: float) -> Inequality:
-        """The Inequality of given terms (:meth:`measure`'s) on numpy (fresh arrays)."""
-        self.last_d = d
-        h = self.gain * (d - self.d_s) if self._uniform else self._gain_rows * (d - self._d_s_rows)
-        h[d >= self.d_infl] = np.inf
-        return self._finish(Inequality(-rows, h, self.names), d, n, v, dt)
-
-    def _rows(self, d, rows, n, v, dt: float, h: np.ndarray, G: np.ndarray, touched) -> Inequality:
-        """h = gain (d − d_s), +inf from d_infl on, into ``h``; G = −rows into ``G`` (only the ``touched`` rows when
-        given: G holds the others already). Compiled in one pass where the kernel is built."""
-        self.last_d = d
-        if touched is not None:
-            G[touched] = -rows[touched]
-            rows = None
-        if _dk is not None and rows is None:
-            _dk.damper_rows(d, self._no_rows, self._gain_rows, self._d_s_rows, self.d_infl, h, self._no_h)
-        elif _dk is not None and rows.flags.c_contiguous:
-            _dk.damper_rows(d, rows, self._gain_rows, self._d_s_rows, self.d_infl, h, G)
-        else:
-            np.subtract(d, self._d_s_rows, out=h)
-            h *= self._gain_rows
+    def _rows(self, d: np.ndarray, rows: np.ndarray, n: np.ndarray, v: np.ndarray | None, dt: float,
+              out: tuple | None = None, touched: np.ndarray | None = None) -> Inequality:  # fmt: skip
+        """The Inequality of measured pairs (:meth:`evaluate`): h = gain (d − d_s) − nᵀv dt, +inf from d_infl on,
+        and G = −rows; into ``out`` = (h, G) when given, and then only the ``touched`` rows of G when given (it
+        holds the others already). From :data:`_MANY_ROWS` rows on, compiled in one pass."""
+        if out is None and len(d) < _MANY_ROWS:
+            h = self.gain * (d - self.d_s) if self._uniform else self._gain_rows * (d - self._d_s_rows)
             h[d >= self.d_infl] = np.inf
-            if rows is not None:
-                np.negative(rows, out=G)
-        return self._finish(Inequality(G, h, self.names), d, n, v, dt)
-
-    def _finish(self, ineq: Inequality, d, n, v, dt: float) -> Inequality:
-        """The obstacles' own approach subtracted from h, the warnings of the first evaluation."""
+            G = -rows
+        else:
+            h, G = out if out is not None else (np.empty(len(d)), np.empty(rows.shape))
+            if touched is not None:
+                G[touched] = -rows[touched]
+            source, target = (self._no_rows, self._no_h) if touched is not None else (rows, G)
+            if _dk is not None and source.flags.c_contiguous:
+                _dk.damper_rows(d, source, self._gain_rows, self._d_s_rows, self.d_infl, h, target)
+            else:
+                np.subtract(d, self._d_s_rows, out=h)
+                h *= self._gain_rows
+                h[d >= self.d_infl] = np.inf
+                if touched is None:
+                    np.negative(rows, out=G)
         if v is not None and self.feed_forward:
-            ineq.h[...] -= dt * np.einsum("ij,ij->i", n, v)  # +inf stays +inf
+            h -= dt * np.einsum("ij,ij->i", n, v)  # +inf stays +inf
             self._warn_fast(dt)
-        if not self._warned_inside:
-            self._warn_inside(d)
-        return ineq
+        return Inequality(G, h, self.names)
+
+    def state_gain(self) -> np.ndarray:
+        """γ per row: h moves with the state as h(q ⊕ p) ≈ h(q) − γ ⊙ (G p), since h = γ (d − d_s) and
+        ∂d/∂q = −G (γ = ξ/(d_infl − d_s), the self pairs' with their own d_s) [1] (qpik.problem.horizon)."""
+        return self._gain_rows
 
     def violated(self) -> np.ndarray:
         """Which rows were violated at the last evaluation: the pairs more than :data:`VIOLATION_TOLERANCE`
@@ -444,6 +466,14 @@ class VelocityDamper(Constraint):
                     speed * dt,
                     margin,
                 )
+
+
+def _takes(function: Any, keyword: str) -> bool:
+    """``function`` takes the keyword argument ``keyword``."""
+    try:
+        return keyword in inspect.signature(function).parameters
+    except (TypeError, ValueError):
+        return False
 
 
 def _speeds(obstacles: Sequence[Obstacle]) -> dict[str, float]:

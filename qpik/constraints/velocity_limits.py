@@ -40,6 +40,8 @@ class VelocityLimits(Constraint):
     """
 
     hard: ClassVar[bool] = True
+    #: the box does not depend on the state (qpik.problem.horizon)
+    state_gain: ClassVar[float] = 0.0
 
     def __init__(self, robot: Robot, scale: float = 1.0, limits: Mapping[str, float | Sequence[float]] | None = None):
         number = isinstance(scale, (int, float, np.floating)) and not isinstance(scale, bool)
