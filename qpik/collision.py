@@ -26,11 +26,17 @@ body's ``contact_points`` lowest support points along n (:mod:`qpik.support`), s
 does not switch its one witness vertex from step to step (``damper_terms``, ``row_names``; the DistanceSet keeps
 one witness per pair).
 
-Broadphase. Each body and obstacle has a bounding sphere; a pair whose spheres are farther apart than
-``activation_distance`` is not measured when rows are asked for: it reports the bounding-sphere gap (a
-lower bound of d, larger than the activation distance) along the line of centres, with a zero row, so
-that the pair set keeps a fixed size and order (a damper on it is inactive). ``with_rows=False`` (the
-metrics) measures every pair exactly.
+Broad phase of the damper rows (``damper_terms``, but for the direct path of a few spheres). Every body and
+obstacle has a bounding capsule (:mod:`qpik.broadphase`); one compiled pass gives every pair a lower bound of
+its distance, and only the pairs whose bound is below the dampers' influence distance d_infl are measured by
+coal (the pairs of a GeometryData of their own are active only then) and given rows; the others keep d = +inf
+and a zero row, so the row count stays fixed and a thousand far pairs cost next to nothing.
+
+Broadphase of the DistanceSet (``evaluate``). Each body and obstacle has a bounding sphere; a pair whose spheres
+are farther apart than ``activation_distance`` is not measured when rows are asked for: it reports the
+bounding-sphere gap (a lower bound of d, larger than the activation distance) along the line of centres, with a
+zero row, so that the pair set keeps a fixed size and order. ``with_rows=False`` (the metrics) measures every
+pair exactly.
 """
 
 from __future__ import annotations
@@ -435,7 +441,7 @@ class CoalDistanceModel:
         if self._sphere_path:
             self._place_spheres()
         self._place_velocities()
-        self._place_capsules()
+        self._capsules_placed = False  # placed when the broad phase next runs (the sphere path needs none)
 
     def _build_geometry(self) -> None:
         """The geometry model: robot geometries, then one per obstacle; pairs in set order."""
@@ -528,6 +534,13 @@ class CoalDistanceModel:
         self._joint_a = self._body_joint[self._pair_a].astype(float)  # each pair's joints (−1: an obstacle)
         self._joint_b = np.where(self._pair_b >= 0, self._body_joint[np.maximum(self._pair_b, 0)], -1).astype(float)
 
+    @property
+    def capsules(self) -> Capsules:
+        """The broad phase's bounding capsules and pairs (:mod:`qpik.broadphase`), at the obstacles' poses."""
+        if not self._capsules_placed:
+            self._place_capsules()
+        return self._capsules
+
     def _place_capsules(self) -> None:
         """The obstacles' capsules in the world, and each damper row's obstacle velocity [m/s]."""
         B = len(self.body_names)
@@ -537,6 +550,7 @@ class CoalDistanceModel:
         velocity = self._velocity[self._layout.pair]
         velocity.setflags(write=False)
         self._row_velocity = velocity
+        self._capsules_placed = True
 
     def joint_extents(self) -> dict[int, float]:
         """Joint → largest distance from the joint's origin to the bounding spheres of its measured bodies [m]."""
@@ -827,9 +841,10 @@ class CoalDistanceModel:
         """:meth:`damper_terms` on the broad phase: the pairs whose capsules are within ``cutoff`` are measured by
         coal, and those closer than ``cutoff`` get rows; the others keep d = +inf and a zero row (the buffers are
         reused: valid until the next call)."""
+        capsules = self.capsules
         frames = _joint_frames(state)
         moving = self._row_velocity if self._moving else None
-        cand = self._capsules.near(frames, cutoff)
+        cand = capsules.near(frames, cutoff)
         self._activate(cand)
         clear, self._written = self._written, cand[:0]
         self.buffer_calls += 1

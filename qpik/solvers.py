@@ -356,7 +356,8 @@ class DaqpSolver(QPSolver):
             model.update(H, g, None, bu, bl)
         x, _, flag, info = model.solve()
         iterations = int(info["iterations"])
-        if flag >= 1 and not rebuild and not all_finite(x):
+        finite = all_finite(x)
+        if flag >= 1 and not rebuild and not finite:
             # daqp 0.11 after a warm update where a row of its working set lost its bound to ±inf: NaN with
             # success; the same QP from a cold start is solved (tests/test_broadphase.py)
             model = self._setup(H, g, A, self._eq if self.m else None)
@@ -364,7 +365,8 @@ class DaqpSolver(QPSolver):
                 return self._failed("failed", iterations, t0)
             x, _, flag, info = model.solve()
             iterations += int(info["iterations"])
-        if flag < 1 or not all_finite(x):
+            finite = all_finite(x)
+        if flag < 1 or not finite:
             self._model = None  # a failed solve leaves a useless active set: start cold next time
             status = "infeasible" if flag == -1 else ("max_iter" if flag == -3 else "failed")
             return self._failed(status, iterations, t0)

@@ -89,7 +89,7 @@ def test_gaps_are_lower_bounds_of_coal_distances(robot_name):
         q = rng.uniform(np.maximum(lo, -2.5), np.minimum(hi, 2.5))
         state = KinematicState(robot, q)
         exact = model.evaluate(state, with_rows=False).d
-        caps = model._capsules
+        caps = model.capsules
         for cutoff in (np.inf, 0.1):
             numpy_gaps = caps.gaps_numpy(state.joint_frames, cutoff)
             assert np.all(numpy_gaps <= exact + 1e-9)

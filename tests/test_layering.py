@@ -19,6 +19,7 @@ CORE = (
     "collision",
     "closest_points",
     "support",
+    "broadphase",
     "potentials",
     "planar",
     "kernels",
