@@ -94,6 +94,14 @@ class PaddedConstraint(Constraint):
     def evaluate(self, state: Any, dt: float) -> Inequality | Bounds | Equality:
         return self.pad(self.constraint.evaluate(state, dt))
 
+    def level_source(self) -> Any:
+        """The wrapped constraint's level source (qpik.problem.terms), padded; its ``evaluate`` padded without one."""
+        inner = getattr(self.constraint, "level_source", None)
+        if inner is None:
+            return self.evaluate
+        source = inner()
+        return lambda state, dt: self.pad(source(state, dt))
+
     def pad(self, value: Any) -> Inequality | Bounds | Equality:
         """The wrapped constraint's value (Bounds, rows G, h or equality rows A, b) laid out over x."""
         if isinstance(value, Bounds):
