@@ -94,6 +94,14 @@ class PaddedConstraint(Constraint):
     def evaluate(self, state: Any, dt: float) -> Inequality | Bounds | Equality:
         return self.pad(self.constraint.evaluate(state, dt))
 
+    def level_source(self) -> Any:
+        """The wrapped constraint's level source (qpik.problem.terms), padded; its ``evaluate`` padded without one."""
+        inner = getattr(self.constraint, "level_source", None)
+        if inner is None:
+            return self.evaluate
+        source = inner()
+        return lambda state, dt: self.pad(source(state, dt))
+
     def pad(self, value: Any) -> Inequality | Bounds | Equality:
         """The wrapped constraint's value (Bounds, rows G, h or equality rows A, b) laid out over x."""
         if isinstance(value, Bounds):
@@ -170,8 +178,9 @@ def aux_sources(levels: tuple[Level, ...]) -> dict[Any, Any]:
     out: dict[Any, Any] = {}
     for level in levels:
         for task in level.tasks:
-            if isinstance(task, PaddedTask) and task._spans and callable(getattr(task.task, "rows", None)):
-                out[id(task)] = task.task.rows
+            rows = getattr(task.task, "rows", None) if isinstance(task, PaddedTask) and task._spans else None
+            if callable(rows):
+                out[id(task)] = rows
     return out
 
 

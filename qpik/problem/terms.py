@@ -29,12 +29,20 @@ from qpik.problem.aux import AuxBounds, PaddedConstraint
 from qpik.problem.level import Level
 from qpik.state import KinematicState
 from qpik.tasks.base import Task
+from qpik.vecmath import least
 
 #: a slack (or violation) above this counts as a conflict [m] or [rad]
 CONFLICT_TOL = 1e-7
 
 TaskSource = Callable[[KinematicState], tuple[np.ndarray, np.ndarray]]
 RowSource = Callable[[KinematicState, float], Any]
+
+
+def _level_source(constraint: Constraint) -> RowSource:
+    """What the level calls for a constraint's rows: its ``level_source()`` where it has one (the same rows into
+    buffers of its own, valid until the next call: a damper of many pairs), else its ``evaluate``."""
+    source = getattr(constraint, "level_source", None)
+    return source() if source is not None else constraint.evaluate
 
 
 @dataclass(eq=False)
@@ -173,17 +181,25 @@ class RowBlock:
 
 def _native(constraint: Constraint) -> RowSource:
     """A constraint's rows source: a padded constraint's own rows (over Δq, written by the level into its wider
-    rows, qpik.problem.aux), any other constraint's ``evaluate``."""
+    rows, qpik.problem.aux), any other constraint's level source (:func:`_level_source`)."""
     if isinstance(constraint, PaddedConstraint):
-        return constraint.constraint.evaluate
-    return constraint.evaluate
+        return _Narrow(_level_source(constraint.constraint), constraint.nv)
+    return _level_source(constraint)
+
+
+class _Narrow:
+    """A padded constraint's own rows source (``nv`` columns: the level writes them into its wider rows)."""
+
+    def __init__(self, source: RowSource, nv: int):
+        self.source, self.nv = source, nv
+
+    def __call__(self, state: KinematicState, dt: float) -> Any:
+        return self.source(state, dt)
 
 
 def _width(slot: ConstraintSlot, nv: int) -> int:
     """The columns a constraint's source writes: Δq's for a padded constraint's own rows, else the level's."""
-    if isinstance(slot.constraint, PaddedConstraint) and slot.source == slot.constraint.constraint.evaluate:
-        return slot.constraint.nv
-    return nv
+    return slot.source.nv if isinstance(slot.source, _Narrow) else nv
 
 
 class LevelTerms:
@@ -301,6 +317,8 @@ class LevelTerms:
         self.lower = np.full(nv, -np.inf)
         self.upper = np.full(nv, np.inf)
         self._box_source = self._fused_box(sources)
+        #: a Bounds that may exclude Δq = 0 with nothing violated (``Constraint.moving``) is in the box
+        self._moving = any(getattr(s.constraint, "moving", False) for s in self.bounds)
         self.constraint_names = tuple(n for c in level.constraints for n in c.names)
         self.row_counts = tuple(len(c.names) for c in level.constraints)
 
@@ -412,11 +430,16 @@ class LevelTerms:
         lo, hi = self.lower, self.upper
         lo.fill(-np.inf)
         hi.fill(np.inf)
+        outside = False
         for slot in self.bounds:
             value = slot.source(state, dt)
             np.maximum(lo, value.lower, out=lo)
             np.minimum(hi, value.upper, out=hi)
-        outside = bool(self.bounds) and (max(lo.tolist()) > CONFLICT_TOL or min(hi.tolist()) < -CONFLICT_TOL)
+            if self._moving and not getattr(slot.constraint, "moving", False):
+                excludes = max(value.lower.tolist()) > CONFLICT_TOL or min(value.upper.tolist()) < -CONFLICT_TOL
+                outside = outside or excludes
+        if not self._moving:
+            outside = bool(self.bounds) and (max(lo.tolist()) > CONFLICT_TOL or min(hi.tolist()) < -CONFLICT_TOL)
         return lo, hi, outside
 
     def box_names(self, state: KinematicState, dt: float) -> tuple[str, ...]:
@@ -453,15 +476,23 @@ class LevelTerms:
         which of its rows are violated, ``violated()``, those: a damper's pairs inside their safety distance,
         not the rows a moving obstacle tightens), and box sides that exclude 0."""
         out: list[str] = []
-        if h is not None and self.n_in and min(h.tolist()) < 0.0:
+        if h is not None and self.n_in and least(h) < 0.0:
             for slot in self.inequalities:
                 own = getattr(slot.constraint, "violated", None)
                 if own is not None:
-                    out += [n for n, v in zip(slot.constraint.names, own().tolist(), strict=True) if v]
+                    out += [slot.constraint.names[i] for i in np.flatnonzero(own()).tolist()]
                 else:
-                    hs = h[slot.rows].tolist()
-                    out += [n for n, v in zip(slot.constraint.names, hs, strict=True) if v < 0.0]
-        if outside:
+                    out += [slot.constraint.names[i] for i in np.flatnonzero(h[slot.rows] < 0.0).tolist()]
+        if outside and self._moving:  # the sides of the boxes that say a violation (not a moving one's)
+            for slot in self.bounds:
+                if not getattr(slot.constraint, "moving", False):
+                    v: Any = slot.constraint.evaluate(state, dt)
+                    out += [
+                        n
+                        for n, a, b in zip(v.names, v.lower.tolist(), v.upper.tolist(), strict=True)
+                        if a > CONFLICT_TOL or b < -CONFLICT_TOL
+                    ]
+        elif outside:
             lo, hi, _ = self.box(state, dt)
             names = self.box_names(state, dt)
             out += [
