@@ -129,6 +129,10 @@ def main() -> None:
             f"{follow:>10}: {step:7.1f} µs per step (passes: {', '.join(f'{f[0]:.0f}' for f in runs)}); "
             f"progress free in {runs[0][1]:.0%} of {runs[0][2]} cycles; {step / clock:.2f}× the trajectory step"
         )
+    paired = [p[0] / t[0] for p, t in zip(figures["path"], figures["trajectory"], strict=True)]
+    ratios = ", ".join(f"{r:.2f}" for r in paired)
+    print(f"paired, pass by pass (both runs of a pass saw the same load): a path step "
+          f"{float(np.median(paired)):.2f}× a trajectory step (passes: {ratios})")  # fmt: skip
     a, b = float(np.median([f[0] for f in same])), float(np.median([f[1] for f in same]))
     print(f"at the trajectory run's configurations: one solve {a:.1f} µs, with the progress variable {b:.1f} µs "
           f"({b / a:.2f}×)")  # fmt: skip

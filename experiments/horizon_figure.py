@@ -45,13 +45,13 @@ def main() -> None:
     far = sphere.segment_distance(x_ref, x_ref).d > SETTINGS["d_infl"]
     reachable = far & (path_body_clearance(scene) >= SETTINGS["d_s"] + REACH_MARGIN)
     c = np.array(problem.center)
-    fig, (top, err) = plt.subplots(2, 1, figsize=(7.5, 9.0), gridspec_kw={"height_ratios": [1.4, 1.0]})
+    fig, (top, err) = plt.subplots(2, 1, figsize=(10.0, 9.0), gridspec_kw={"height_ratios": [1.4, 1.0]})
     a = np.linspace(0, 2 * np.pi, 200)
     top.plot(problem.radius * np.cos(a) * 1e3, problem.radius * np.sin(a) * 1e3, "k:", lw=0.8, label="the path")
     s = np.array(sphere.center3) - c
     for radius, style in ((sphere.radius, "-"), (sphere.radius + SETTINGS["d_s"], "--")):
         top.plot((s[0] + radius * np.cos(a)) * 1e3, (s[1] + radius * np.sin(a)) * 1e3, "r" + style, lw=1.0)
-    top.plot([], [], "r-", label=f"the sphere ({sphere.radius * 1e3:.0f} mm), its d_s shell")
+    top.plot([], [], "r-", label=f"the sphere ({sphere.radius * 1e3:.0f} mm),\nits d_s shell (dashed)")
     model = CoalDistanceModel(scene.robot, scene.obstacles)
     state = KinematicState(scene.robot, scene.q0)
     for (name, traj), color in zip(runs.items(), ("tab:blue", "tab:green"), strict=True):
@@ -68,7 +68,7 @@ def main() -> None:
         x = (traj.x - c) * 1e3
         miss = reachable & (traj.tracking_error > 2e-3)
         worst = traj.tracking_error[reachable].max()
-        label = f"{name}: worst far & reachable error {worst * 1e3:.1f} mm"
+        label = f"{name}'s hand: worst far &\nreachable error {worst * 1e3:.1f} mm"
         top.plot(x[:, 0], x[:, 1], color=color, lw=1.4, label=label)
         top.plot(x[miss, 0], x[miss, 1], "x", color=color, ms=4)
         t = np.arange(len(traj.q)) * scene.dt
@@ -76,13 +76,13 @@ def main() -> None:
         print(f"{name}: worst far & reachable error {worst * 1e3:.2f} mm, {int(miss.sum())} of {int(reachable.sum())} "
               f"far & reachable samples beyond 2 mm, tracking max {traj.tracking_error.max() * 1e3:.1f} mm, "
               f"min link clearance {traj.clearance_links.min() * 1e3:.2f} mm")  # fmt: skip
-    top.plot([], [], "kx", label="beyond 2 mm at a far & reachable sample")
-    top.plot([], [], "k.", label="the body's point held at d_s (the gripper, below and beside the hand frame)")
+    top.plot([], [], "kx", label="beyond 2 mm at a far &\nreachable sample")
+    top.plot([], [], "k.", label="the arm's point held at d_s\n(the gripper, below the hand frame)")
     top.annotate("start", (x_ref[0, 0] * 1e3 - c[0] * 1e3, x_ref[0, 1] * 1e3 - c[1] * 1e3), fontsize=7)
     top.set_aspect("equal")
     top.set_xlabel("x − circle centre [mm]")
     top.set_ylabel("y − circle centre [mm]")
-    top.legend(fontsize=7, loc="best")
+    top.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)
     t = np.arange(len(x_ref)) * scene.dt
     err.fill_between(t, 0, 1, where=reachable, transform=err.get_xaxis_transform(), color="0.9",
                      label="far & reachable samples")  # fmt: skip

@@ -225,6 +225,29 @@ class CirclePath:
         dp = self.radius * step * (-np.sin(alpha) * u + np.cos(alpha) * v)
         return dp, (step * self.normal if self.rotates else np.zeros(3))
 
+    def point_and_rate(self, s: float) -> tuple[list[float], list[float]]:
+        """(position, dp/ds) at s as Python floats [m, m per sample]: :meth:`frame_at`'s without the rotation, for
+        a control loop's cycle (one cosine and sine, no array).
+
+        Args:
+            s: the progress [samples], a real number in 0..samples.
+        """
+        floats = self.__dict__.get("_floats")
+        if floats is None:
+            u, v = self.basis
+            floats = (self.center.tolist(), u.tolist(), v.tolist())
+            object.__setattr__(self, "_floats", floats)
+        center, u, v = floats
+        step = self.step_angle
+        alpha = self.start_angle + s * step
+        c, n = math.cos(alpha), math.sin(alpha)
+        r, rs = self.radius, self.radius * step
+        if float(s).is_integer() and 0 <= s <= self.samples:  # a sample's point, exactly :meth:`at`'s
+            position = self._positions[int(s)].tolist()
+        else:
+            position = [center[i] + r * (c * u[i] + n * v[i]) for i in range(3)]
+        return position, [rs * (c * v[i] - n * u[i]) for i in range(3)]
+
     def frame_at(self, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(position, rotation, dp/ds, angular rate) at s: :meth:`at` and :meth:`rate` in one call (one cosine
         and sine) [m, 1, m per sample, rad per sample].
@@ -232,24 +255,11 @@ class CirclePath:
         Args:
             s: the progress [samples], a real number in 0..samples.
         """
-        floats = self.__dict__.get("_floats")
-        if floats is None:  # the centre and the basis as Python floats (a control loop calls this every cycle)
-            u, v = self.basis
-            floats = (self.center.tolist(), u.tolist(), v.tolist())
-            object.__setattr__(self, "_floats", floats)
-        center, u, v = floats
-        step = self.step_angle
-        delta = s * step
-        c, n = math.cos(self.start_angle + delta), math.sin(self.start_angle + delta)
-        r, rs = self.radius, self.radius * step
-        if float(s).is_integer() and 0 <= s <= self.samples:  # a sample's point, exactly :meth:`at`'s
-            position = self._positions[int(s)]
-        else:
-            position = np.array([center[i] + r * (c * u[i] + n * v[i]) for i in range(3)])
-        dp = np.array([rs * (c * v[i] - n * u[i]) for i in range(3)])
+        position, dp = self.point_and_rate(s)
         if not self.rotates:
-            return position, _IDENTITY, dp, _ZERO3
-        return position, _rotation_about(self.normal, delta), dp, step * self.normal
+            return np.array(position), _IDENTITY, np.array(dp), _ZERO3
+        step = self.step_angle
+        return np.array(position), _rotation_about(self.normal, s * step), np.array(dp), step * self.normal
 
 
 @dataclass(frozen=True)

@@ -85,6 +85,9 @@ class PaddedConstraint(Constraint):
         self._lower = np.full(nx, -np.inf)
         self._upper = np.full(nx, np.inf)
         self._box_names: tuple[str, ...] | None = None
+        #: the wrapped constraint's rows violated at its last evaluation, where it says (read every solve that
+        #: starts inside a safety distance: an attribute, not a lookup through __getattr__)
+        self.violated = getattr(constraint, "violated", None)
 
     @property
     def names(self) -> tuple[str, ...]:  # type: ignore[override]
@@ -140,6 +143,8 @@ class AuxBounds(Constraint):
         )
         self._lower = np.full(nx, -np.inf)
         self._upper = np.full(nx, np.inf)
+        #: the task writes its entries itself where it can (no arrays made: ``aux_bounds_into``)
+        self._into = getattr(task, "aux_bounds_into", None)
 
     def evaluate(self, state: Any, dt: float) -> Bounds:
         self.aux_box(self._lower, self._upper)
@@ -147,6 +152,9 @@ class AuxBounds(Constraint):
 
     def aux_box(self, lower: np.ndarray, upper: np.ndarray) -> None:
         """Write the task's ``aux_bounds()`` into its entries of a box over x (the other entries untouched)."""
+        if self._into is not None:
+            self._into(lower, upper, self.offset)
+            return
         lo, hi = self.task.aux_bounds()  # type: ignore[attr-defined]
         rows = slice(self.offset, self.offset + self.dim)
         lower[rows], upper[rows] = lo, hi

@@ -38,9 +38,10 @@ T_a = Σ_{s>a} R_s,
 
     H_aa = P_a + λI + T_a,      H_ab = Q_b + T_b  (a < b),      g_a = A_aᵀc_a + Σ_{s>a} B_sᵀc_s,
 
-formed in O(N) small products; a stage's inequality rows span u_0 … u_s. Only the rows that can bind are
-handed on: the dampers' active pairs (d < d_infl at the stage), the joint limits a stage can reach within the
-velocity limits.
+which is MᵀM + diag(λ) and Mᵀc of the stacked rows M = [B_s … B_s A_s 0 …] (formed in one product, faster than
+the blocks one by one at the sizes of a control horizon); a stage's inequality rows span u_0 … u_s. Only the
+rows that can bind are handed on: the dampers' active pairs (d < d_infl at the stage), the joint limits a stage
+can reach within the velocity limits.
 
 **Solving.** Stage 0's rows are hard; the later stages' rows are soft (a violation s costs ½ρ s², ρ =
 ``slack_weight``), so that a plan whose linearisation has gone stale (a predicted state inside an obstacle)
@@ -415,48 +416,35 @@ class HorizonProblem:
         return self.terminal_weight if s == self.horizon - 1 else self.stage_weight
 
     def _objective(self, state: KinematicState, stages: list[Stage], H0, g0) -> tuple[np.ndarray, np.ndarray]:
-        """(H, g) of the condensed QP (module doc)."""
+        """(H, g) of the condensed QP (module doc): stage 0's block from the one-step problem, the later stages'
+        least squares as MᵀM and Mᵀc of their stacked residual rows M u + c (one matrix product)."""
         N, nv = self.horizon, self.nv
         n = N * nv
-        H = np.zeros((N, nv, N, nv))
-        g = np.zeros((N, nv))
-        H[0, :, 0, :] = H0
-        g[0] = g0
-        if stages:
-            t = self._terms
-            assert t is not None
-            model = self.robot.model
-            kappa = np.concatenate([np.full(slot.task.dim, float(slot.task.gain)) for slot in t.tasks])
-            offsets = np.array([pin.difference(model, st.q, state.q) for st in stages])  # o_s = q ⊖ q̂_s
-            omega = np.array([self._stage_weight(s) * st.weight for s, st in enumerate(stages, start=1)])
-            root = np.sqrt(omega)[:, None] * np.sqrt(t.rows.w)
-            A = np.array([st.A for st in stages]) * root[:, :, None]  # (N − 1, r, nv)
-            B = A * kappa[None, :, None]
-            b = np.array([st.b for st in stages]) * root
-            c = np.einsum("sri,si->sr", B, offsets) - b
-            P = np.einsum("sri,srj->sij", A, A)
-            Q = np.einsum("sri,srj->sij", B, A)
-            R = np.einsum("sri,srj->sij", B, B)
-            y = np.einsum("sri,sr->si", B, c)
-            z = np.einsum("sri,sr->si", A, c)
-            # T_a = Σ_{s>a} R_s for a = 0 … N − 1 (stage s's R at index s − 1), and the same sums of y
-            T = np.zeros((N, nv, nv))
-            T[: N - 1] = np.cumsum(R[::-1], axis=0)[::-1]
-            Y = np.zeros((N, nv))
-            Y[: N - 1] = np.cumsum(y[::-1], axis=0)[::-1]
-            X = np.zeros((N, nv, nv))
-            X[1:] = Q + T[1:]  # H_ab = X_b for a < b
-            a_idx, b_idx = np.nonzero(np.triu(np.ones((N, N), dtype=bool), 1))
-            H[a_idx, :, b_idx, :] = X[b_idx]
-            H[b_idx, :, a_idx, :] = np.swapaxes(X[b_idx], 1, 2)
-            diag = np.arange(1, N)
-            H[diag, :, diag, :] = P + self.damping * np.eye(nv)
-            every = np.arange(N)
-            H[every, :, every, :] += T
-            g[1:] += z
-            g += Y
-        H2 = H.reshape(n, n)
-        return 0.5 * (H2 + H2.T), g.reshape(n)
+        if not stages:
+            return np.array(H0, dtype=float), np.array(g0, dtype=float)
+        t = self._terms
+        assert t is not None
+        model = self.robot.model
+        kappa = np.concatenate([np.full(slot.task.dim, float(slot.task.gain)) for slot in t.tasks])
+        offsets = np.array([pin.difference(model, st.q, state.q) for st in stages])  # o_s = q ⊖ q̂_s
+        omega = np.array([self._stage_weight(s) * st.weight for s, st in enumerate(stages, start=1)])
+        root = np.sqrt(omega)[:, None] * np.sqrt(t.rows.w)
+        A = np.array([st.A for st in stages]) * root[:, :, None]  # (N − 1, r, nv)
+        B = A * kappa[None, :, None]
+        c = np.einsum("sri,si->sr", B, offsets) - np.array([st.b for st in stages]) * root
+        S, r = A.shape[0], A.shape[1]
+        # stage s's rows: B_s on the steps before it, A_s on its own
+        before = np.arange(N)[None, :] < np.arange(1, N)[:, None]  # (N − 1, N)
+        M = before[:, None, :, None] * B[:, :, None, :]
+        M[np.arange(S), :, np.arange(1, N), :] = A
+        M = M.reshape(S * r, n)
+        H = M.T @ M
+        H[:nv, :nv] += H0
+        later = np.arange(nv, n)
+        H[later, later] += self.damping
+        g = M.T @ c.reshape(-1)
+        g[:nv] += g0
+        return H, g
 
     def _assemble(self, state: KinematicState, stages: list[Stage], H0, g0, G0, h0, lo0, hi0) -> dict[str, Any]:
         """The condensed QP (module doc): H, g, the rows A with their sides, the box, each row's code (for the warm

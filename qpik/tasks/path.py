@@ -128,6 +128,11 @@ class PathTask(Task):
         self._frame_at = getattr(path, "frame_at", None) if self._trusted else None
         #: the frame's target rotation when the path does not turn it (its start rotation, set once)
         self._fixed_rotation = self.start_rotation is not None and self._trusted and not getattr(path, "rotates", True)
+        #: the point and rate of a path that does not turn, as Python floats (CirclePath.point_and_rate)
+        rotates = getattr(path, "rotates", True)
+        self._point_rate = getattr(path, "point_and_rate", None) if self._trusted and not rotates else None
+        #: the frame task's target position, written in place at each aim (the path task's own array)
+        self._target = np.zeros(3)
         self.reset()
 
     # ----------------------------------------------------------------- progress
@@ -137,7 +142,7 @@ class PathTask(Task):
         self.cycle = 0
         self.goal = 0.0
         self.free = False
-        self._unit = np.zeros(self.dim - 1)
+        self._unit: np.ndarray | None = np.zeros(self.dim - 1)
         self._norm = 0.0
         self._sqrt_w = np.eye(self.dim - 1)
         #: W^{1/2} = scale · I when w_c = w_l (None: the matrix _sqrt_w, set at each aim)
@@ -159,6 +164,19 @@ class PathTask(Task):
         self.goal = goal
         self._column_stale = True
         ft = self.frame_task
+        if self._point_rate is not None:  # a circle that does not turn: Python floats, the target written in place
+            position_floats, dp_floats = self._point_rate(goal)
+            target = self._target
+            target[:] = position_floats
+            if ft.target_position is not target:
+                ft.target_position = target
+            if self._fixed_rotation and ft.target_rotation is not self.start_rotation:
+                ft.target_rotation = self.start_rotation
+            values = dp_floats if self._position_only else [*dp_floats, 0.0, 0.0, 0.0]
+            if not self._all_rows:
+                values = [values[i] for i in self._rows.tolist()]
+            self._tangent(values)
+            return
         if self._frame_at is not None:
             position, rotation, dp, omega = self._frame_at(goal)
         else:
@@ -174,22 +192,23 @@ class PathTask(Task):
                     ft.target_rotation = self.start_rotation
             elif self.start_rotation is not None:
                 ft.target_rotation = rotation @ self.start_rotation
-        if self._position_only:
-            t = dp if self._all_rows else dp[self._rows]
+        if self._all_rows:  # on Python floats: the tangent t = dx_ref/ds of the task's rows
+            values = dp.tolist() if self._position_only else dp.tolist() + omega.tolist()
         else:
-            t = np.concatenate([dp, omega])
-            if not self._all_rows:
-                t = t[self._rows]
-        values = t.tolist()
+            values = (dp if self._position_only else np.concatenate([dp, omega]))[self._rows].tolist()
+        self._tangent(values)
+
+    def _tangent(self, values: list[float]) -> None:
+        """μ's column, the unit tangent and W^{1/2} from the tangent t (the task's rows of dx_ref/ds)."""
         norm = self._norm = math.sqrt(sum(x * x for x in values))
         column = self._mu_column
         if norm > 0.0 and self._scale is not None:  # W^{1/2} = scale · I (w_c = w_l): the frame task's rows
-            # on Python floats: one array write
-            self._unit = t / norm
             factor = -self._scale / norm
-            column[:-1] = [factor * x for x in values]
+            column[:-1] = [factor * x for x in values]  # one array write
             column[-1] = self._sqrt_progress
+            self._unit = None  # t̂ = column / −scale, made when the predicted lag reads it
             return
+        t = np.array(values)
         self._unit = t / norm if norm > 0 else t
         if norm == 0.0:  # the path stands still here: μ has no column, and W^{1/2} = √w_c I
             column.fill(0.0)
@@ -215,6 +234,19 @@ class PathTask(Task):
         lowest = max(self.s, self.cycle - self._max_behind)
         return np.array([self._norm * min(lowest - self.goal, 0.0)]), _ZERO
 
+    def aux_bounds_into(self, lower: np.ndarray, upper: np.ndarray, at: int) -> None:
+        """Write :meth:`aux_bounds` into entry ``at`` of a box over x (scalars: no arrays made).
+
+        Args:
+            lower, upper: the box over x = [Δq; a].
+            at: μ's index in x.
+        """
+        if not self.free:
+            lower[at] = upper[at] = 0.0
+            return
+        lowest = max(self.s, self.cycle - self._max_behind)
+        lower[at], upper[at] = self._norm * min(lowest - self.goal, 0.0), 0.0
+
     def predicted_lag(self, state: KinematicState, dq: np.ndarray) -> float:
         """|t̂ᵀ(e − J Δq)|: the error the clock's step leaves along the path, to first order [m or rad].
 
@@ -224,6 +256,8 @@ class PathTask(Task):
         if self._norm == 0.0:
             return 0.0
         ft = self.frame_task
+        if self._unit is None:  # t̂ from μ's column −scale t̂ (set so only where W^{1/2} = scale · I)
+            self._unit = self._mu_column[:-1] / -float(self._scale or 1.0)
         return abs(float(self._unit @ (ft.error(state) - ft.jacobian(state) @ dq)))
 
     def step(self, problem: Any, state: KinematicState, dt: float) -> StepResult:
@@ -247,9 +281,8 @@ class PathTask(Task):
         Args:
             result: the step the problem returned.
         """
-        if not self.free or self._norm == 0.0 or not result.aux:
-            return 0.0
-        return float(result.aux.get(self.name, np.zeros(1))[0]) / self._norm
+        mu = result.aux.get(self.name) if self.free and self._norm != 0.0 else None
+        return 0.0 if mu is None else float(mu[0]) / self._norm
 
     def advance(self, result: StepResult) -> float:
         """Move the progress by the step's σ: s ← clip(s_goal + σ, s, s_end); returns the new s [samples].
