@@ -24,5 +24,5 @@ setup(
             optional=True,
         )
         for name in ("_planar_kernel", "_qp_kernel", "_distance_kernel")
-    ]
+    ],
 )

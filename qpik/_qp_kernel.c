@@ -410,6 +410,98 @@ done:
     return result;
 }
 
+/*
+ * nonfinite(n, G, h, lower, upper, E, b) -> -1, or the index of the first entry that cannot be enforced
+ *
+ * The arrays a level hands its solver, checked before the solve (a QP backend silently drops a row whose
+ * comparison with NaN is false): a row i of G x <= h whose h is NaN or −inf or whose G row holds a NaN or
+ * ±inf gives i; a box coordinate k whose lower is NaN or +inf or whose upper is NaN or −inf gives m + k
+ * (m = len(h)); a task row i whose b or E row is not finite gives m + n + i. G (m, n), h (m,), lower and
+ * upper (n,), E (r, n), b (r,); each pair (and E alone) may be None. +inf in h and ±inf on the free side of
+ * the box are inactive, not errors.
+ */
+static PyObject *nonfinite(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (check_nargs(nargs, 7, "nonfinite(n, G, h, lower, upper, E, b)") < 0) return NULL;
+    Buf bufs[6], *const bG = bufs, *const bh = bufs + 1, *const bl = bufs + 2, *const bu = bufs + 3,
+                 *const bE = bufs + 4, *const bb = bufs + 5;
+    memset(bufs, 0, sizeof bufs);
+    PyObject *result = NULL;
+    const Py_ssize_t n = PyLong_AsSsize_t(args[0]);
+    if (n == -1 && PyErr_Occurred()) return NULL;
+    if (get_buf(args[1], bG, 0, 1, 0, "G") < 0 || get_buf(args[2], bh, 0, 1, 0, "h") < 0 ||
+        get_buf(args[3], bl, 0, 1, 0, "lower") < 0 || get_buf(args[4], bu, 0, 1, 0, "upper") < 0 ||
+        get_buf(args[5], bE, 0, 1, 0, "E") < 0 || get_buf(args[6], bb, 0, 1, 0, "b") < 0)
+        goto done;
+    const Py_ssize_t m = bh->len;
+    if ((bG->held && bG->len != m * n && size_error("G", bG->len, m * n) < 0) ||
+        (bl->held && bl->len != n && size_error("lower", bl->len, n) < 0) ||
+        (bu->held && bu->len != n && size_error("upper", bu->len, n) < 0) ||
+        (bE->held && bE->len != bb->len * n && size_error("E", bE->len, bb->len * n) < 0))
+        goto done;
+    Py_ssize_t bad = -1;
+    for (Py_ssize_t i = 0; i < m && bad < 0; i++) {
+        if (!(bh->p[i] > -INFINITY)) bad = i; /* NaN or −inf */
+        if (bG->held)
+            for (Py_ssize_t k = 0; k < n && bad < 0; k++)
+                if (!isfinite(bG->p[i * n + k])) bad = i;
+    }
+    for (Py_ssize_t k = 0; k < n && bad < 0; k++) {
+        if (bl->held && !(bl->p[k] < INFINITY)) bad = m + k;
+        if (bu->held && !(bu->p[k] > -INFINITY)) bad = m + k;
+    }
+    for (Py_ssize_t i = 0; i < bb->len && bad < 0; i++) {
+        if (!isfinite(bb->p[i])) bad = m + n + i;
+        if (bE->held)
+            for (Py_ssize_t k = 0; k < n && bad < 0; k++)
+                if (!isfinite(bE->p[i * n + k])) bad = m + n + i;
+    }
+    result = PyLong_FromSsize_t(bad);
+done:
+    release_all(bufs, 6);
+    return result;
+}
+
+/*
+ * outside(x, A, lo, up, lb, ub, tol) -> -1, or the index of the first entry of a QP answer outside its bounds
+ *
+ * k < n: lb[k] <= x[k] <= ub[k] fails; n + i: lo[i] <= (A x)[i] <= up[i] fails; each by more than
+ * tol (1 + |value|) (NaN fails). A (m, n) with lo, up (m,) may be None (no rows).
+ */
+static PyObject *outside(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (check_nargs(nargs, 7, "outside(x, A, lo, up, lb, ub, tol)") < 0) return NULL;
+    Buf bufs[6], *const bx = bufs, *const bA = bufs + 1, *const blo = bufs + 2, *const bup = bufs + 3,
+                 *const blb = bufs + 4, *const bub = bufs + 5;
+    memset(bufs, 0, sizeof bufs);
+    PyObject *result = NULL;
+    const double tol = PyFloat_AsDouble(args[6]);
+    if (tol == -1.0 && PyErr_Occurred()) return NULL;
+    if (get_buf(args[0], bx, 0, 0, 0, "x") < 0 || get_buf(args[1], bA, 0, 1, 0, "A") < 0 ||
+        get_buf(args[2], blo, 0, 1, 0, "lo") < 0 || get_buf(args[3], bup, 0, 1, 0, "up") < 0 ||
+        get_buf(args[4], blb, 0, 0, 0, "lb") < 0 || get_buf(args[5], bub, 0, 0, 0, "ub") < 0)
+        goto done;
+    const Py_ssize_t n = bx->len, m = bA->held ? blo->len : 0;
+    if ((blb->len != n && size_error("lb", blb->len, n) < 0) || (bub->len != n && size_error("ub", bub->len, n) < 0) ||
+        (bA->held && (bA->len != m * n || bup->len != m) && size_error("A and up", bA->len, m * n) < 0))
+        goto done;
+    Py_ssize_t bad = -1;
+    for (Py_ssize_t k = 0; k < n && bad < 0; k++) {
+        const double v = bx->p[k], t = tol * (1.0 + fabs(v));
+        if (!(blb->p[k] - v <= t && v - bub->p[k] <= t)) bad = k;
+    }
+    for (Py_ssize_t i = 0; i < m && bad < 0; i++) {
+        double v = 0.0;
+        for (Py_ssize_t k = 0; k < n; k++) v += bA->p[i * n + k] * bx->p[k];
+        const double t = tol * (1.0 + fabs(v));
+        if (!(blo->p[i] - v <= t && v - bup->p[i] <= t)) bad = n + i;
+    }
+    result = PyLong_FromSsize_t(bad);
+done:
+    release_all(bufs, 6);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"level_qp", (PyCFunction)(void (*)(void))level_qp, METH_FASTCALL,
      "level_qp(Et, bt, eps, E, f, G, up, active, lower, upper, x) -> 1 accepted, 0 rejected, -1 singular: a "
@@ -420,6 +512,10 @@ static PyMethodDef methods[] = {
      "box(qmin, qmax, vdt, q, lower, upper, tol) -> outside: the intersected limit box into lower, upper."},
     {"pose_error", (PyCFunction)(void (*)(void))pose_error, METH_FASTCALL,
      "pose_error(p_target, R_target, p, R, e) -> None: e = [p_target − p ; log3(R_target Rᵀ)] into e (6,)."},
+    {"nonfinite", (PyCFunction)(void (*)(void))nonfinite, METH_FASTCALL,
+     "nonfinite(n, G, h, lower, upper, E, b) -> -1 or the index of the first row or box entry that is not finite."},
+    {"outside", (PyCFunction)(void (*)(void))outside, METH_FASTCALL,
+     "outside(x, A, lo, up, lb, ub, tol) -> -1 or the first entry of x or of A x outside its bounds by > tol (1 + |v|)."},
     {"residual_sq", (PyCFunction)(void (*)(void))residual_sq, METH_FASTCALL,
      "residual_sq(x, G, h, lower, upper, E, b, w) -> squared violations of G x <= h, the box and E x = b."},
     {NULL, NULL, 0, NULL},
@@ -438,7 +534,7 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT,
 /* LAYOUT: the version of the functions above; qpik.kernels hands the kernel out only when it knows it. */
 PyMODINIT_FUNC PyInit__qp_kernel(void) {
     PyObject *mod = PyModule_Create(&module);
-    if (mod != NULL && PyModule_AddIntConstant(mod, "LAYOUT", 3) < 0) {
+    if (mod != NULL && PyModule_AddIntConstant(mod, "LAYOUT", 4) < 0) {
         Py_DECREF(mod);
         return NULL;
     }

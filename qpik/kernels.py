@@ -20,7 +20,7 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 #: the layout (version of the functions and their packing) each kernel must report
-LAYOUTS = {"_planar_kernel": 2, "_qp_kernel": 3, "_distance_kernel": 1}
+LAYOUTS = {"_planar_kernel": 2, "_qp_kernel": 4, "_distance_kernel": 1}
 
 
 def _load(name: str):

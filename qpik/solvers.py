@@ -243,6 +243,7 @@ def _guarded(solve):
 def _rejected(solver: QPSolver, t0: float, iterations: int, reason: str) -> Solution:
     message = f"QP backend {solver.name} {reason}"
     log.warning("%s", message)
+    solver.reset()  # a rejected answer leaves a useless warm start: the next solve starts cold
     return solver._failed("failed", iterations, t0, message)
 
 
@@ -264,6 +265,18 @@ def _unusable(solver: QPSolver, x, A, lo, up, lb, ub) -> str:
         return f"an x of shape {x.shape}, expected ({n},)"
     if not solver.checks_finite and not all_finite(x):
         return "a non-finite x"
+    if _qpk is not None and not (solver.checks_box or solver.checks_rows):  # box and rows in one compiled call
+        try:
+            worst = _qpk.outside(x, A if solver.m else None, lo, up, lb, ub, FEASIBILITY_TOLERANCE)
+        except (TypeError, ValueError, BufferError):  # not contiguous float64 arrays: the Python checks below
+            worst = -2
+        if worst == -1:
+            return ""
+        if worst >= 0 and worst < n:
+            return f"x[{worst}] = {x[worst]:.6g} outside its box [{lb[worst]:.6g}, {ub[worst]:.6g}]"
+        if worst >= n:
+            i, v = worst - n, float(A[worst - n] @ x)
+            return f"row {i} = {v:.6g} outside [{lo[i]:.6g}, {up[i]:.6g}]"
     if not solver.checks_box and not _inside_box(x, lb, ub):
         values = x.tolist()
         worst = _outside(values, lb.tolist(), ub.tolist())
@@ -306,8 +319,9 @@ class DaqpSolver(QPSolver):
 
     name = "daqp"
     checks_finite = True
-    checks_rows = True  # a dual active set: flag 1 means every row holds to primal_tol (1e-10)
-    checks_box = True  # the simple bounds are rows of the same active set
+    # the rows and the box are checked by the guard: daqp 0.11 can report success (flag 1, one iteration, from
+    # a warm active set) with rows violated by 1.0 when a row of A is zero or tiny (1e-18) and its bound
+    # excludes 0, which its row normalisation cannot see (tests/test_row_properties.py)
 
     def __init__(self, n: int, m: int, primal_tol: float = 1e-10):
         super().__init__(n, m)

@@ -75,12 +75,25 @@ def residual(rows: Rows, x: np.ndarray) -> float:
     return float(np.sqrt(total))
 
 
-def cascade(problem, state, dt, solver: str = "daqp") -> tuple[np.ndarray, tuple[float, ...]]:
-    """(Δq, per-level residuals) of the plain cascade (Kanoun, Lamiraux & Wieber 2011)."""
+def hard_box(problem, state, dt) -> tuple[np.ndarray, np.ndarray]:
+    """The intersection of every level's hard Bounds (never softened: velocity limits), which hold at every level."""
     nv = problem.robot.nv
+    lower, upper = np.full(nv, -np.inf), np.full(nv, np.inf)
+    for level in problem.levels:
+        for c in level.constraints:
+            if getattr(c, "hard", False):
+                v = c.evaluate(state, dt)
+                lower, upper = np.maximum(lower, v.lower), np.minimum(upper, v.upper)
+    return lower, upper
+
+
+def cascade(problem, state, dt, solver: str = "daqp") -> tuple[np.ndarray, tuple[float, ...]]:
+    """(Δq, per-level residuals) of the plain cascade (Kanoun, Lamiraux & Wieber 2011), the hard boxes held
+    from the first level on."""
     levels = level_rows(problem, state, dt)
     hard_G, hard_lo, hard_up = [], [], []
-    box_lo, box_hi = np.full(nv, -np.inf), np.full(nv, np.inf)
+    box_lo, box_hi = hard_box(problem, state, dt)
+    nv = problem.robot.nv
     x = np.zeros(nv)
     for rows in levels:
         n_in = len(rows.h)

@@ -496,6 +496,6 @@ def test_misuse_of_the_library_gets_clear_errors():
     far = Reference(k=1, t=0.01, position=np.array([np.nan, 0.0, 0.0]), angle=0.0)
     for name in ("qp", "hqp", "gpm", "ejm-newton"):
         res = make_controller(name, paper).step(KinematicState(paper.robot, paper.q0), far)
-        # hqp keeps the point of the levels above the failed tracking level (at rest here): "relaxed"
-        assert res.status == ("relaxed" if name == "hqp" else "failed") and np.abs(res.dq).max() < 1e-12, name
+        # a non-finite task row is refused before the solve at every level: "failed", Δq = 0
+        assert res.status == "failed" and np.abs(res.dq).max() < 1e-12, name
         assert "non-finite" in res.message and "M_E" in res.message, (name, res.message)

@@ -22,6 +22,8 @@ class JointPositionLimits(Constraint):
     """
 
     def __init__(self, robot: Robot):
+        #: the robot the limits are read from (a problem refuses the limits of another robot)
+        self.robot = robot
         model = robot.model
         self.model = model
         self.names = velocity_names(robot, "joint_limit")

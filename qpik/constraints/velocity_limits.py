@@ -27,6 +27,8 @@ class VelocityLimits(Constraint):
     def __init__(self, robot: Robot, scale: float = 1.0):
         if not (np.isfinite(scale) and scale > 0):
             raise InputError(f"velocity limit scale must be a positive number, got {scale}")
+        #: the robot the limits are read from (a problem refuses the limits of another robot)
+        self.robot = robot
         self.names = velocity_names(robot, "velocity_limit")
         v = np.array(robot.v_max, dtype=float)
         self._v = np.where(np.isfinite(v) & (v > 0), v * scale, np.inf)

@@ -45,6 +45,7 @@ import numpy as np
 import pinocchio as pin
 
 from qpik.kernels import qp as _qpk
+from qpik.problem.finite import first_nonfinite, nonfinite_step
 from qpik.problem.terms import CONFLICT_TOL, LevelTerms
 from qpik.result import StepResult
 from qpik.solvers import QPSolver, Solution, make_solver
@@ -233,6 +234,8 @@ class Cascade:
         self._active = np.zeros(mi)
         self._box_lo = np.full(nv, -inf)
         self._box_hi = np.full(nv, inf)
+        #: the levels with a hard box (never softened: velocity limits)
+        self._hard = [t for t in levels if t.hard_bounds]
         self._residual_names = tuple(f"residual_level{i + 1}" for i in range(len(levels)))
 
     def reset(self) -> None:
@@ -357,6 +360,8 @@ class Cascade:
         box_lo, box_hi = self._box_lo, self._box_hi
         box_lo.fill(-np.inf)
         box_hi.fill(np.inf)
+        for t in self._hard:  # the hard boxes (velocity limits) hold at every level, wherever they are listed
+            t.hard_box_into(state, dt, box_lo, box_hi)
         frozen_G, frozen_up = self._frozen_G, self._frozen_up
         rows_of: list[tuple] = []
         x: np.ndarray | None = None  # Δq of the levels solved so far (None: 0)
@@ -366,11 +371,9 @@ class Cascade:
         f, tau = self._first_task, self.priority_tolerance
         check = (f, tau) if f is not None and tau is not None and inspect is None else None
         before: list[np.ndarray | None] = []  # before[k]: Δq of the levels above level k
+        every = []  # every level's rows, checked before any solve: a row no solver would enforce is refused
         for lp in plans:
-            if check is not None:
-                before.append(None if x is None else x.copy())
             t = lp.terms
-            mi = lp.mi
             G: Any = None
             h: Any = None
             lower: Any = None
@@ -382,6 +385,16 @@ class Cascade:
                 lower, upper, outside = t.box(state, dt)
             if lp.n_eq:
                 lp.Ec, lp.bc = t.task_rows(state)
+            bad = first_nonfinite(nv, G, h, lower, upper, lp.Ec if lp.n_eq else None, lp.bc if lp.n_eq else None)
+            if bad >= 0:
+                return nonfinite_step(t, bad, G, h, lower, upper, state, dt)
+            every.append((G, h, lower, upper, outside))
+        for lp in plans:
+            if check is not None:
+                before.append(None if x is None else x.copy())
+            t = lp.terms
+            mi = lp.mi
+            G, h, lower, upper, outside = every[lp.k]
             if lp.k == 0:
                 first_outside = outside
             rows_of.append((G, h, lower, upper))
@@ -430,8 +443,13 @@ class Cascade:
                 self._objective(lp)
             sol = self._solve_level(lp, G, h, lower, upper, (frozen_G, frozen_up))
             iterations += sol.iterations
+            if sol.status == "infeasible" and lp.solver is not None:  # once more from a cold start: a warm
+                lp.solver.reset()  # active set can find infeasible a level that the point above makes feasible
+                sol = self._solve_level(lp, G, h, lower, upper, (frozen_G, frozen_up))
+                iterations += sol.iterations
             if not sol.ok:
-                return self._fallback(lp.k, sol, rows_of, iterations, x, state, dt)
+                rows_of += [r[:4] for r in every[len(rows_of) :]]  # the levels not reached, for the residuals
+                return self._fallback(lp.k, sol, rows_of, iterations, x, state, dt, conflicts)
             x = sol.x[:nv]
             slack = sol.x[nv:]
             if mi and _qpk is not None:  # the rows at their bound: the next level's (or sample's) guess
@@ -447,8 +465,9 @@ class Cascade:
                 np.maximum(box_lo, lower - w_lo, out=box_lo)
                 np.minimum(box_hi, upper + w_hi, out=box_hi)
                 if lp.k == 0:
-                    names = t.box_names(state, dt)
-                    conflicts += [n for n, a, b in zip(names, w_lo, w_hi, strict=True) if max(a, b) > CONFLICT_TOL]
+                    names_lo, names_hi = t.box_names(state, dt)
+                    conflicts += [n for n, s in zip(names_lo, w_lo.tolist(), strict=True) if s > CONFLICT_TOL]
+                    conflicts += [n for n, s in zip(names_hi, w_hi.tolist(), strict=True) if s > CONFLICT_TOL]
             if lp.n_eq:
                 self._freeze(lp, x)
         if x is None:
@@ -558,29 +577,27 @@ class Cascade:
             out.append(math.sqrt(total))
         return tuple(out)
 
-    def _fallback(self, k: int, sol: Solution, rows_of, iterations: int, x, state, dt) -> StepResult:
+    def _fallback(self, k: int, sol: Solution, rows_of, iterations: int, x, state, dt, conflicts) -> StepResult:
         """Level k could not be solved: level 1 gives Δq = 0 ("failed"), a lower level the point of the levels
-        above ("relaxed", which meets every higher priority)."""
-        nv = self.nv
-        dq = np.zeros(nv) if k == 0 or x is None else x
-        for lp in self.plans[len(rows_of) :]:  # rows of the levels not reached, for the residuals
-            t = lp.terms
-            G, h = t.inequality_rows(state, dt) if lp.n_in else (None, None)
-            lower = upper = None
-            if lp.n_box:
-                lower, upper, _ = t.box(state, dt)
-            if lp.n_eq:
-                lp.Ec, lp.bc = t.task_rows(state)
-            rows_of.append((G, h, lower, upper))
+        above ("relaxed", which meets every higher priority; the conflicts name ``levelK`` after the first
+        level's own)."""
+        dq = np.zeros(self.nv) if k == 0 or x is None else x
         residuals = self.residuals(dq, rows_of)
         info = dict(zip(self._residual_names, residuals, strict=True))
         label = self.plans[k].terms.label
+        if k:
+            first, (_, h0, lower0, upper0) = self.plans[0], rows_of[0]
+            outside = lower0 is not None and (
+                max(lower0.tolist()) > CONFLICT_TOL or min(upper0.tolist()) < -CONFLICT_TOL
+            )
+            violated = first.terms.violated_rows(h0, outside, state, dt) if (h0 is not None or outside) else []
+            conflicts = [*conflicts, *(n for n in violated if n not in conflicts)]
         return StepResult(
             dq,
             "failed" if k == 0 else "relaxed",
             max(iterations, 1),
             residuals,
-            (f"level{k + 1}",),
+            (*conflicts, f"level{k + 1}") if k else (f"level{k + 1}",),
             info,
             message=f"{label} has no solution ({sol.status}); " + ("Δq = 0" if k == 0 else "Δq of the levels above"),
         )

@@ -115,10 +115,7 @@ class Problem:
                 seen[id(term)] = where
                 other = getattr(term, "robot", None)
                 if other is not None and isinstance(other, Robot) and other.model is not self.robot.model:
-                    raise InputError(
-                        f"{term!r} in {where} was built for robot {other.name!r}, not for this problem's "
-                        f"robot {self.robot.name!r}"
-                    )
+                    raise InputError(f"{term!r} in {where} was built for {other_robot(other, self.robot)}")
             for c in level.constraints:
                 for n in c.names:
                     if n in names:
@@ -181,9 +178,7 @@ class Problem:
                 f"Problem.solve needs a KinematicState, got {type(state).__name__} (use KinematicState(robot, q))"
             )
         if state.robot.model is not self.robot.model:
-            raise InputError(
-                f"Problem.solve: the state is of robot {state.robot.name!r}, the problem of {self.robot.name!r}"
-            )
+            raise InputError(f"Problem.solve: the state is of {other_robot(state.robot, self.robot)}")
         if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (math.isfinite(dt) and dt > 0):
             raise InputError(f"Problem.solve: dt must be a positive number of seconds, got {dt!r}")
         if layout is not None and any(len(c.names) != n for c, n in self._resizable):
@@ -281,6 +276,16 @@ class Problem:
         t = layout.terms
         return LevelQP(0, H.copy(), g.copy(), np.array(G), np.full(len(h), -np.inf), np.array(h), np.array(lo),
                        np.array(hi), t.row_names, self.robot.nv)  # fmt: skip
+
+
+def other_robot(other: Robot, robot: Robot) -> str:
+    """'robot X, not this problem's robot Y', saying so when X and Y are two loads of one robot description."""
+    if other.name == robot.name:
+        return (
+            f"another Robot object named {other.name!r} (two loads of one robot description); build the problem, "
+            "its terms and its states from the same Robot"
+        )
+    return f"robot {other.name!r}, not this problem's robot {robot.name!r}"
 
 
 def fused_evaluator(problem: Problem, state: KinematicState, dt: float, required: bool = False):

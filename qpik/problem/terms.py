@@ -13,6 +13,7 @@ compare them).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -25,6 +26,7 @@ from qpik.constraints.velocity_limits import VelocityLimits
 from qpik.exceptions import InputError
 from qpik.kernels import qp as _qpk
 from qpik.problem.aux import AuxBounds, PaddedConstraint
+from qpik.problem.finite import as_matrix, as_vector, describe_value, is_rows
 from qpik.problem.level import Level
 from qpik.state import KinematicState
 from qpik.tasks.base import Task
@@ -139,31 +141,34 @@ class RowBlock:
                 self.refresh_weights()
             if task.gain == 1.0:
                 J, e = (task.jacobian(state), task.error(state)) if direct.source is None else direct.source(state)
-                if J.shape != self._J_shape or e.shape != self._e_shape:
-                    raise self._shape_error(task, J, e)
-                return (J if J.flags.c_contiguous else np.ascontiguousarray(J)), (
-                    e if e.flags.c_contiguous else np.ascontiguousarray(e)
-                )
+                if not (is_rows(J, self._J_shape) and is_rows(e, self._e_shape)):
+                    J, e = self._converted(task, J, e)
+                return J, e
         self.refresh_weights()
         for slot, A_rows, b_rows, constant in self._stacking:
             task = slot.task
             J, e = slot.values(state)
-            try:
-                if not constant:
-                    A_rows[...] = J
-                if task.gain == 1.0:
-                    b_rows[...] = e
-                else:
-                    np.multiply(e, task.gain, out=b_rows)
-            except ValueError:
-                raise self._shape_error(task, J, e) from None
+            if not (is_rows(e, b_rows.shape) and (constant or is_rows(J, A_rows.shape))):
+                J, e = self._converted(task, J, e, constant)
+            if not constant:
+                A_rows[...] = J
+            if task.gain == 1.0:
+                b_rows[...] = e
+            else:
+                np.multiply(e, task.gain, out=b_rows)
         return self.A, self.b
 
-    def _shape_error(self, task: Task, J: np.ndarray, e: np.ndarray) -> InputError:
-        return InputError(
-            f"task {task.name!r}: jacobian {np.shape(J)} and error {np.shape(e)}; expected "
-            f"({task.dim}, {self.nv}) and ({task.dim},)"
-        )
+    def _converted(self, task: Task, J: Any, e: Any, constant: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """(J, e) as contiguous float64 arrays of the task's shapes (converted from lists, integers, float32).
+
+        Raises:
+            InputError: another shape, or entries that are not real numbers (the task named).
+        """
+        shapes = f"expected jacobian ({task.dim}, {self.nv}) and error ({task.dim},)"
+        e = as_vector(e, task.dim, f"task {task.name!r}: error() ({shapes})")
+        if not constant:
+            J = as_matrix(J, (task.dim, self.nv), f"task {task.name!r}: jacobian() ({shapes})")
+        return J, e
 
 
 class LevelTerms:
@@ -225,7 +230,7 @@ class LevelTerms:
             value = c.evaluate(state, dt)
             names = tuple(c.names)
             if isinstance(value, Inequality):
-                m = len(value.h)
+                m = int(np.size(value.h))
                 if len(names) != m or np.shape(value.G) != (m, nv):
                     raise InputError(
                         f"constraint {c!r}: {m} rows with G of shape {np.shape(value.G)} and {len(names)} names; "
@@ -248,12 +253,16 @@ class LevelTerms:
         self.row_names = tuple(n for s in self.inequalities for n in s.constraint.names)
         self.G = np.zeros((r, nv))
         self.h = np.full(r, np.inf)
+        self._G_shape, self._h_shape = (r, nv), (r,)
         #: per inequality constraint: (source, its rows of G and of h as views, its row count, the constraint)
         self._stacking = [
             (s.source, self.G[s.rows], self.h[s.rows], s.rows.stop - s.rows.start, s.constraint)
             for s in self.inequalities
         ]
         self.n_box = nv if self.bounds else 0
+        #: the Bounds never softened (``Constraint.hard``: velocity limits), and the others
+        self.hard_bounds = [s for s in self.bounds if getattr(s.constraint, "hard", False)]
+        self.soft_bounds = [s for s in self.bounds if not getattr(s.constraint, "hard", False)]
         self.lower = np.full(nv, -np.inf)
         self.upper = np.full(nv, np.inf)
         self._box_source = self._fused_box(sources)
@@ -325,22 +334,35 @@ class LevelTerms:
         """
         if len(self.inequalities) == 1:
             value = self.inequalities[0].source(state, dt)
-            if len(value.h) != self.n_in:
-                raise self._resized(self.inequalities[0].constraint, len(value.h))
-            return value.G, value.h
-        for source, G_rows, h_rows, m, constraint in self._stacking:
+            G, h = value.G, value.h
+            if not (is_rows(h, self._h_shape) and is_rows(G, self._G_shape)):
+                return self._converted(self.inequalities[0].constraint, G, h)
+            return G, h
+        for source, G_rows, h_rows, _, constraint in self._stacking:
             value = source(state, dt)
-            if len(value.h) != m:
-                raise self._resized(constraint, len(value.h))
-            G_rows[...] = value.G
-            h_rows[...] = value.h
+            G, h = value.G, value.h
+            if not (is_rows(h, h_rows.shape) and is_rows(G, G_rows.shape)):
+                G, h = self._converted(constraint, G, h)
+            G_rows[...] = G
+            h_rows[...] = h
         return self.G, self.h
 
-    def _resized(self, constraint: Constraint, rows: int) -> InputError:
-        return InputError(
-            f"constraint {constraint!r} returned {rows} rows after it was laid out with "
-            f"{len(constraint.names)}; a constraint's row count is fixed for the life of a problem"
-        )
+    def _converted(self, constraint: Constraint, G: Any, h: Any) -> tuple[np.ndarray, np.ndarray]:
+        """(G, h) of ``constraint`` as contiguous float64 arrays of its laid-out shapes (converted from lists,
+        integers, float32).
+
+        Raises:
+            InputError: another row count or width, or entries that are not real numbers (the constraint named).
+        """
+        m = len(constraint.names)
+        if np.size(h) != m:
+            raise InputError(
+                f"constraint {constraint!r} returned {np.size(h)} rows after it was laid out with "
+                f"{m}; a constraint's row count is fixed for the life of a problem"
+            )
+        h = as_vector(h, m, f"constraint {constraint!r}: h")
+        G = as_matrix(G, (m, self.nv), f"constraint {constraint!r}: G")
+        return G, h
 
     def box(self, state: KinematicState, dt: float) -> tuple[np.ndarray, np.ndarray, bool]:
         """(lower, upper) of the level's box [rad] (the intersection of its Bounds), and whether it excludes 0
@@ -351,27 +373,52 @@ class LevelTerms:
         lo.fill(-np.inf)
         hi.fill(np.inf)
         for slot in self.bounds:
-            value = slot.source(state, dt)
-            np.maximum(lo, value.lower, out=lo)
-            np.minimum(hi, value.upper, out=hi)
+            lower, upper = self._sides(slot, slot.source(state, dt))
+            np.maximum(lo, lower, out=lo)
+            np.minimum(hi, upper, out=hi)
         outside = bool(self.bounds) and (max(lo.tolist()) > CONFLICT_TOL or min(hi.tolist()) < -CONFLICT_TOL)
         return lo, hi, outside
 
-    def box_names(self, state: KinematicState, dt: float) -> tuple[str, ...]:
-        """Per coordinate, the name of the Bounds row that bounds it (the tightest side of the box)."""
-        names: list[str] = []
+    def _sides(self, slot: ConstraintSlot, value: Any) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) of a Bounds as float64 vectors of nv entries (converted, or InputError naming it)."""
+        lower, upper, shape = value.lower, value.upper, (self.nv,)
+        if is_rows(lower, shape) and is_rows(upper, shape):
+            return lower, upper
+        what = f"constraint {slot.constraint!r}: Bounds"
+        return as_vector(lower, self.nv, f"{what} lower"), as_vector(upper, self.nv, f"{what} upper")
+
+    def hard_box_into(self, state: KinematicState, dt: float, lo: np.ndarray, hi: np.ndarray) -> None:
+        """Intersect the box of the level's hard Bounds (never softened: velocity limits) into lo, hi [rad]."""
+        for slot in self.hard_bounds:
+            c = slot.constraint
+            lower, upper = c.arrays(dt) if type(c) is VelocityLimits else self._sides(slot, slot.source(state, dt))
+            np.maximum(lo, lower, out=lo)
+            np.minimum(hi, upper, out=hi)
+
+    def box_names(self, state: KinematicState, dt: float) -> tuple[tuple[str, ...], tuple[str, ...]]:
+        """Per coordinate, the names of the softenable Bounds rows that bound it below and above (the tightest
+        of each side; the first listed on a tie). These are the rows a relaxation can soften: a hard box
+        (velocity limits) is named only when the level has no other."""
+        slots = self.soft_bounds or self.bounds
+        lower_names: list[str] = []
+        upper_names: list[str] = []
         lower: Any = None
         upper: Any = None
-        for slot in self.bounds:
+        for slot in slots:
             value: Any = slot.constraint.evaluate(state, dt)
+            lo, hi = self._sides(slot, value)
             if lower is None:
-                names, lower, upper = list(value.names), value.lower, value.upper
+                lower_names, upper_names, lower, upper = list(value.names), list(value.names), lo, hi
                 continue
-            for i, (lo, hi) in enumerate(zip(value.lower > lower, value.upper < upper, strict=True)):
-                if lo or hi:
-                    names[i] = value.names[i]
-            lower, upper = np.maximum(lower, value.lower), np.minimum(upper, value.upper)
-        return tuple(names)
+            for i, (tighter_lo, tighter_hi) in enumerate(
+                zip((lo > lower).tolist(), (hi < upper).tolist(), strict=True)
+            ):
+                if tighter_lo:
+                    lower_names[i] = value.names[i]
+                if tighter_hi:
+                    upper_names[i] = value.names[i]
+            lower, upper = np.maximum(lower, lo), np.minimum(upper, hi)
+        return tuple(lower_names), tuple(upper_names)
 
     def split_box(self, state: KinematicState, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(soft lower, soft upper, hard lower, hard upper): the box of the constraints that may be softened
@@ -380,11 +427,42 @@ class LevelTerms:
         soft_lo, soft_hi = np.full(nv, -np.inf), np.full(nv, np.inf)
         hard_lo, hard_hi = np.full(nv, -np.inf), np.full(nv, np.inf)
         for slot in self.bounds:
-            value: Any = slot.constraint.evaluate(state, dt)
+            lower, upper = self._sides(slot, slot.constraint.evaluate(state, dt))
             lo, hi = (hard_lo, hard_hi) if getattr(slot.constraint, "hard", False) else (soft_lo, soft_hi)
-            np.maximum(lo, value.lower, out=lo)
-            np.minimum(hi, value.upper, out=hi)
+            np.maximum(lo, lower, out=lo)
+            np.minimum(hi, upper, out=hi)
         return soft_lo, soft_hi, hard_lo, hard_hi
+
+    def nonfinite(self, index: int, G: Any, h: Any, lower: Any, upper: Any, state: KinematicState, dt: float,
+                  objective: bool = False) -> tuple[str, tuple[str, ...]]:  # fmt: skip
+        """(message, row names) for the entry ``index`` that :func:`qpik.problem.finite.first_nonfinite` found
+        in this level's arrays; ``objective``: the task part was a weighted level's g (nv entries)."""
+        m, nv = len(h) if h is not None else 0, self.nv
+        if index < m:
+            slot = next(s for s in self.inequalities if s.rows.start <= index < s.rows.stop)
+            name = self.row_names[index]
+            row = [describe_value(x) for x in np.asarray(G)[index].tolist() if not math.isfinite(x)]
+            what = f"h = {describe_value(np.asarray(h)[index])}" if not row else f"G row holds {', '.join(row)}"
+            return f"constraint {slot.constraint!r} gives a row that cannot be enforced ({name}: {what})", (name,)
+        if index < m + nv:
+            k = index - m
+            for slot in self.bounds:
+                lo, hi = self._sides(slot, slot.constraint.evaluate(state, dt))
+                if not (lo[k] < np.inf and hi[k] > -np.inf):
+                    name = slot.constraint.names[k]
+                    what = f"lower {describe_value(lo[k])}, upper {describe_value(hi[k])}"
+                    return (
+                        f"constraint {slot.constraint!r} gives a box side that cannot be enforced ({name}: {what})",
+                        (name,),
+                    )
+            return f"{self.label}'s box is not finite at coordinate {k}", ()
+        for task_slot in self.tasks:
+            J, e = task_slot.values(state)
+            if not (np.all(np.isfinite(e)) and np.all(np.isfinite(J))):
+                return f"task {task_slot.task.name!r} gives a non-finite error or Jacobian (its target?)", ()
+        i = index - m - nv
+        what = "objective" if objective else f"task row {i}"
+        return f"{self.label}'s {what} is not finite", ()
 
     def violated_rows(self, h: np.ndarray | None, outside: bool, state: KinematicState, dt: float) -> list[str]:
         """Rows already violated at the state: inequalities with h < 0 at Δq = 0 (for a constraint that says
@@ -399,12 +477,13 @@ class LevelTerms:
                 else:
                     hs = h[slot.rows].tolist()
                     out += [n for n, v in zip(slot.constraint.names, hs, strict=True) if v < 0.0]
-        if outside:
-            lo, hi, _ = self.box(state, dt)
-            names = self.box_names(state, dt)
-            out += [
-                n
-                for n, a, b in zip(names, lo.tolist(), hi.tolist(), strict=True)
-                if a > CONFLICT_TOL or b < -CONFLICT_TOL
-            ]
+        if outside:  # each Bounds that excludes Δq = 0 on a coordinate, whatever the order they are listed in
+            for slot in self.bounds:
+                value: Any = slot.constraint.evaluate(state, dt)
+                lo, hi = self._sides(slot, value)
+                out += [
+                    n
+                    for n, a, b in zip(value.names, lo.tolist(), hi.tolist(), strict=True)
+                    if (a > CONFLICT_TOL or b < -CONFLICT_TOL) and n not in out
+                ]
         return out

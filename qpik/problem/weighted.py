@@ -24,15 +24,26 @@ from typing import Any
 import numpy as np
 
 from qpik.kernels import qp as _qpk
+from qpik.problem.finite import first_nonfinite, nonfinite_step
 from qpik.problem.terms import CONFLICT_TOL, LevelTerms
 from qpik.result import StepResult
 from qpik.solvers import QPSolver, Solution, make_solver
 from qpik.state import KinematicState
 
+#: the first solve's outcome when the box is empty (lower > upper: q past a joint limit by more than the
+#: velocity limits allow in one sample); some backends (daqp) do not check their bounds' consistency
+_EMPTY_BOX = Solution(np.zeros(0), "infeasible", 0, 0.0, "", "", "the box is empty (lower > upper)")
+
+
+def _empty(lo: np.ndarray, hi: np.ndarray) -> bool:
+    """Some lower bound exceeds its upper bound (Python floats: cheaper than numpy for a Δq)."""
+    return any(a > b for a, b in zip(lo.tolist(), hi.tolist(), strict=True))
+
 
 class SoftSolver:
-    """min ½xᵀHx + gᵀx with the inequality rows (and, with ``soft_box``, the softenable box) softened by
-    slacks s ≥ 0 penalised by ½ρ‖s‖²; the softened box becomes rows ±Δq ≤ ±bound with slacks."""
+    """min ½xᵀHx + gᵀx with ``rows`` inequality rows (and, with ``soft_box``, the softenable box) softened by
+    slacks s ≥ 0 penalised by ½ρ‖s‖²; the softened box becomes rows ±Δq ≤ ±bound with slacks. The rows are
+    the level's active ones (finite h): an inactive row (h = +inf) gets neither a slack nor a place."""
 
     def __init__(self, solver_name: str, nv: int, rows: int, soft_box: bool, rho: float):
         self.nv, self.rows, self.soft_box = nv, rows, soft_box
@@ -177,6 +188,11 @@ class WeightedLevel:
             H, g = self.objective(state)
             lo, hi, outside = self.terms.box(state, dt)
             G, h = self.terms.inequality_rows(state, dt) if self.m else (self._A0, self._l)
+        bad = first_nonfinite(self.nv, G, h, lo, hi, None, g)
+        if bad >= 0:  # a row no solver would enforce: refused before the solve
+            return nonfinite_step(self.terms, bad, G, h, lo, hi, state, dt, objective=True)
+        if outside and _empty(lo, hi):  # q past a limit by more than a sample's velocity: no hard solution
+            return self._relax(state, dt, H, g, G, h, lo, hi, outside, _EMPTY_BOX)
         if self.m:
             sol = self.solver.solve(H, g, G, self._l, h, lo, hi)
             inside = outside or min(h.tolist()) < 0.0
@@ -200,12 +216,19 @@ class WeightedLevel:
         G, h, lo, hi = np.array(G), np.array(h), np.array(lo), np.array(hi)
         split: Any = t.split_box(state, dt) if t.bounds else None
         violated = t.violated_rows(h if m else None, outside, state, dt)
+        active = np.flatnonzero(h < np.inf) if m else np.zeros(0, dtype=int)  # the rows that may bind
+        k = len(active)
+        G, h = G[active], h[active]
+        row_names = [t.row_names[i] for i in active.tolist()]
+        empty = _empty(lo, hi)
         for soft_box in (False, True):
             if soft_box and (split is None or not np.any(np.isfinite(split[0]) | np.isfinite(split[1]))):
                 break
+            if not soft_box and empty:  # the rows softened alone cannot help: the box itself excludes every Δq
+                continue
             soft = self._soft.get(soft_box)
-            if soft is None:
-                soft = self._soft[soft_box] = SoftSolver(self.solver_name, nv, m, soft_box, self.rho)
+            if soft is None or soft.rows != k:
+                soft = self._soft[soft_box] = SoftSolver(self.solver_name, nv, k, soft_box, self.rho)
             if soft_box:
                 sol = soft.solve(H, g, G, h, split[2], split[3], split[0], split[1])
             else:
@@ -215,11 +238,11 @@ class WeightedLevel:
                 continue
             dq = sol.x[:nv]
             s = sol.x[nv:]
-            names = [n for n, v in zip(t.row_names, s[:m].tolist(), strict=True) if v > CONFLICT_TOL]
+            names = [n for n, v in zip(row_names, s[:k].tolist(), strict=True) if v > CONFLICT_TOL]
             if soft_box:
-                box_names = t.box_names(state, dt)
-                wl = np.maximum(s[m : m + nv], s[m + nv :])
-                names += [n for n, v in zip(box_names, wl.tolist(), strict=True) if v > CONFLICT_TOL]
+                below, above = t.box_names(state, dt)
+                names += [n for n, v in zip(below, s[k + nv :].tolist(), strict=True) if v > CONFLICT_TOL]
+                names += [n for n, v in zip(above, s[k : k + nv].tolist(), strict=True) if v > CONFLICT_TOL]
             names += [n for n in violated if n not in names]
             what = "inequalities and boxes" if soft_box else "inequalities"
             return StepResult(

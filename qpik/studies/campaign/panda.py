@@ -150,12 +150,14 @@ def hand_on_path_clearance(problem: Problem) -> np.ndarray:
     path = problem_scenario(problem).path
     sphere, sphere_placement = obstacle_shape(Sphere("sphere", center=np.array(problem.sphere_center),
                                                      radius=problem.sphere_radius))  # fmt: skip
-    request, result = coal.DistanceRequest(), coal.DistanceResult()
+    request = coal.DistanceRequest()
     out = np.empty(path.samples + 1)
     for k in range(path.samples + 1):
         position, rotation = path.at(float(k))
         placed = pin.SE3(rotation @ start.rotation, position)
+        # a fresh result per call: coal 3 keeps a reused result's stale minimum after a penetrating call
         out[k] = min(
-            coal.distance(shape, placed * offset, sphere, sphere_placement, request, result) for shape, offset in rigid
+            coal.distance(shape, placed * offset, sphere, sphere_placement, request, coal.DistanceResult())
+            for shape, offset in rigid
         )
     return out
