@@ -13,12 +13,15 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
-from qpik.exceptions import QpikError
+from qpik.exceptions import InputError, QpikError
 from qpik.outputs import FIGURE_SUFFIXES, check_distinct, check_output_file, check_output_folder
 
 log = logging.getLogger("qpik")
@@ -36,10 +39,22 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"qpik: error: {message} (see 'qpik {self.prog.split()[-1]} --help')\n")
 
 
+class _StdoutFailed(Exception):
+    """Standard output could not be written (a full disk, a closed pipe)."""
+
+
+def _out(*values: Any, end: str = "\n") -> None:
+    """print to standard output; its failure is a :class:`_StdoutFailed`, told apart from a file's."""
+    try:
+        print(*values, end=end)
+    except OSError as err:
+        raise _StdoutFailed(err) from None
+
+
 def _write_json(obj: Any, target: str) -> None:
     text = json.dumps(obj, indent=2)
     if target == "-":
-        sys.stdout.write(text + "\n")
+        _out(text)
     else:
         Path(target).write_text(text + "\n")
 
@@ -49,25 +64,49 @@ def _check_outputs(args: argparse.Namespace) -> None:
     from qpik.trajectory import npz_path, sidecar_path
 
     files: list[tuple[str, Path]] = []
-    if getattr(args, "json", None) and args.json != "-":
+    if getattr(args, "json", None) is not None and args.json != "-":
         files.append(("--json", check_output_file(args.json, "--json")))
-    if getattr(args, "save", None):
+    if getattr(args, "save", None) is not None:
+        if not args.save.strip():
+            raise InputError("--save is empty; expected a file name")
+        if Path(args.save).exists() and not Path(args.save).is_file() and not Path(args.save).is_dir():
+            raise InputError(f"--save {args.save!r} is not a regular file (a device?); expected a file name")
         npz = npz_path(args.save)
         files.append(("--save", check_output_file(npz, "--save")))
         files.append(("--save (its sidecar)", check_output_file(sidecar_path(npz), "--save")))
-    if getattr(args, "plot", None):
+    if getattr(args, "plot", None) is not None:
         files.append(("--plot", check_output_file(args.plot, "--plot", FIGURE_SUFFIXES)))
-    if getattr(args, "html", None):
+    if getattr(args, "html", None) is not None:
         files.append(("--html", check_output_file(args.html, "--html")))
-    if getattr(args, "out", None):
+    if getattr(args, "out", None) is not None:
+        if not args.out.strip():
+            raise InputError("--out is empty; expected a folder name")
         check_output_folder(args.out, "--out")
     check_distinct(files)
 
 
+#: the signals that stopped the command (SIGTERM, SIGHUP), in order; empty for Ctrl-C
+_STOPPED_BY: list[int] = []
+
+
+def _stop(signum: int, frame: Any) -> None:
+    """SIGTERM or SIGHUP: stop as Ctrl-C does (the work done is written, marked partial); a second signal while
+    the partial results are written is recorded only, so that the writing ends."""
+    _STOPPED_BY.append(signum)
+    if len(_STOPPED_BY) == 1:
+        raise KeyboardInterrupt
+
+
+def _exit_status() -> int:
+    """128 + the number of the signal that stopped the command (130 for Ctrl-C)."""
+    return 128 + _STOPPED_BY[0] if _STOPPED_BY else INTERRUPTED
+
+
 def _interrupted(done: int, what: str, total: int | None = None) -> int:
     of = f" of {total}" if total is not None else ""
-    print(f"qpik: interrupted: {done}{of} {what} finished; the results written are partial", file=sys.stderr)
-    return INTERRUPTED
+    by = f" by {signal.Signals(_STOPPED_BY[0]).name}" if _STOPPED_BY else ""
+    print(f"qpik: interrupted{by}: {done}{of} {what} finished; the results written are partial", file=sys.stderr)
+    return _exit_status()
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -87,10 +126,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"meshcat viewer at {viewer.url}", file=sys.stderr)
     callback = viewer.update if viewer else None
     traj, metrics = execute(run, steps=args.steps, progress=not args.no_progress, callback=callback)
-    if args.json:
+    # the files first, standard output last: a failing stdout loses no file
+    if args.json and args.json != "-":
         _write_json(metrics, args.json)
-    if args.json != "-":
-        print(run_summary(metrics))
     if args.save:
         log.info("trajectory saved to %s", traj.save(args.save))
     if args.plot:
@@ -101,6 +139,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         from qpik.viewer import export_html
 
         export_html(run.scenario, [traj], args.html)
+    if args.json == "-":
+        _write_json(metrics, "-")
+    else:
+        _out(run_summary(metrics))
     if viewer is not None:
         viewer.wait_for_interrupt()
     return 0
@@ -139,16 +181,20 @@ def cmd_compare(args: argparse.Namespace) -> int:
     scenario, runs = compare(
         args.scenario, names, split_settings(args.set), args.solver, args.steps, progress=not args.no_progress
     )
-    print(summary_table(runs), end="")
-    if args.out:
-        written = write_report(scenario, runs, args.out, html=True)
-        print(f"wrote {len(written)} files to {args.out}")
+    written = write_report(scenario, runs, args.out, html=True) if args.out else []
     if args.html:
         from qpik.viewer import export_html
 
         export_html(scenario, [r.trajectory for r in runs], args.html)
-    if args.json:
+    if args.json and args.json != "-":
         _write_json([r.metrics for r in runs], args.json)
+    # standard output last (a failing stdout loses no file); with --json - it holds the JSON only
+    if args.json == "-":
+        _write_json([r.metrics for r in runs], "-")
+    else:
+        _out(summary_table(runs), end="")
+    if args.out:
+        print(f"wrote {len(written)} files to {args.out}", file=sys.stderr if args.json == "-" else sys.stdout)
     return 0
 
 
@@ -174,7 +220,7 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 
     for name, factory in BUILTIN.items():
         doc = next(iter((factory.__doc__ or "").strip().splitlines()), "")
-        print(f"{name:20s} {doc}")
+        _out(f"{name:20s} {doc}")
     return 0
 
 
@@ -183,7 +229,7 @@ def cmd_solvers(args: argparse.Namespace) -> int:
     from qpik.solvers import solver_table
 
     for row in solver_table():
-        print(row)
+        _out(row)
     return 0
 
 
@@ -210,10 +256,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if args.json:
         _write_json(rows, args.json)
     if args.json != "-":
-        print(format_table(rows, axes))
+        _out(format_table(rows, axes))
         ok = sum(bool(r.get("success")) for r in rows)
         skipped = sum(bool(r.get("skipped")) for r in rows)
-        print(
+        _out(
             f"{ok}/{len(rows)} grid points succeeded"
             + (f" ({skipped} skipped as invalid)" if skipped else "")
             + (f"; results in {args.out}" if args.out else "")
@@ -246,7 +292,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     if args.json:
         _write_json(result.summary_dict(), args.json)
     if args.json != "-":
-        print(format_summary(result))
+        _out(format_summary(result))
     return _interrupted(len(result.rows), "runs") if result.partial else 0
 
 
@@ -398,14 +444,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
+    _STOPPED_BY.clear()
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGTERM, signal.SIGHUP)}
     try:
-        return int(args.func(args))
+        status = int(args.func(args))
+        try:
+            sys.stdout.flush()  # a failing stdout (a full disk, a closed pipe) shows here, after the files
+        except OSError as err:
+            raise _StdoutFailed(err) from None
+        return status
+    except _StdoutFailed as err:
+        return _stdout_failed(err)
     except QpikError as err:
         print(f"qpik: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("qpik: interrupted", file=sys.stderr)
-        return INTERRUPTED
+        return _exit_status()
     except Exception as err:
         if args.debug:
             raise
@@ -414,6 +471,17 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 1
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _stdout_failed(err: _StdoutFailed) -> int:
+    """Standard output failed (a full disk, a closed pipe): said on stderr, exit status 1; its later writes are
+    dropped, so that the interpreter's last flush at exit does not fail once more."""
+    sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - stdout for the rest of the process
+    print(f"qpik: error: cannot write to standard output ({err}); the files were written", file=sys.stderr)
+    return 1
 
 
 def entry_point() -> None:

@@ -41,6 +41,8 @@ def check_output_file(path: str | Path, what: str, suffixes: Iterable[str] | Non
         InputError: a folder, an extension not allowed, a missing or read-only folder, or a file that
             exists and cannot be replaced.
     """
+    if not str(path).strip():
+        raise InputError(f"{what} is empty; expected a file name")
     target = Path(path)
     if suffixes is not None:
         allowed = tuple(suffixes)

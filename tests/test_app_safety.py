@@ -5,6 +5,7 @@ Each test names the case of docs/reliability.md it holds.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -90,9 +91,28 @@ def test_a_failed_save_leaves_no_npz_without_its_sidecar(tmp_path):
 
 
 # --------------------------------------------------------------------------- case 14: Ctrl-C
-def _interrupt_when_running(args: list[str], wait: float) -> tuple[int, str, float]:
-    """Start ``qpik ARGS`` in its own process group; once its two workers run, wait ``wait`` s, then
-    SIGINT the group (Ctrl-C in a terminal); returns (exit status, stderr, seconds from SIGINT to exit)."""
+def _session_processes(sid: int) -> list[int]:
+    """The live processes of session ``sid`` (a command started with ``start_new_session``: its workers and
+    the multiprocessing resource tracker included)."""
+    out = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[3]) == sid and fields[0] != "Z":
+                out.append(int(entry.name))
+    return out
+
+
+def _interrupt_when_running(
+    args: list[str], wait: float, sig: signal.Signals = signal.SIGINT
+) -> tuple[int, str, float, list[int]]:
+    """Start ``qpik ARGS`` in its own session; once its two workers run, wait ``wait`` s, then send ``sig``:
+    SIGINT to the process group (Ctrl-C in a terminal), SIGTERM or SIGHUP to the command's process (a
+    process manager, a closed terminal); returns (exit status, stderr, seconds from the signal to the exit,
+    the session's processes still alive 5 s after the signal)."""
     cmd = [sys.executable, "-m", "qpik.cli", *args]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
@@ -102,20 +122,37 @@ def _interrupt_when_running(args: list[str], wait: float) -> tuple[int, str, flo
             time.sleep(0.2)
         time.sleep(wait)
         t0 = time.monotonic()
-        os.killpg(proc.pid, signal.SIGINT)
+        if sig == signal.SIGINT:
+            os.killpg(proc.pid, sig)
+        else:
+            proc.send_signal(sig)
         _, err = proc.communicate(timeout=15)
-        return proc.returncode, err, time.monotonic() - t0
+        stopped = time.monotonic() - t0
+        left = _session_processes(proc.pid)
+        while left and time.monotonic() < t0 + 5:
+            time.sleep(0.1)
+            left = _session_processes(proc.pid)
+        return proc.returncode, err, stopped, left
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
+        for pid in _session_processes(proc.pid):
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
 
 
-def test_ctrl_c_stops_a_parallel_sweep_and_keeps_what_finished(tmp_path):
+SIGNALS = [signal.SIGINT, signal.SIGTERM, signal.SIGHUP]
+
+
+@pytest.mark.parametrize("sig", SIGNALS, ids=[s.name for s in SIGNALS])
+def test_a_signal_stops_a_parallel_sweep_and_keeps_what_finished(tmp_path, sig):
     out = tmp_path / "sweep"
     args = ["sweep", "paper", "-c", "ejm", "--grid", "max_iter=1,2,20000,20001", "--workers", "2"]
-    code, err, stopped = _interrupt_when_running([*args, "--no-progress", "--no-figures", "--out", str(out)], 4.0)
-    assert code == 130 and stopped < 5, (code, stopped, err)
+    code, err, stopped, left = _interrupt_when_running(
+        [*args, "--no-progress", "--no-figures", "--out", str(out)], 8.0, sig
+    )
+    assert code == 128 + sig and stopped < 5 and not left, (code, stopped, left, err)
     assert "interrupted" in err and "partial" in err and "Traceback" not in err
     rows = json.loads((out / "sweep.json").read_text())
     assert len(rows) == 4
@@ -124,11 +161,12 @@ def test_ctrl_c_stops_a_parallel_sweep_and_keeps_what_finished(tmp_path):
     assert any(r.get("cancelled") for r in rows[2:])
 
 
-def test_ctrl_c_stops_a_parallel_campaign_and_writes_a_partial_summary(tmp_path):
-    out = tmp_path / "campaign"
+def test_sigterm_stops_a_parallel_campaign_and_writes_a_partial_summary(tmp_path):
+    """The other signals take the same path (the sweep's tests above)."""
+    out, sig = tmp_path / "campaign", signal.SIGTERM
     args = ["campaign", "--controllers", "pinv,ejm", "--scenes", "6", "--seed", "3", "--workers", "2"]
-    code, err, stopped = _interrupt_when_running([*args, "--no-progress", "--out", str(out)], 3.0)
-    assert code == 130 and stopped < 5, (code, stopped, err)
+    code, err, stopped, left = _interrupt_when_running([*args, "--no-progress", "--out", str(out)], 12.0, sig)
+    assert code == 128 + sig and stopped < 5 and not left, (code, stopped, left, err)
     assert "interrupted" in err and "Traceback" not in err
     summary = json.loads((out / "summary.json").read_text())
     rows = json.loads((out / "runs.json").read_text())

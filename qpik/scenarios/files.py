@@ -188,7 +188,7 @@ def load_scenario_file(path: str | FilePath) -> Scenario:
     obstacles = data.get("obstacles", [])
     if not isinstance(obstacles, list):
         raise ScenarioError("obstacles must be an array of tables ([[obstacles]])")
-    links = _links(robot, robot_spec, end_effector)
+    links = _links(robot, robot_spec, end_effector, bool(obstacles))
     controller = dict(_table(data, "controller", required=False))
     return Scenario(
         name=_string(data.get("name", file.stem), "name"),
@@ -244,16 +244,31 @@ def _robot_section(data: Mapping[str, Any], robot_spec: Mapping[str, Any], base:
     return robot, distance_model, end_effector
 
 
-def _links(robot: Robot, robot_spec: Mapping[str, Any], end_effector: str) -> list[Segment]:
-    """The link segments: [robot] links as [frame, frame] pairs, or the chain to the end-effector."""
+def _links(robot: Robot, robot_spec: Mapping[str, Any], end_effector: str, obstacles: bool) -> list[Segment]:
+    """The link segments: [robot] links as [frame, frame] pairs, or the chain to the end-effector.
+
+    The links are what the controllers keep from the obstacles and what the metrics measure: with obstacles,
+    every link of the chain to the end-effector must carry one (a body left out could cross an obstacle
+    unseen, and the run still be called a success).
+    """
     links_spec = robot_spec.get("links")
+    chain = list(robot.chain_segments(end_effector))
     if links_spec is None:
-        return list(robot.chain_segments(end_effector))
+        return chain
     if not isinstance(links_spec, list) or not all(
         isinstance(p, list) and len(p) == 2 and all(isinstance(f, str) for f in p) for p in links_spec
     ):
         raise ScenarioError(f"[robot] links must be a list of [frame, frame] pairs, got {links_spec!r}")
-    return [robot.segment(a, b) for a, b in links_spec]
+    links = [robot.segment(a, b) for a, b in links_spec]
+    covered = {s.joint for s in links}
+    missing = [s.name for s in chain if s.joint not in covered]
+    if obstacles and missing:
+        raise ScenarioError(
+            f"[robot] links leave out the chain's link(s) {', '.join(missing)}: the controllers would not keep "
+            "them from the obstacles and the metrics would not measure them; list a segment on each (or leave "
+            "links out for the whole chain)"
+        )
+    return links
 
 
 def _string(value: Any, what: str) -> str:

@@ -89,8 +89,9 @@ def resolve_workers(workers: int | None) -> int:
 
 
 def _ignore_sigint() -> None:
-    """Worker initializer: Ctrl-C is the caller's to handle."""
+    """Worker initializer: Ctrl-C and a hang-up (sent to the whole process group) are the caller's to handle."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGHUP, signal.SIG_IGN)
 
 
 @contextlib.contextmanager
@@ -223,7 +224,8 @@ def _run_processes(fn: Callable[[T], R], tasks: Sequence[T], n: int, collect: _C
 
 
 def _stop_pool(pool: ProcessPoolExecutor) -> None:
-    """Cancel the queued calls and terminate the workers (the running calls are lost)."""
+    """Cancel the queued calls and terminate the workers (the running calls are lost), then wait for the
+    executor's own thread, which releases its queues (no semaphore left for the resource tracker)."""
     processes = list(getattr(pool, "_processes", {}).values())
     pool.shutdown(wait=False, cancel_futures=True)
     for proc in processes:
@@ -234,6 +236,9 @@ def _stop_pool(pool: ProcessPoolExecutor) -> None:
             proc.join(timeout=2)
             if proc.is_alive():
                 proc.kill()
+                proc.join(timeout=1)
+    with contextlib.suppress(Exception):
+        pool.shutdown(wait=True)
 
 
 def _run_dask(fn: Callable[[T], R], tasks: Sequence[T], scheduler: Any, collect: _Collector[T, R]) -> Batch[R]:
