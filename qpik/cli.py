@@ -36,7 +36,8 @@ class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors (exit 2) instead of a usage dump."""
 
     def error(self, message: str) -> NoReturn:
-        self.exit(2, f"qpik: error: {message} (see 'qpik {self.prog.split()[-1]} --help')\n")
+        command = " ".join(self.prog.split()[1:])  # the subcommand ('' for qpik itself)
+        self.exit(2, f"qpik: error: {message} (see '{' '.join(['qpik', command]).strip()} --help')\n")
 
 
 class _StdoutFailed(Exception):

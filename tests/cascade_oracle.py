@@ -42,7 +42,7 @@ def level_rows(problem, state, dt) -> list[Rows]:
             if isinstance(v, Inequality):
                 G.append(v.G)
                 h.append(v.h)
-            elif isinstance(v, Bounds):
+            elif isinstance(v, Bounds) and not getattr(c, "hard", False):  # hard boxes: hard_box below
                 lower = v.lower if lower is None else np.maximum(lower, v.lower)
                 upper = v.upper if upper is None else np.minimum(upper, v.upper)
         stack = lambda xs, shape: np.concatenate(xs) if xs else np.zeros(shape)  # noqa: E731

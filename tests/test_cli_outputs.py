@@ -73,3 +73,8 @@ def test_links_that_leave_out_part_of_the_arm_are_refused(tmp_path, links):
     whole = paper_toml(tmp_path, {'control_points = ["J3", "J4"]': 'control_points = ["J3", "J4"]\nlinks = '
                                   '[["J1", "J2"], ["J2", "J3"], ["J3", "J4"], ["J4", "M_E"]]'})  # fmt: skip
     assert qpik("run", str(whole), "-c", "pinv", "--steps", "2", cwd=tmp_path).returncode == 0
+
+
+def test_an_unknown_flag_points_to_the_right_help():
+    assert refused(qpik("--frobnicate")).endswith("(see 'qpik --help')")
+    assert refused(qpik("run", "paper", "--steps", "x")).endswith("(see 'qpik run --help')")

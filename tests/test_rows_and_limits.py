@@ -250,3 +250,27 @@ def test_hand_on_path_clearance_measures_each_sample_afresh():
         placed = pin.SE3(rotation @ start.rotation, position)
         fresh = min(coal.distance(s, placed * o, sphere, at, request, coal.DistanceResult()) for s, o in rigid)
         assert out[k] == pytest.approx(fresh, abs=1e-12), k
+
+
+def test_the_paper_methods_refuse_a_bad_dt():
+    from qpik.presets import make_controller
+    from qpik.scenarios import load_scenario
+
+    paper = load_scenario("paper")
+    state = KinematicState(paper.robot, paper.q0)
+    for name in ("pinv", "gpm", "ejm-newton"):
+        method = make_controller(name, paper).method
+        method.task.set_target(position=paper.path.reference(1).position)
+        for dt in (-0.01, 0.0, math.nan, math.inf, True):
+            with pytest.raises(InputError, match="dt must be a positive number of seconds"):
+                method.solve(state, dt)
+
+
+def test_dask_missing_gives_the_documented_hint(monkeypatch):
+    import sys
+
+    from qpik.studies.parallel import run_tasks
+
+    monkeypatch.setitem(sys.modules, "dask.distributed", None)  # import dask.distributed fails
+    with pytest.raises(InputError, match=r"--scheduler needs dask.distributed.*pip install 'qpik\[dask\]'"):
+        run_tasks(abs, [1, 2], lambda t, m: 0, scheduler="tcp://127.0.0.1:1")

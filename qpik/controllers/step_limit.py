@@ -9,8 +9,11 @@ Joints without a positive finite limit are free.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from qpik.exceptions import InputError
 from qpik.kernels import qp as _qpk
 from qpik.result import StepResult
 from qpik.robot import Robot
@@ -35,10 +38,15 @@ class StepLimit:
 
     def apply(self, result: StepResult, dt: float) -> StepResult:
         """``result`` with its Δq scaled into the box (status "limited" when it had to be)."""
+        if dt != self._dt and (  # checked once per dt (a NaN: every call)
+            isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (math.isfinite(dt) and dt > 0)
+        ):
+            raise InputError(f"dt must be a positive number of seconds, got {dt!r}")
         if not self.active:
+            self._dt = dt
             return result
         dq = result.dq
-        if dt != self._dt:  # the box ±q̇_max dt and 1/(q̇_max dt) per joint, once per dt
+        if dt != self._dt:
             bound = self.v_max * dt
             self._dt, self._inv, self._hi, self._lo = dt, (1.0 / bound).tolist(), bound, -bound
         if _qpk is not None and _qpk.residual_sq(dq, None, None, self._lo, self._hi, None, None, None) == 0.0:

@@ -329,6 +329,24 @@ class Cascade:
             return self._solver(lp).solve(lp.H, lp.g, lp.A, lp.lo, lp.up, self._box_lo, self._box_hi)
         return self._solver(lp).solve(lp.H, lp.g, lp.A, lp.lo, lp.up, lp.lb, lp.ub)
 
+    def _retry(self, lp: _Plan, G, h, lower, upper, frozen_rows) -> Solution:
+        """A level the backend called infeasible, solved again: from a cold start (a warm active set can find
+        infeasible a level that the point above makes feasible), then, for a level of constraints only, with
+        ε = 1e-6 instead of 1e-9 (daqp can fail on the smaller one when the hard box is a few 1e-4 rad wide;
+        every level of constraints only is feasible by construction: its own rows have slacks)."""
+        solver = self._solver(lp)
+        solver.reset()
+        sol = self._solve_level(lp, G, h, lower, upper, frozen_rows)
+        if sol.ok or lp.n_eq:
+            return sol
+        nv = self.nv
+        lp.H[:nv, :nv] = 1e-6 * self._eye
+        solver.reset()
+        try:
+            return self._solve_level(lp, G, h, lower, upper, frozen_rows)
+        finally:
+            lp.H[:nv, :nv] = 1e-9 * self._eye
+
     def _freeze(self, lp: _Plan, x: np.ndarray) -> None:
         """Freeze the level's tasks for the levels below: E x = E x* (E = I, set once, for a single identity)."""
         rows = slice(lp.me, lp.me + lp.n_eq)
@@ -382,7 +400,7 @@ class Cascade:
             if lp.n_in:
                 G, h = t.inequality_rows(state, dt)
             if lp.n_box:
-                lower, upper, outside = t.box(state, dt)
+                lower, upper, outside = t.soft_box(state, dt)
             if lp.n_eq:
                 lp.Ec, lp.bc = t.task_rows(state)
             bad = first_nonfinite(nv, G, h, lower, upper, lp.Ec if lp.n_eq else None, lp.bc if lp.n_eq else None)
@@ -443,9 +461,8 @@ class Cascade:
                 self._objective(lp)
             sol = self._solve_level(lp, G, h, lower, upper, (frozen_G, frozen_up))
             iterations += sol.iterations
-            if sol.status == "infeasible" and lp.solver is not None:  # once more from a cold start: a warm
-                lp.solver.reset()  # active set can find infeasible a level that the point above makes feasible
-                sol = self._solve_level(lp, G, h, lower, upper, (frozen_G, frozen_up))
+            if sol.status == "infeasible" and lp.solver is not None:
+                sol = self._retry(lp, G, h, lower, upper, (frozen_G, frozen_up))
                 iterations += sol.iterations
             if not sol.ok:
                 rows_of += [r[:4] for r in every[len(rows_of) :]]  # the levels not reached, for the residuals

@@ -263,6 +263,13 @@ class LevelTerms:
         #: the Bounds never softened (``Constraint.hard``: velocity limits), and the others
         self.hard_bounds = [s for s in self.bounds if getattr(s.constraint, "hard", False)]
         self.soft_bounds = [s for s in self.bounds if not getattr(s.constraint, "hard", False)]
+        self._soft_lo, self._soft_hi = np.full(nv, -np.inf), np.full(nv, np.inf)
+        soft = [s.constraint for s in self.soft_bounds]
+        #: the one JointPositionLimits of vector joints that makes the soft box, for the compiled box (or None)
+        self._soft_kernel = (
+            soft[0] if _qpk is not None and len(soft) == 1 and type(soft[0]) is JointPositionLimits and soft[0]._vector
+            and len(soft[0]._lo) == nv else None
+        )  # fmt: skip
         self.lower = np.full(nv, -np.inf)
         self.upper = np.full(nv, np.inf)
         self._box_source = self._fused_box(sources)
@@ -390,6 +397,26 @@ class LevelTerms:
             return lower, upper
         what = f"constraint {slot.constraint!r}: Bounds"
         return as_vector(lower, self.nv, f"{what} lower"), as_vector(upper, self.nv, f"{what} upper")
+
+    def soft_box(self, state: KinematicState, dt: float) -> tuple[np.ndarray, np.ndarray, bool]:
+        """(lower, upper) of the level's softenable Bounds only [rad] (±inf without any: a level of velocity
+        limits alone), and whether it excludes 0: the box a cascade level softens, its hard box held apart
+        (:meth:`hard_box_into`; the same side twice would be a degenerate pair of rows). Buffers of the level."""
+        if not self.hard_bounds:
+            return self.box(state, dt)
+        lo, hi = self._soft_lo, self._soft_hi
+        jl = self._soft_kernel
+        if jl is not None:  # one vector JointPositionLimits: compiled
+            outside = bool(_qpk.box(jl._lo, jl._hi, None, state.q, lo, hi, CONFLICT_TOL))
+            return lo, hi, outside
+        lo.fill(-np.inf)
+        hi.fill(np.inf)
+        for slot in self.soft_bounds:
+            lower, upper = self._sides(slot, slot.source(state, dt))
+            np.maximum(lo, lower, out=lo)
+            np.minimum(hi, upper, out=hi)
+        outside = bool(self.soft_bounds) and (max(lo.tolist()) > CONFLICT_TOL or min(hi.tolist()) < -CONFLICT_TOL)
+        return lo, hi, outside
 
     def hard_box_into(self, state: KinematicState, dt: float, lo: np.ndarray, hi: np.ndarray) -> None:
         """Intersect the box of the level's hard Bounds (never softened: velocity limits) into lo, hi [rad]."""

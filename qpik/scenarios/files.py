@@ -220,6 +220,8 @@ def _read_toml(file: FilePath) -> dict[str, Any]:
         raise ScenarioError(f"TOML syntax error in {file}: {err}") from None
     except UnicodeDecodeError:
         raise ScenarioError(f"scenario file {file} is not UTF-8 text") from None
+    except RecursionError:
+        raise ScenarioError(f"scenario file {file} nests its arrays or tables too deeply to be read") from None
     _check_keys(data, TOP_KEYS, "the scenario file")
     return data
 

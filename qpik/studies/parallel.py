@@ -242,9 +242,9 @@ def _stop_pool(pool: ProcessPoolExecutor) -> None:
 
 
 def _run_dask(fn: Callable[[T], R], tasks: Sequence[T], scheduler: Any, collect: _Collector[T, R]) -> Batch[R]:
-    from dask.distributed import as_completed as dask_completed
-
     client = scheduler if hasattr(scheduler, "map") and hasattr(scheduler, "gather") else dask_client(scheduler)
+    from dask.distributed import as_completed as dask_completed  # installed: dask_client said so
+
     own = client is not scheduler
     futures = []
     try:
