@@ -17,6 +17,7 @@ CORE = (
     "geometry",
     "distances",
     "collision",
+    "closest_points",
     "support",
     "potentials",
     "planar",
