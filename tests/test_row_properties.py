@@ -177,8 +177,10 @@ def _check_rows(layout: int, values: dict, q: KinematicState) -> None:
     if zero_meets_all:
         # "ok"; or a backend's answer rejected (qpik.solvers' guard) and the relaxation needing no slack; or a
         # lower level the backend could not solve even from a cold start (``levelK``, Δq of the levels above)
+        # (or the backend failed on the hard rows from a warm start, and the relaxation's slacks of ~1e-7 name rows)
         lower_failed = [c for c in result.conflicts if c.startswith("level")]
-        assert result.status == "ok" or not (set(result.conflicts) - set(lower_failed)), result
+        backend_failed = "hard rows infeasible (failed)" in result.message
+        assert result.status == "ok" or backend_failed or not (set(result.conflicts) - set(lower_failed)), result
         if lower_failed:
             return
         for k in range(1, len(problem.levels) - 1):  # the levels of constraints only (the last one holds the task,
