@@ -43,6 +43,8 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 _EPS = 1e-12
+#: from this many rows on, h and G are formed in one compiled pass (a few numpy calls cost less on fewer rows)
+_MANY_ROWS = 64
 #: default safety distance of self pairs [m] (convex hulls of neighbouring links often sit a few mm apart)
 SELF_SAFETY_DISTANCE = 0.005
 #: a pair closer than its safety distance by more than this counts as violated (a step from there is
@@ -275,6 +277,8 @@ class VelocityDamper(Constraint):
         self._speeds = _speeds(self.distances.obstacles)
         #: distances [m] of the last evaluate (for diagnosis)
         self.last_d = np.full(len(self.names), np.inf)
+        self._buffers: tuple | None = None  # the level source's h, G and the distance buffers' call it saw
+        self._no_rows, self._no_h = np.zeros(0), np.zeros(0)
 
     def _distance_pair_names(self) -> tuple[str, ...]:
         """The names of the distance model's damper rows: its pairs ("body/obstacle", then the self pairs
@@ -373,14 +377,59 @@ class VelocityDamper(Constraint):
             self._warn_inside(d)
         return self._rows(d, rows, n, v, dt)
 
-    def _rows(self, d: np.ndarray, rows: np.ndarray, n: np.ndarray, v: np.ndarray | None, dt: float) -> Inequality:
-        """The Inequality of measured pairs (:meth:`evaluate`)."""
-        h = self.gain * (d - self.d_s) if self._uniform else self._gain_rows * (d - self._d_s_rows)
+    def level_source(self) -> Any:
+        """What a problem's layout calls instead of :meth:`evaluate` (qpik.problem.terms): the same rows, into
+        buffers of the damper's own that stay valid until the next call; with a distance model that fills row
+        buffers of its own (the broad phase), only the rows it changed are copied. Few rows: :meth:`evaluate`."""
+        return self._buffered if len(self.names) >= _MANY_ROWS else self.evaluate
+
+    def _buffered(self, state: KinematicState, dt: float) -> Inequality:
+        """:meth:`evaluate` into the damper's buffers (:meth:`level_source`)."""
+        d, rows, n, v = self.measure(state)
+        self.last_d = d
+        if not self._warned_inside:
+            self._warn_inside(d)
+        R = len(d)
+        buf = self._buffers
+        if buf is None or buf[0].shape != (R,):
+            buf = self._buffers = (np.empty(R), np.zeros(rows.shape), [-1])
+        h, G, seen = buf
+        touched = None
+        distances = self.distances
+        if getattr(distances, "buffered", False) and rows is distances._out_rows:
+            calls = distances.buffer_calls
+            touched = distances.touched_rows() if seen[0] == calls - 1 else None  # G holds the earlier call's rows
+            seen[0] = calls
+        else:
+            seen[0] = -1
+        return self._rows(d, rows, n, v, dt, (h, G), touched)
+
+    def _rows(self, d: np.ndarray, rows: np.ndarray, n: np.ndarray, v: np.ndarray | None, dt: float,
+              out: tuple | None = None, touched: np.ndarray | None = None) -> Inequality:  # fmt: skip
+        """The Inequality of measured pairs (:meth:`evaluate`): h = gain (d − d_s) − nᵀv dt, +inf from d_infl on,
+        and G = −rows; into ``out`` = (h, G) when given, and then only the ``touched`` rows of G when given (it
+        holds the others already). From :data:`_MANY_ROWS` rows on, compiled in one pass."""
+        if out is None and len(d) < _MANY_ROWS:
+            h = self.gain * (d - self.d_s) if self._uniform else self._gain_rows * (d - self._d_s_rows)
+            h[d >= self.d_infl] = np.inf
+            G = -rows
+        else:
+            h, G = out if out is not None else (np.empty(len(d)), np.empty(rows.shape))
+            if touched is not None:
+                G[touched] = -rows[touched]
+            source, target = (self._no_rows, self._no_h) if touched is not None else (rows, G)
+            if _dk is not None and source.flags.c_contiguous:
+                _dk.damper_rows(d, source, self._gain_rows, self._d_s_rows, self.d_infl, h, target)
+            else:
+                np.subtract(d, self._d_s_rows, out=h)
+                h *= self._gain_rows
+                h[d >= self.d_infl] = np.inf
+                if touched is None:
+                    np.negative(rows, out=G)
         if v is not None and self.feed_forward:
-            h -= dt * np.einsum("ij,ij->i", n, v)
+            h -= dt * np.einsum("ij,ij->i", n, v)  # +inf stays +inf
             self._warn_fast(dt)
-        h[d >= self.d_infl] = np.inf
-        return Inequality(-rows, h, self.names)
+        return Inequality(G, h, self.names)
 
     def state_gain(self) -> np.ndarray:
         """γ per row: h moves with the state as h(q ⊕ p) ≈ h(q) − γ ⊙ (G p), since h = γ (d − d_s) and

@@ -31,12 +31,20 @@ from qpik.problem.finite import as_matrix, as_vector, describe_value, is_rows
 from qpik.problem.level import Level
 from qpik.state import KinematicState
 from qpik.tasks.base import Task
+from qpik.vecmath import least
 
 #: a slack (or violation) above this counts as a conflict [m] or [rad]
 CONFLICT_TOL = 1e-7
 
 TaskSource = Callable[[KinematicState], tuple[np.ndarray, np.ndarray]]
 RowSource = Callable[[KinematicState, float], Any]
+
+
+def _level_source(constraint: Constraint) -> RowSource:
+    """What the level calls for a constraint's rows: its ``level_source()`` where it has one (the same rows into
+    buffers of its own, valid until the next call: a damper of many pairs), else its ``evaluate``."""
+    source = getattr(constraint, "level_source", None)
+    return source() if source is not None else constraint.evaluate
 
 
 @dataclass(eq=False)
@@ -254,7 +262,7 @@ class LevelTerms:
                         f"expected one name per row and G of shape ({m}, {nv})"
                     )
                 self.inequalities.append(
-                    ConstraintSlot(c, "inequality", slice(r, r + m), sources.get(id(c)) or c.evaluate)
+                    ConstraintSlot(c, "inequality", slice(r, r + m), sources.get(id(c)) or _level_source(c))
                 )
                 r += m
             elif isinstance(value, Bounds):
@@ -299,6 +307,8 @@ class LevelTerms:
         self.lower = np.full(nv, -np.inf)
         self.upper = np.full(nv, np.inf)
         self._box_source = self._fused_box(sources)
+        #: a Bounds that may exclude Δq = 0 with nothing violated (``Constraint.moving``) is in the box
+        self._moving = any(getattr(s.constraint, "moving", False) for s in self.bounds)
         self.constraint_names = tuple(n for c in level.constraints for n in c.names)
         self.row_counts = tuple(len(c.names) for c in level.constraints)
 
@@ -429,11 +439,16 @@ class LevelTerms:
         lo, hi = self.lower, self.upper
         lo.fill(-np.inf)
         hi.fill(np.inf)
+        outside = False
         for slot in self.bounds:
             lower, upper = self._sides(slot, slot.source(state, dt))
             np.maximum(lo, lower, out=lo)
             np.minimum(hi, upper, out=hi)
-        outside = bool(self.bounds) and (max(lo.tolist()) > CONFLICT_TOL or min(hi.tolist()) < -CONFLICT_TOL)
+            if self._moving and not getattr(slot.constraint, "moving", False):
+                excludes = max(lower.tolist()) > CONFLICT_TOL or min(upper.tolist()) < -CONFLICT_TOL
+                outside = outside or excludes
+        if not self._moving:
+            outside = bool(self.bounds) and (max(lo.tolist()) > CONFLICT_TOL or min(hi.tolist()) < -CONFLICT_TOL)
         return lo, hi, outside
 
     def _sides(self, slot: ConstraintSlot, value: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -546,16 +561,17 @@ class LevelTerms:
         which of its rows are violated, ``violated()``, those: a damper's pairs inside their safety distance,
         not the rows a moving obstacle tightens), and box sides that exclude 0."""
         out: list[str] = []
-        if h is not None and self.n_in and min(h.tolist()) < 0.0:
+        if h is not None and self.n_in and least(h) < 0.0:
             for slot in self.inequalities:
                 own = getattr(slot.constraint, "violated", None)
                 if own is not None:
-                    out += [n for n, v in zip(slot.constraint.names, own().tolist(), strict=True) if v]
+                    out += [slot.constraint.names[i] for i in np.flatnonzero(own()).tolist()]
                 else:
-                    hs = h[slot.rows].tolist()
-                    out += [n for n, v in zip(slot.constraint.names, hs, strict=True) if v < 0.0]
+                    out += [slot.constraint.names[i] for i in np.flatnonzero(h[slot.rows] < 0.0).tolist()]
         if outside:  # each Bounds that excludes Δq = 0 on a coordinate, whatever the order they are listed in
             for slot in self.bounds:
+                if self._moving and getattr(slot.constraint, "moving", False):
+                    continue  # a moving box's sides say no violation
                 value: Any = slot.constraint.evaluate(state, dt)
                 lo, hi = self._sides(slot, value)
                 out += [
