@@ -177,9 +177,10 @@ def _check_rows(layout: int, values: dict, q: KinematicState) -> None:
     if zero_meets_all:
         # "ok"; or a backend's answer rejected (qpik.solvers' guard) and the relaxation needing no slack; or a
         # lower level the backend could not solve even from a cold start (``levelK``, Δq of the levels above)
-        # (or the backend failed on the hard rows from a warm start, and the relaxation's slacks of ~1e-7 name rows)
+        # (or the backend failed on the hard rows, or called them infeasible on degenerate data such as a row
+        # h = 0 over two sides at −0, even from a cold start; the relaxation's small slacks then name rows)
         lower_failed = [c for c in result.conflicts if c.startswith("level")]
-        backend_failed = "hard rows infeasible (failed)" in result.message
+        backend_failed = "hard rows infeasible (" in result.message
         assert result.status == "ok" or backend_failed or not (set(result.conflicts) - set(lower_failed)), result
         if lower_failed:
             return

@@ -248,7 +248,27 @@ class WeightedLevel:
                     message = "recovering: rows violated at the current state: " + ", ".join(conflicts)
                     return StepResult(dq, "relaxed", sol.iterations, conflicts=tuple(conflicts), message=message)
             return StepResult(dq, "ok", sol.iterations)
+        if sol.status == "infeasible":  # once more from a cold start: daqp's warm active set can call a
+            self.solver.reset()  # feasible problem infeasible
+            return self._retried(state, dt, H, g, G, h, lo, hi, outside, sol)
         return self._relax(state, dt, H, g, G, h, lo, hi, outside, sol)
+
+    def _retried(self, state, dt, H, g, G, h, lo, hi, outside, first: Solution) -> StepResult:
+        """The hard QP solved again from a cold start, then (still without a solution) the relaxations."""
+        if self.n_ec:
+            sol = self.solver.solve(H, g, *self._with_equalities(state, dt, G, h), lo, hi)
+        elif self.m:
+            sol = self.solver.solve(H, g, G, self._l, h, lo, hi)
+        else:
+            sol = self.solver.solve(H, g, self._A0, self._l, self._l, lo, hi)
+        if not sol.ok:
+            return self._relax(state, dt, H, g, G, h, lo, hi, outside, first)
+        if outside or (self.m and min(h.tolist()) < 0.0):
+            conflicts = self.terms.violated_rows(h if self.m else None, outside, state, dt)
+            if conflicts:
+                message = "recovering: rows violated at the current state: " + ", ".join(conflicts)
+                return StepResult(sol.x, "relaxed", sol.iterations, conflicts=tuple(conflicts), message=message)
+        return StepResult(sol.x, "ok", first.iterations + sol.iterations)
 
     def _with_equalities(self, state: KinematicState, dt: float, G, h) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(A, l, u) of the rows [G; A_eq] with l = [−inf; b_eq], u = [h; b_eq] (the workspace's buffers)."""
