@@ -26,6 +26,7 @@ END = "<!-- end of the reference -->"
 MODULES = (
     "qpik",
     "qpik.collision",
+    "qpik.self_pairs",
     "qpik.closest_points",
     "qpik.tasks",
     "qpik.constraints",

@@ -178,6 +178,26 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_pairs(args: argparse.Namespace) -> int:
+    """``qpik pairs``: a scene's self pairs, those checked and those left out with their reasons."""
+    from qpik.scenarios import load_scenario
+
+    report = getattr(load_scenario(args.scenario).link_distances(), "self_pair_report", None)
+    if report is None:
+        print(f"scenario {args.scenario!r} checks no self pairs (no self-collision)")
+        return 0
+    if args.json:
+        rows = {
+            "checked": [list(n) for n in report.names],
+            "left_out": [{"a": p.a, "b": p.b, "reason": p.reason} for p in report.left_out],
+            "counts": report.counts(),
+        }
+        _write_json(rows, args.json)
+    else:
+        print(report.table())
+    return 0
+
+
 def cmd_solvers(args: argparse.Namespace) -> int:
     """``qpik solvers``: the QP backends found."""
     from qpik.solvers import solver_table
@@ -260,7 +280,7 @@ def _add_run_options(parser: argparse.ArgumentParser, set_help: str) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The ``qpik`` command's parser: run, compare, view, scenarios, solvers, sweep, campaign."""
+    """The ``qpik`` command's parser: run, compare, view, scenarios, solvers, pairs, sweep, campaign."""
     parser = _Parser(prog="qpik", description="Redundant-arm control around obstacles: GPM, EJM and QP controllers.")
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress (and Python warnings)")
     parser.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
@@ -270,6 +290,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_view_parser(sub)
     sub.add_parser("scenarios", help="list the built-in scenarios").set_defaults(func=cmd_scenarios)
     sub.add_parser("solvers", help="list the QP backends found").set_defaults(func=cmd_solvers)
+    pairs = sub.add_parser("pairs", help="list a scene's self pairs: those checked, those left out and why")
+    pairs.add_argument("scenario", help="built-in scenario name or a .toml file")
+    pairs.add_argument("--json", metavar="FILE", help="write the listing as JSON ('-': stdout)")
+    pairs.set_defaults(func=cmd_pairs)
     _add_sweep_parser(sub)
     _add_campaign_parser(sub)
     return parser

@@ -47,7 +47,6 @@ import functools
 import logging
 import os
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any, cast
 
 import coal
@@ -60,11 +59,19 @@ from qpik.exceptions import InputError, RobotLoadError, UnknownNameError
 from qpik.geometry import Circle, HalfSpace, Obstacle, Shape3D, Sphere
 from qpik.kernels import distance as _dk
 from qpik.robot import Robot
+from qpik.self_pairs import PairSpec, SelfPairs, body_names, self_pairs, srdf_disabled
 from qpik.state import KinematicState
 from qpik.support import CONTACT_POINTS, RowLayout, SupportPoints, geometry_support_points
 from qpik.vecmath import cross_rows
 
-__all__ = ["CoalDistanceModel", "convex_collision_model", "load_arm", "srdf_disabled_pairs"]
+__all__ = [
+    "CoalDistanceModel",
+    "coal_distance_factory",
+    "convex_collision_model",
+    "load_arm",
+    "self_collision_pairs",
+    "srdf_disabled_pairs",
+]
 
 log = logging.getLogger(__name__)
 
@@ -141,90 +148,35 @@ def _link_name(model: pin.Model, obj: pin.GeometryObject) -> str:
     return model.frames[obj.parentFrame].name
 
 
-def _body_names(model: pin.Model, gmodel: pin.GeometryModel) -> list[str]:
-    """Geometry names, shortened to the link's name when the link has a single geometry."""
-    links = [_link_name(model, o) for o in gmodel.geometryObjects]
-    return [links[i] if links.count(links[i]) == 1 else o.name for i, o in enumerate(gmodel.geometryObjects)]
-
-
 def srdf_disabled_pairs(srdf: str | os.PathLike) -> set[frozenset[str]]:
-    """The link pairs an SRDF's ``<disable_collisions>`` entries name.
+    """The link pairs an SRDF's ``<disable_collisions>`` entries name (with their reasons:
+    :func:`qpik.self_pairs.srdf_disabled`).
 
     Args:
-        srdf: the SRDF file's path.
+        srdf: the SRDF file.
 
     Raises:
         RobotLoadError: missing or unreadable file.
     """
-    import xml.etree.ElementTree as ET
-
-    path = Path(srdf)
-    if not path.is_file():
-        raise RobotLoadError(f"SRDF file not found: {path}")
-    try:
-        root = ET.parse(path).getroot()
-    except ET.ParseError as err:
-        raise RobotLoadError(f"malformed SRDF {path}: {err}") from None
-    return {frozenset((e.get("link1", ""), e.get("link2", ""))) for e in root.iter("disable_collisions")}
+    return set(srdf_disabled(srdf))
 
 
 def self_collision_pairs(
     robot: Robot,
     srdf: str | os.PathLike | None = None,
-    exclude: Sequence[tuple[str, str]] = (),
+    exclude: Sequence[PairSpec] = (),
+    include: Sequence[PairSpec] = (),
 ) -> list[tuple[int, int]]:
-    """Pairs (i, j), i < j, of robot collision geometries that may collide.
+    """Pairs (i, j), i < j, of robot collision geometries that are checked (:func:`qpik.self_pairs.self_pairs`, which
+    also says why each other pair is left out: rigid, adjacent, the SRDF's reason, excluded).
 
-    Left out: two geometries on one joint (one rigid body, fingers locked to the hand included), on
-    adjacent joints (parent and child), on joints between which no joint moves (every joint on the tree
-    path between them is frozen: no velocity, or equal lower and upper limits), so that their distance is
-    a constant; pairs of links the SRDF disables, and ``exclude`` (link names).
+    Args:
+        robot: a robot with collision geometry.
+        srdf: an SRDF whose ``<disable_collisions>`` pairs are left out (None: none read).
+        exclude: bodies or pairs to leave out.
+        include: bodies or pairs to check even where the adjacency or the SRDF would leave them out.
     """
-    model, gmodel = robot.model, _collision(robot)
-    disabled = srdf_disabled_pairs(srdf) if srdf is not None else set()
-    disabled |= {frozenset(p) for p in exclude}
-    objs = gmodel.geometryObjects
-    moving = _moving_joints(model)
-    pairs = []
-    for i in range(len(objs)):
-        for j in range(i + 1, len(objs)):
-            ji, jj = objs[i].parentJoint, objs[j].parentJoint
-            if ji == jj or model.parents[ji] == jj or model.parents[jj] == ji:
-                continue
-            if not any(moving[k] for k in _tree_path(model, ji, jj)):
-                continue
-            if frozenset((_link_name(model, objs[i]), _link_name(model, objs[j]))) in disabled:
-                continue
-            pairs.append((i, j))
-    return pairs
-
-
-def _moving_joints(model: pin.Model) -> list[bool]:
-    """Per joint: it can move (some velocity, and not every position entry pinned by equal limits)."""
-    lo, hi = np.asarray(model.lowerPositionLimit), np.asarray(model.upperPositionLimit)
-    out = [False]
-    for j in range(1, model.njoints):
-        joint = model.joints[j]
-        entries = slice(joint.idx_q, joint.idx_q + joint.nq)
-        pinned = joint.nq == joint.nv and bool(np.all(hi[entries] - lo[entries] <= 1e-12))
-        out.append(joint.nv > 0 and not pinned)
-    return out
-
-
-def _tree_path(model: pin.Model, a: int, b: int) -> list[int]:
-    """The joints whose motion changes the relative placement of joints a and b: those from each up to
-    (not including) their common ancestor."""
-
-    def chain(k: int) -> list[int]:
-        out = []
-        while k > 0:
-            out.append(k)
-            k = model.parents[k]
-        return out
-
-    up_a, up_b = chain(a), chain(b)
-    shared = set(up_a) & set(up_b)
-    return [k for k in up_a + up_b if k not in shared]
+    return list(self_pairs(robot, srdf, include, exclude).checked)
 
 
 def _collision(robot: Robot) -> pin.GeometryModel:
@@ -312,16 +264,19 @@ class CoalDistanceModel:
         bodies: link or geometry names paired with the obstacles (default: every geometry that moves).
         activation_distance: broadphase threshold [m]: pairs whose bounding spheres are farther apart
             are not measured when rows are asked for.
-        self_collision: add the self-collision pairs of :func:`self_collision_pairs`.
-        srdf: SRDF whose ``disable_collisions`` are left out of the self pairs.
-        self_exclude: more link pairs to leave out.
+        self_collision: add the self pairs of :func:`qpik.self_pairs.self_pairs` (listed, with the reasons of the
+            pairs left out, in :attr:`self_pair_report`).
+        srdf: an SRDF whose ``disable_collisions`` pairs are left out of the self pairs (None: no SRDF read).
+        self_exclude: bodies or [body_a, body_b] pairs left out of the self pairs.
         gjk_tolerance: coal's GJK tolerance [m]; distances are accurate to about this, so their
             finite differences match the rows (the default 1e-6 of coal is too coarse for that).
         contact_points: support points a body holds damper rows for against a flat-faced obstacle
             (:mod:`qpik.support`; 1: the witness point alone).
+        self_include: bodies or pairs checked even where the adjacency or the SRDF would leave them out.
 
     Raises:
-        InputError: no collision model, a negative activation distance, contact_points not a positive integer.
+        InputError: no collision model, a negative activation distance, contact_points not a positive integer,
+            a malformed pair.
         UnknownNameError: a body name that names no link or geometry.
     """
 
@@ -333,9 +288,10 @@ class CoalDistanceModel:
         activation_distance: float = ACTIVATION_DISTANCE,
         self_collision: bool = False,
         srdf: str | os.PathLike | None = None,
-        self_exclude: Sequence[tuple[str, str]] = (),
+        self_exclude: Sequence[PairSpec] = (),
         gjk_tolerance: float = 1e-9,
         contact_points: int = CONTACT_POINTS,
+        self_include: Sequence[PairSpec] = (),
     ):
         self.robot = robot
         model = robot.model
@@ -347,7 +303,7 @@ class CoalDistanceModel:
         if isinstance(contact_points, bool) or not isinstance(contact_points, (int, np.integer)) or contact_points < 1:
             raise InputError(f"contact_points must be a positive integer, got {contact_points!r}")
         objs = list(self._robot_gmodel.geometryObjects)
-        all_names = _body_names(model, self._robot_gmodel)
+        all_names = body_names(model, self._robot_gmodel)
         if bodies is None:
             obstacle_bodies = [i for i, o in enumerate(objs) if o.parentJoint > 0]
         else:
@@ -358,7 +314,12 @@ class CoalDistanceModel:
                 if not hits:
                     raise UnknownNameError("collision body", name, sorted(set(links) | {o.name for o in objs}))
                 obstacle_bodies.extend(h for h in hits if h not in obstacle_bodies)
-        self._self_pairs = self_collision_pairs(robot, srdf, self_exclude) if self_collision else []
+        #: the self pairs checked and those left out with their reasons (None without self-collision)
+        self.self_pair_report: SelfPairs | None = (
+            self_pairs(robot, srdf, self_include, self_exclude) if self_collision else None
+        )
+        self._self_pairs = list(self.self_pair_report.checked) if self.self_pair_report is not None else []
+        self._left_out: tuple | None = None  # the pairs left out by choice, measured on demand (:meth:`left_out`)
         used = list(obstacle_bodies) + sorted({i for p in self._self_pairs for i in p} - set(obstacle_bodies))
         self._geoms = np.array(used, dtype=int)  # robot geometry index of each body
         self.body_names = tuple(all_names[i] for i in used)
@@ -569,6 +530,31 @@ class CoalDistanceModel:
     def self_pairs(self) -> tuple[str, ...]:
         """Names of the self-collision pairs."""
         return self.names[self._n_obstacle_pairs :]
+
+    def left_out(self, state: KinematicState) -> tuple[tuple[str, ...], np.ndarray, tuple[str, ...]]:
+        """The self pairs left out but not rigid (adjacent, by the SRDF, excluded), measured by coal at ``state``:
+        (names "a/b", distances [m], reasons); empty without self-collision. A rigid pair's distance never changes,
+        so it is not measured (:attr:`self_pair_report` lists it)."""
+        report = self.self_pair_report
+        if report is None:
+            return (), np.zeros(0), ()
+        if self._left_out is None:
+            chosen = [p for p in report.left_out if p.kind != "rigid"]
+            gmodel = self._robot_gmodel.copy()
+            for p in chosen:
+                gmodel.addCollisionPair(pin.CollisionPair(*p.geometries))
+            gdata = pin.GeometryData(gmodel)
+            for req in gdata.distanceRequests:
+                req.enable_signed_distance = True
+                req.gjk_tolerance = self.gjk_tolerance
+            names = tuple(f"{p.a}/{p.b}" for p in chosen)
+            self._left_out = (gmodel, gdata, names, tuple(p.reason for p in chosen))
+        gmodel, gdata, names, reasons = self._left_out
+        if not names:
+            return names, np.zeros(0), reasons
+        pin.updateGeometryPlacements(self._model, state.data, gmodel, gdata)
+        pin.computeDistances(gmodel, gdata)
+        return names, np.array([r.min_distance for r in gdata.distanceResults]), reasons
 
     def pairs_within(self, state: KinematicState, distance: float) -> list[str]:
         """Names of the self pairs closer than ``distance`` [m] at ``state`` (every self pair measured exactly):
@@ -1143,17 +1129,29 @@ def coal_distance_factory(
     activation_distance: float = ACTIVATION_DISTANCE,
     self_collision: bool = False,
     srdf: str | os.PathLike | None = None,
-    self_exclude: Sequence[tuple[str, str]] = (),
+    self_exclude: Sequence[PairSpec] = (),
     contact_points: int = CONTACT_POINTS,
+    self_include: Sequence[PairSpec] = (),
 ):
-    """A ``Scenario.distance_model`` factory: scenario → CoalDistanceModel on its robot and obstacles."""
+    """A ``Scenario.distance_model`` factory: scenario → CoalDistanceModel on its robot and obstacles.
+
+    Args:
+        bodies: link or geometry names paired with the obstacles (default: every geometry that moves).
+        activation_distance: the DistanceSet's broadphase threshold [m].
+        self_collision: add the robot's self pairs.
+        srdf: an SRDF whose ``disable_collisions`` pairs are left out (None: none read).
+        self_exclude: bodies or pairs left out of the self pairs.
+        contact_points: support points held against a flat-faced obstacle.
+        self_include: bodies or pairs checked even where the adjacency or the SRDF would leave them out.
+    """
     bodies = None if bodies is None else tuple(bodies)
-    self_exclude = tuple(cast("tuple[str, str]", tuple(p)) for p in self_exclude)
+    self_exclude = tuple(p if isinstance(p, str) else cast("tuple[str, str]", tuple(p)) for p in self_exclude)
+    self_include = tuple(p if isinstance(p, str) else cast("tuple[str, str]", tuple(p)) for p in self_include)
 
     def factory(scenario) -> CoalDistanceModel:
         return CoalDistanceModel(
             scenario.robot, scenario.obstacles, bodies, activation_distance, self_collision, srdf, self_exclude,
-            contact_points=contact_points,
+            contact_points=contact_points, self_include=self_include,
         )  # fmt: skip
 
     factory.settings = {  # type: ignore[attr-defined]
@@ -1162,5 +1160,7 @@ def coal_distance_factory(
         "self_collision": self_collision,
         "srdf": None if srdf is None else str(srdf),
         "contact_points": contact_points,
+        "self_include": self_include,
+        "self_exclude": self_exclude,
     }
     return factory

@@ -17,7 +17,9 @@ Reported without failing the run: the samples whose link clearance is below the 
 run's parameters by more than SAFETY_MARGIN (``below_safety_steps``, ``first_below_safety_step``; None for
 a controller without d_s), the steps beyond the URDF velocity limits (``over_velocity_steps``: some
 |Δq_v| > v_max,v · dt; None for a model without limits), and for pose tasks the orientation error
-(``orientation_error_max``, ``orientation_error_rms`` [rad]; None for position tasks).
+(``orientation_error_max``, ``orientation_error_rms`` [rad]; None for position tasks), and with self pairs, per
+kind of reason (adjacent, srdf, excluded), the pair left out that came closest (``closest_left_out``: pair,
+distance [m], sample, reason), so that a contact an SRDF hid shows.
 """
 
 from __future__ import annotations
@@ -77,6 +79,7 @@ class Metrics:
     contour_error_max: float | None = None
     contour_error_rms: float | None = None
     lag_max: float = 0.0
+    closest_left_out: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dictionary (NaN and infinities become None)."""
@@ -265,4 +268,5 @@ def compute_metrics(traj: Trajectory) -> Metrics:
         contour_error_max=contour_max,
         contour_error_rms=contour_rms,
         lag_max=_lag_max(traj),
+        closest_left_out={kind: dict(v) for kind, v in traj.closest_left_out.items()},
     )

@@ -19,7 +19,7 @@ import logging
 import math
 import time
 from collections import deque
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path as PathLib
 from typing import Any
 
@@ -303,6 +303,7 @@ class _Recorder:
             dt=scenario.dt,
             progress=np.array(self.progress),
             contour_error=path_distances(scenario.path, np.array(xs)),
+            closest_left_out=closest_left_out(measure.link_model, measure.state, self.qs),
         )
 
     def swept(self, measure: _Measurer, per_link: np.ndarray, dt: float) -> np.ndarray:
@@ -319,6 +320,25 @@ class _Recorder:
                 per_link[k - 1], per_link[k], factors, relative,
             )  # fmt: skip
         return swept
+
+
+def closest_left_out(link_model: Any, state: KinematicState, qs: Sequence[np.ndarray]) -> dict[str, dict[str, Any]]:
+    """Per kind of reason (adjacent, srdf, excluded), the self pair left out that came closest over the run:
+    {"pair": "a/b", "distance" [m], "sample", "reason"}, measured by coal at every recorded q (nothing without
+    self pairs). A pair an SRDF left out that the run drove together shows here (qpik.self_pairs)."""
+    left_out = getattr(link_model, "left_out", None)
+    if left_out is None:
+        return {}
+    out: dict[str, dict[str, Any]] = {}
+    for k, q in enumerate(qs):
+        state.update(q)
+        names, d, reasons = left_out(state)
+        for name, value, reason in zip(names, d.tolist(), reasons, strict=True):
+            kind = reason.split(" ")[0].rstrip(":")
+            best = out.get(kind)
+            if best is None or value < best["distance"]:
+                out[kind] = {"pair": name, "distance": value, "sample": k, "reason": reason}
+    return out
 
 
 def simulate(

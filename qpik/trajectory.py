@@ -67,6 +67,8 @@ class Trajectory:
         nominal_steps: the path's samples (the nominal duration; ``steps`` is the budget with follow=path).
         progress: the reference's progress s per sample (completed + 1,) [samples]; empty before follow.
         contour_error: the distance from x to the path per sample (completed + 1,) [m]; empty if not measured.
+        closest_left_out: per kind of reason (adjacent, srdf, excluded), the self pair left out that came closest
+            over the run (qpik.simulation.closest_left_out); empty without self pairs.
     """
 
     scenario: str
@@ -98,6 +100,7 @@ class Trajectory:
     dt: float = 0.0
     progress: np.ndarray = field(default_factory=lambda: np.zeros(0))
     contour_error: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    closest_left_out: Mapping[str, Any] = field(default_factory=dict)
 
     @property
     def completed_steps(self) -> int:
@@ -158,8 +161,9 @@ META: dict[str, tuple[type, ...]] = {
     "follow": (str,),
     "nominal_steps": (int,),
     "dt": (int, float),
+    "closest_left_out": (dict,),
 }
-_OPTIONAL_META = ("settings", "follow", "nominal_steps", "dt")
+_OPTIONAL_META = ("settings", "follow", "nominal_steps", "dt", "closest_left_out")
 
 
 def sidecar_path(path: str | Path) -> Path:

@@ -38,5 +38,6 @@ def test_the_api_reference_lists_every_public_parameter():
     page = "\n".join(section)
     # the parameters a user of the first page needs, with their defaults
     for text in ("load_arm(urdf, package_dirs=(), locked_joints=(), q_reference=None, convex=True",
-                 "bodies=None, distances=None, name='damper')", "| `eta` |"):  # fmt: skip
+                 "bodies=None, distances=None, name='damper', self_include=(), self_exclude=())",
+                 "| `eta` |"):  # fmt: skip
         assert text in page, text

@@ -19,6 +19,7 @@ CORE = (
     "collision",
     "closest_points",
     "support",
+    "self_pairs",
     "broadphase",
     "potentials",
     "planar",

@@ -209,18 +209,24 @@ class VelocityDamper(Constraint):
         d_infl: influence distance [m] (> d_s); pairs farther away are inactive (h = +inf).
         xi: ξ [m per sample], 0 < ξ ≤ d_infl − d_s (default d_infl − d_s).
         feed_forward: subtract the obstacles' own approach nᵀ v_obs dt [m].
-        self_collision: add the robot's self pairs (needs collision geometry; ``srdf`` disables pairs).
-        srdf: an SRDF whose ``disable_collisions`` entries are left out of the self pairs.
+        self_collision: add the robot's self pairs (needs collision geometry): every pair of bodies that are not
+            rigid together nor adjacent, minus the SRDF's and ``self_exclude``, plus ``self_include``
+            (:func:`qpik.self_pairs.self_pairs`; :attr:`self_pair_report` lists them and why the others are out).
+        srdf: an SRDF whose ``disable_collisions`` pairs are left out of the self pairs (None: no SRDF read).
         d_s_self: safety distance of self pairs [m] (default :data:`SELF_SAFETY_DISTANCE`).
         bodies: the robot bodies paired with the obstacles (link or geometry names; default every body that
             moves).
         distances: a distance model to use instead (``evaluate(state) -> DistanceSet``, ``set_obstacles``,
             ``body_names`` or ``names``), e.g. a scenario's own link model.
         name: prefix of the row names.
+        self_include: bodies or [body_a, body_b] pairs checked even where the adjacency or the SRDF would leave
+            them out.
+        self_exclude: bodies or [body_a, body_b] pairs left out of the self pairs.
 
     Raises:
         InputError: distances out of order, ξ outside (0, d_infl − d_s], a robot with neither collision
             geometry nor link segments, self pairs without collision geometry, or bad obstacles.
+        UnknownNameError: a body name that names no link or geometry.
     """
 
     resizable: ClassVar[bool] = True
@@ -239,6 +245,8 @@ class VelocityDamper(Constraint):
         bodies: Sequence[str] | None = None,
         distances: Any = None,
         name: str = "damper",
+        self_include: Sequence[Any] = (),
+        self_exclude: Sequence[Any] = (),
     ):
         for what, v in (("d_s", d_s), ("d_infl", d_infl), ("d_s_self", d_s_self)):
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
@@ -261,8 +269,9 @@ class VelocityDamper(Constraint):
         self.prefix = name
         if distances is None:
             distances = _distance_model(
-                robot, check_obstacles(obstacles, "VelocityDamper"), self_collision, srdf, bodies
-            )
+                robot, check_obstacles(obstacles, "VelocityDamper"), self_collision, srdf, bodies,
+                self_include, self_exclude,
+            )  # fmt: skip
         elif obstacles:
             distances.set_obstacles(check_obstacles(obstacles, "VelocityDamper"))
         self.distances = distances
@@ -300,6 +309,12 @@ class VelocityDamper(Constraint):
         self._d_s_rows = d_s
         self._uniform = not n_self or self.d_s_self == self.d_s
         self._gain_rows = self.xi / (self.d_infl - d_s)
+
+    @property
+    def self_pair_report(self) -> Any:
+        """The self pairs checked and those left out, with their reasons (a :class:`qpik.self_pairs.SelfPairs`; None
+        without self-collision)."""
+        return getattr(self.distances, "self_pair_report", None)
 
     @property
     def obstacles(self) -> list[Obstacle]:
@@ -482,7 +497,13 @@ def _speeds(obstacles: Sequence[Obstacle]) -> dict[str, float]:
 
 
 def _distance_model(
-    robot: Robot, obstacles: list[Obstacle], self_collision: bool, srdf: str | None, bodies: Sequence[str] | None
+    robot: Robot,
+    obstacles: list[Obstacle],
+    self_collision: bool,
+    srdf: str | None,
+    bodies: Sequence[str] | None,
+    self_include: Sequence[Any] = (),
+    self_exclude: Sequence[Any] = (),
 ) -> Any:
     """The damper's distance model: coal on the robot's collision geometry, else its link segments.
 
@@ -492,8 +513,9 @@ def _distance_model(
     if robot.collision_model is not None and robot.collision_model.ngeoms:
         from qpik.collision import CoalDistanceModel  # coal's model only when the robot has geometry
 
-        return CoalDistanceModel(robot, obstacles, bodies=bodies, self_collision=self_collision, srdf=srdf)
-    if self_collision:
+        return CoalDistanceModel(robot, obstacles, bodies=bodies, self_collision=self_collision, srdf=srdf,
+                                 self_exclude=self_exclude, self_include=self_include)  # fmt: skip
+    if self_collision or self_include or self_exclude:
         raise InputError(
             f"VelocityDamper: self_collision needs the robot's collision geometry; load {robot.name!r} with "
             "qpik.collision.load_arm(urdf, package_dirs)"

@@ -9,7 +9,8 @@
               (urdf and srdf may be "package://example-robot-data/robots/..." for the installed
               example-robot-data, whose package folders are then added)
     [self_collision]  srdf (its disable_collisions are left out), enabled (default true),
-              exclude (more [link_a, link_b] pairs); turns collision on
+              exclude (bodies or [body_a, body_b] pairs left out), include (bodies or pairs checked even
+              where the adjacency or the SRDF would leave them out); turns collision on
     [task]    type = "position2d" | "position" | "pose" | "pose2d"     (default "position")
     [[obstacles]]  type = "circle": center [x, y], radius | "sphere": center [x, y, z], radius |
                    "box": center, size (full side lengths), rpy | "capsule"/"cylinder": center, axis,
@@ -64,7 +65,7 @@ ROBOT_KEYS = {
     "collision_bodies",
     "activation_distance",
 }
-SELF_COLLISION_KEYS = {"srdf", "enabled", "exclude"}
+SELF_COLLISION_KEYS = {"srdf", "enabled", "exclude", "include"}
 _ERD = "package://example-robot-data/"
 
 
@@ -142,17 +143,29 @@ def _robot_and_distances(
     if not isinstance(enabled, bool):
         raise ScenarioError(f"[self_collision] enabled must be true or false, got {enabled!r}")
     srdf = _file(base, self_spec["srdf"], "[self_collision] srdf") if "srdf" in self_spec else None
-    exclude = self_spec.get("exclude", [])
-    if not isinstance(exclude, list) or not all(
-        isinstance(p, list) and len(p) == 2 and all(isinstance(x, str) for x in p) for p in exclude
-    ):
-        raise ScenarioError(f"[self_collision] exclude must be a list of [link_a, link_b] pairs, got {exclude!r}")
+    exclude, include = (_pair_specs(self_spec.get(key, []), key) for key in ("exclude", "include"))
     bodies = robot_spec.get("collision_bodies")
     if bodies is not None:
         bodies = _strings(bodies, "[robot] collision_bodies")
     activation = _number(robot_spec.get("activation_distance", ACTIVATION_DISTANCE), "activation_distance")
-    factory = coal_distance_factory(bodies, activation, enabled, srdf, [tuple(p) for p in exclude])
+    factory = coal_distance_factory(bodies, activation, enabled, srdf, exclude, self_include=include)
     return robot, factory
+
+
+def _pair_specs(value: Any, key: str) -> list[Any]:
+    """[self_collision] exclude or include: body names and [body_a, body_b] pairs.
+
+    Raises:
+        ScenarioError: anything else.
+    """
+    if not isinstance(value, list) or not all(
+        isinstance(p, str) or (isinstance(p, list) and len(p) == 2 and all(isinstance(x, str) for x in p))
+        for p in value
+    ):
+        raise ScenarioError(
+            f"[self_collision] {key} must be a list of body names and [body_a, body_b] pairs, got {value!r}"
+        )
+    return [p if isinstance(p, str) else tuple(p) for p in value]
 
 
 def _path(spec: Mapping[str, Any]) -> CirclePath | WaypointsPath:
