@@ -101,10 +101,19 @@ def test_scenario_file_gives_the_builtin_run(scene):
     np.testing.assert_allclose(traj.q, builtin.q, atol=1e-9)
     a, b = compute_metrics(traj).to_dict(), compute_metrics(builtin).to_dict()
     for key in set(a) - TIMING_KEYS:
-        if isinstance(a[key], float):
-            assert a[key] == pytest.approx(b[key], abs=1e-9), key
-        else:
-            assert a[key] == b[key], key
+        assert_same(a[key], b[key], key)
+
+
+def assert_same(a, b, key: str) -> None:
+    """Equal values, floats to 1e-9 (also inside dicts such as closest_left_out)."""
+    if isinstance(a, float):
+        assert a == pytest.approx(b, abs=1e-9), key
+    elif isinstance(a, dict) and isinstance(b, dict):
+        assert set(a) == set(b), key
+        for k in a:
+            assert_same(a[k], b[k], f"{key}.{k}")
+    else:
+        assert a == b, key
 
 
 def test_example_robot_data_package_dirs_resolve():
