@@ -28,6 +28,7 @@ MODULES = (
     "qpik.collision",
     "qpik.self_pairs",
     "qpik.closest_points",
+    "qpik.rigid",
     "qpik.tasks",
     "qpik.constraints",
     "qpik.controllers",

@@ -34,6 +34,7 @@ CORE = (
     "controllers",
     "result",
     "validation",
+    "rigid",
 )
 #: the application: built on the core, never imported by it
 APPLICATION = (
