@@ -26,7 +26,9 @@ END = "<!-- end of the reference -->"
 MODULES = (
     "qpik",
     "qpik.collision",
+    "qpik.self_pairs",
     "qpik.closest_points",
+    "qpik.rigid",
     "qpik.tasks",
     "qpik.constraints",
     "qpik.controllers",

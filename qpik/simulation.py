@@ -19,7 +19,7 @@ import logging
 import math
 import time
 from collections import deque
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path as PathLib
 from typing import Any
 
@@ -303,6 +303,7 @@ class _Recorder:
             dt=scenario.dt,
             progress=np.array(self.progress),
             contour_error=path_distances(scenario.path, np.array(xs)),
+            closest_left_out=closest_left_out(measure.link_model, measure.state, self.qs),
         )
 
     def swept(self, measure: _Measurer, per_link: np.ndarray, dt: float) -> np.ndarray:
@@ -319,6 +320,25 @@ class _Recorder:
                 per_link[k - 1], per_link[k], factors, relative,
             )  # fmt: skip
         return swept
+
+
+def closest_left_out(link_model: Any, state: KinematicState, qs: Sequence[np.ndarray]) -> dict[str, dict[str, Any]]:
+    """Per kind of reason (adjacent, srdf, excluded), the self pair left out that came closest over the run:
+    {"pair": "a/b", "distance" [m], "sample", "reason"}, measured by coal at every recorded q (nothing without
+    self pairs). A pair an SRDF left out that the run drove together shows here (qpik.self_pairs)."""
+    left_out = getattr(link_model, "left_out", None)
+    if left_out is None:
+        return {}
+    out: dict[str, dict[str, Any]] = {}
+    for k, q in enumerate(qs):
+        state.update(q)
+        names, d, reasons = left_out(state)
+        for name, value, reason in zip(names, d.tolist(), reasons, strict=True):
+            kind = reason.split(" ")[0].rstrip(":")
+            best = out.get(kind)
+            if best is None or value < best["distance"]:
+                out[kind] = {"pair": name, "distance": value, "sample": k, "reason": reason}
+    return out
 
 
 def simulate(
@@ -340,7 +360,9 @@ def simulate(
             tolerance, or a failed step) instead of going on.
         progress: a progress bar on stderr when the run lasts longer than a couple of seconds (on a
             terminal only), and a log line every 10% (INFO).
-        obstacle_motion: move obstacles with their velocity (each sample, by velocity·dt).
+        obstacle_motion: move obstacles with their velocity (each sample, by velocity·dt): the controller is
+            told where they are when a step starts (with θ(k − 1); the dampers feed their motion over the step
+            forward), and the record pairs θ(k) with where they are at its end.
         callback: called after each step (untimed) with (state, k, obstacles), e.g. a live viewer.
 
     Returns:
@@ -370,8 +392,7 @@ def simulate(
     try:
         for k in range(1, total + 1):
             reference = scenario.path.reference(k)
-            if moving:
-                obstacles = tuple(o.moved(np.asarray(o.velocity) * scenario.dt) for o in obstacles)
+            if moving:  # where they are when the step starts, with θ(k − 1): the dampers feed their motion forward
                 set_obstacles(controller, obstacles)
             t0 = time.perf_counter()
             result: StepResult = controller.step(state, reference)
@@ -384,6 +405,8 @@ def simulate(
                 stop_reason = f"step {k}: controller returned a non-finite Δq ({result.status}: {result.message})"
                 log.error(stop_reason)
                 break
+            if moving:  # where they are at the end of the step, with θ(k)
+                obstacles = tuple(o.moved(np.asarray(o.velocity) * scenario.dt) for o in obstacles)
             record.record(k, state.q, reference, obstacles, result, t1 - t0)
             if path_task is not None:
                 record.refs[-1] = path_task.reference_position()

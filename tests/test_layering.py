@@ -19,6 +19,7 @@ CORE = (
     "collision",
     "closest_points",
     "support",
+    "self_pairs",
     "broadphase",
     "potentials",
     "planar",
@@ -33,6 +34,7 @@ CORE = (
     "controllers",
     "result",
     "validation",
+    "rigid",
 )
 #: the application: built on the core, never imported by it
 APPLICATION = (

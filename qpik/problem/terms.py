@@ -184,6 +184,29 @@ class RowBlock:
         return J, e
 
 
+def _native(constraint: Constraint) -> RowSource:
+    """A constraint's rows source: a padded constraint's own rows (over Δq, written by the level into its wider
+    rows, qpik.problem.aux), any other constraint's level source (:func:`_level_source`)."""
+    if isinstance(constraint, PaddedConstraint):
+        return _Narrow(_level_source(constraint.constraint), constraint.nv)
+    return _level_source(constraint)
+
+
+class _Narrow:
+    """A padded constraint's own rows source (``nv`` columns: the level writes them into its wider rows)."""
+
+    def __init__(self, source: RowSource, nv: int):
+        self.source, self.nv = source, nv
+
+    def __call__(self, state: KinematicState, dt: float) -> Any:
+        return self.source(state, dt)
+
+
+def _width(slot: ConstraintSlot, nv: int) -> int:
+    """The columns a constraint's source writes: Δq's for a padded constraint's own rows, else the level's."""
+    return slot.source.nv if isinstance(slot.source, _Narrow) else nv
+
+
 class LevelTerms:
     """The terms of one level, laid out (see the module doc).
 
@@ -262,7 +285,7 @@ class LevelTerms:
                         f"expected one name per row and G of shape ({m}, {nv})"
                     )
                 self.inequalities.append(
-                    ConstraintSlot(c, "inequality", slice(r, r + m), sources.get(id(c)) or _level_source(c))
+                    ConstraintSlot(c, "inequality", slice(r, r + m), sources.get(id(c)) or _native(c))
                 )
                 r += m
             elif isinstance(value, Bounds):
@@ -279,11 +302,14 @@ class LevelTerms:
         self.G = np.zeros((r, nv))
         self.h = np.full(r, np.inf)
         self._G_shape, self._h_shape = (r, nv), (r,)
-        #: per inequality constraint: (source, its rows of G and of h as views, its row count, the constraint)
+        #: per inequality constraint: (source, its rows of G and of h as views, its row count, the constraint);
+        #: a padded constraint (qpik.problem.aux) writes its own Δq columns into the level's wider rows
         self._stacking = [
-            (s.source, self.G[s.rows], self.h[s.rows], s.rows.stop - s.rows.start, s.constraint)
+            (s.source, self.G[s.rows, : _width(s, nv)], self.h[s.rows], s.rows.stop - s.rows.start, s.constraint)
             for s in self.inequalities
         ]
+        #: the one inequality constraint's arrays are the level's rows as they are (not a padded constraint's)
+        self._hand_on = len(self.inequalities) == 1 and _width(self.inequalities[0], nv) == nv
         #: the level's hard equality rows A_eq Δq = b_eq: their count, names and buffers
         self.n_ec = r_eq
         self.equality_names = tuple(n for s in self.equalities for n in s.constraint.names)
@@ -379,7 +405,7 @@ class LevelTerms:
         Raises:
             InputError: a constraint whose row count changed.
         """
-        if len(self.inequalities) == 1:
+        if self._hand_on:
             value = self.inequalities[0].source(state, dt)
             G, h = value.G, value.h
             if not (is_rows(h, self._h_shape) and is_rows(G, self._G_shape)):
@@ -389,12 +415,14 @@ class LevelTerms:
             value = source(state, dt)
             G, h = value.G, value.h
             if not (is_rows(h, h_rows.shape) and is_rows(G, G_rows.shape)):
-                G, h = self._converted(constraint, G, h)
+                G, h = self._converted(constraint, G, h, G_rows.shape[1])
             G_rows[...] = G
             h_rows[...] = h
         return self.G, self.h
 
-    def _converted(self, constraint: Constraint, G: Any, h: Any) -> tuple[np.ndarray, np.ndarray]:
+    def _converted(
+        self, constraint: Constraint, G: Any, h: Any, width: int | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(G, h) of ``constraint`` as contiguous float64 arrays of its laid-out shapes (converted from lists,
         integers, float32).
 
@@ -408,7 +436,7 @@ class LevelTerms:
                 f"{m}; a constraint's row count is fixed for the life of a problem"
             )
         h = as_vector(h, m, f"constraint {constraint!r}: h")
-        G = as_matrix(G, (m, self.nv), f"constraint {constraint!r}: G")
+        G = as_matrix(G, (m, self.nv if width is None else width), f"constraint {constraint!r}: G")
         return G, h
 
     def equality_rows(self, state: KinematicState, dt: float) -> tuple[np.ndarray, np.ndarray]:
