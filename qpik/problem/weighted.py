@@ -126,6 +126,8 @@ class WeightedLevel:
         # block is Δq's, qpik.problem.terms)
         d = min((s.folds for s in terms.identity_tasks), default=nv)
         self._tail_diagonal = self._H.reshape(-1)[d * (nv + 1) :: nv + 1]
+        #: the last hard solve succeeded (its active set warm-starts the next one)
+        self._warm = False
         #: a fused evaluator of (H, g, G, h, lower, upper, outside), or None (qpik.planar)
         self.fused: Any = None
         self._lm_level = float(getattr(terms.level, "lm_damping", 0.0))
@@ -241,6 +243,7 @@ class WeightedLevel:
             sol = self.solver.solve(H, g, self._A0, self._l, self._l, lo, hi)
             inside = outside
         if sol.ok:
+            self._warm = True
             dq = sol.x
             if inside:
                 conflicts = self.terms.violated_rows(h if self.m else None, outside, state, dt)
@@ -248,8 +251,9 @@ class WeightedLevel:
                     message = "recovering: rows violated at the current state: " + ", ".join(conflicts)
                     return StepResult(dq, "relaxed", sol.iterations, conflicts=tuple(conflicts), message=message)
             return StepResult(dq, "ok", sol.iterations)
-        if sol.status == "infeasible":  # once more from a cold start: daqp's warm active set can call a
-            self.solver.reset()  # feasible problem infeasible
+        warm, self._warm = self._warm, sol.ok
+        if sol.status == "infeasible" and warm:  # once more from a cold start: daqp's warm active set can call
+            self.solver.reset()  # a feasible problem infeasible (a cold start after a failure is not retried)
             return self._retried(state, dt, H, g, G, h, lo, hi, outside, sol)
         return self._relax(state, dt, H, g, G, h, lo, hi, outside, sol)
 
@@ -287,13 +291,13 @@ class WeightedLevel:
         t, nv, m, e = self.terms, self.nv, self.m, self.n_ec
         iterations = first.iterations
         H, g = H.copy(), g.copy()  # the buffers may be refilled by the box evaluation below
-        G, h, lo, hi = np.array(G), np.array(h), np.array(lo), np.array(hi)
+        lo, hi, h_all = np.array(lo), np.array(hi), np.array(h)
+        active = np.flatnonzero(h_all < np.inf) if m else np.zeros(0, dtype=int)  # the rows that may bind
+        k = len(active)
+        G, h = np.asarray(G)[active], h_all[active]  # copies of the active rows only
         A_eq, b_eq = (np.array(a) for a in t.equality_rows(state, dt)) if e else (None, None)
         split: Any = t.split_box(state, dt) if t.bounds else None
-        violated = t.violated_rows(h if m else None, outside, state, dt)
-        active = np.flatnonzero(h < np.inf) if m else np.zeros(0, dtype=int)  # the rows that may bind
-        k = len(active)
-        G, h = G[active], h[active]
+        violated = t.violated_rows(h_all if m else None, outside, state, dt)
         row_names = [t.row_names[i] for i in active.tolist()]
         empty = _empty(lo, hi)
         for soft_box in (False, True):
