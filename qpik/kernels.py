@@ -21,7 +21,7 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 #: the layout (version of the functions and their packing) each kernel must report
-LAYOUTS = {"_planar_kernel": 2, "_qp_kernel": 4, "_distance_kernel": 4}
+LAYOUTS = {"_planar_kernel": 2, "_qp_kernel": 5, "_distance_kernel": 4}
 
 
 def _load(name: str):

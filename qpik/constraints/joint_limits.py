@@ -28,6 +28,8 @@ class JointPositionLimits(Constraint):
     state_gain: ClassVar[float] = 1.0
 
     def __init__(self, robot: Robot):
+        #: the robot the limits are read from (a problem refuses the limits of another robot)
+        self.robot = robot
         model = robot.model
         self.model = model
         self.names = velocity_names(robot, "joint_limit")

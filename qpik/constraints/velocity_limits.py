@@ -47,6 +47,8 @@ class VelocityLimits(Constraint):
         number = isinstance(scale, (int, float, np.floating)) and not isinstance(scale, bool)
         if not (number and math.isfinite(scale) and scale > 0):
             raise InputError(f"velocity limit scale must be a positive number, got {scale!r}")
+        #: the robot the limits are read from (a problem refuses the limits of another robot)
+        self.robot = robot
         self.names = velocity_names(robot, "velocity_limit")
         v = np.array(robot.v_max, dtype=float)
         for joint, value in (limits or {}).items():

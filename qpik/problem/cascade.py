@@ -52,6 +52,7 @@ import numpy as np
 import pinocchio as pin
 
 from qpik.kernels import qp as _qpk
+from qpik.problem.finite import first_nonfinite, nonfinite_step
 from qpik.problem.terms import CONFLICT_TOL, LevelTerms
 from qpik.problem.weighted import lm_scale
 from qpik.result import StepResult
@@ -256,6 +257,8 @@ class Cascade:
         self._active = np.zeros(mi)
         self._box_lo = np.full(nv, -inf)
         self._box_hi = np.full(nv, inf)
+        #: the levels with a hard box (never softened: velocity limits)
+        self._hard = [t for t in levels if t.hard_bounds]
         self._residual_names = tuple(f"residual_level{i + 1}" for i in range(len(levels)))
 
     def reset(self) -> None:
@@ -351,6 +354,24 @@ class Cascade:
             return self._solver(lp).solve(lp.H, lp.g, lp.A, lp.lo, lp.up, self._box_lo, self._box_hi)
         return self._solver(lp).solve(lp.H, lp.g, lp.A, lp.lo, lp.up, lp.lb, lp.ub)
 
+    def _retry(self, lp: _Plan, G, h, lower, upper, frozen_rows) -> Solution:
+        """A level the backend called infeasible, solved again: from a cold start (a warm active set can find
+        infeasible a level that the point above makes feasible), then, for a level of constraints only, with
+        ε = 1e-6 instead of 1e-9 (daqp can fail on the smaller one when the hard box is a few 1e-4 rad wide;
+        every level of constraints only is feasible by construction: its own rows have slacks)."""
+        solver = self._solver(lp)
+        solver.reset()
+        sol = self._solve_level(lp, G, h, lower, upper, frozen_rows)
+        if sol.ok or lp.n_eq:
+            return sol
+        nv = self.nv
+        lp.H[:nv, :nv] = 1e-6 * self._eye
+        solver.reset()
+        try:
+            return self._solve_level(lp, G, h, lower, upper, frozen_rows)
+        finally:
+            lp.H[:nv, :nv] = 1e-9 * self._eye
+
     def _freeze(self, lp: _Plan, x: np.ndarray) -> None:
         """Freeze the level's tasks for the levels below: E x = E x* (E = I, set once, for a single identity); a row
         of weight 0 is disabled, and frozen as 0 = 0."""
@@ -412,6 +433,8 @@ class Cascade:
         box_lo, box_hi = self._box_lo, self._box_hi
         box_lo.fill(-np.inf)
         box_hi.fill(np.inf)
+        for t in self._hard:  # the hard boxes (velocity limits) hold at every level, wherever they are listed
+            t.hard_box_into(state, dt, box_lo, box_hi)
         frozen_G, frozen_up = self._frozen_G, self._frozen_up
         rows_of: list[tuple] = []
         x: np.ndarray | None = None  # Δq of the levels solved so far (None: 0)
@@ -421,11 +444,9 @@ class Cascade:
         f, tau = self._first_task, self.priority_tolerance
         check = (f, tau) if f is not None and tau is not None and inspect is None else None
         before: list[np.ndarray | None] = []  # before[k]: Δq of the levels above level k
+        every = []  # every level's rows, checked before any solve: a row no solver would enforce is refused
         for lp in plans:
-            if check is not None:
-                before.append(None if x is None else x.copy())
             t = lp.terms
-            mi = lp.mi
             G: Any = None
             h: Any = None
             lower: Any = None
@@ -434,7 +455,7 @@ class Cascade:
             if lp.n_in:
                 G, h = t.inequality_rows(state, dt)
             if lp.n_box:
-                lower, upper, outside = t.box(state, dt)
+                lower, upper, outside = t.soft_box(state, dt)
             if lp.n_eq:
                 lp.Ec, lp.bc = t.task_rows(state)
                 damped = self._lm[lp.k] or any(getattr(s.task, "lm_damping", 0.0) for s in t.tasks)
@@ -442,6 +463,20 @@ class Cascade:
             A_eq = b_eq = None
             if lp.n_ec:  # the level's equalities: hard rows of its QP, beside the frozen ones of the levels above
                 A_eq, b_eq = t.equality_rows(state, dt)
+            bad = first_nonfinite(nv, G, h, lower, upper, lp.Ec if lp.n_eq else None, lp.bc if lp.n_eq else None)
+            if A_eq is not None and first_nonfinite(nv, None, None, None, None, A_eq, b_eq) >= 0:
+                message = f"{t.label}: an equality row is not finite ({', '.join(t.equality_names)}); Δq = 0"
+                return StepResult(np.zeros(nv), "failed", 0, conflicts=tuple(t.equality_names), message=message)
+            if bad >= 0:
+                return nonfinite_step(t, bad, G, h, lower, upper, state, dt)
+            every.append((G, h, lower, upper, outside, A_eq, b_eq))
+        for lp in plans:
+            if check is not None:
+                before.append(None if x is None else x.copy())
+            t = lp.terms
+            mi = lp.mi
+            G, h, lower, upper, outside, A_eq, b_eq = every[lp.k]
+            if A_eq is not None:
                 self._frozen_E[lp.ec0 : lp.me] = A_eq
                 self._frozen_f[lp.ec0 : lp.me] = b_eq
             if lp.k == 0:
@@ -505,8 +540,12 @@ class Cascade:
                         conflicts += [n for n, v in zip(t.equality_names, r.tolist(), strict=True) if v > CONFLICT_TOL]
                     sol = self._solve_level(lp, G, h, lower, upper, (frozen_G, frozen_up))
                     iterations += sol.iterations
+            if sol.status == "infeasible" and lp.solver is not None:
+                sol = self._retry(lp, G, h, lower, upper, (frozen_G, frozen_up))
+                iterations += sol.iterations
             if not sol.ok:
-                return self._fallback(lp.k, sol, rows_of, iterations, x, state, dt)
+                rows_of += [(*r[:4], *r[5:]) for r in every[len(rows_of) :]]  # the levels not reached (residuals)
+                return self._fallback(lp.k, sol, rows_of, iterations, x, state, dt, conflicts)
             x = sol.x[:nv]
             slack = sol.x[nv:]
             if mi and _qpk is not None:  # the rows at their bound: the next level's (or sample's) guess
@@ -522,8 +561,9 @@ class Cascade:
                 np.maximum(box_lo, lower - w_lo, out=box_lo)
                 np.minimum(box_hi, upper + w_hi, out=box_hi)
                 if lp.k == 0:
-                    names = t.box_names(state, dt)
-                    conflicts += [n for n, a, b in zip(names, w_lo, w_hi, strict=True) if max(a, b) > CONFLICT_TOL]
+                    names_lo, names_hi = t.box_names(state, dt)
+                    conflicts += [n for n, s in zip(names_lo, w_lo.tolist(), strict=True) if s > CONFLICT_TOL]
+                    conflicts += [n for n, s in zip(names_hi, w_hi.tolist(), strict=True) if s > CONFLICT_TOL]
             if lp.n_eq:
                 self._freeze(lp, x)
         if x is None:
@@ -636,30 +676,27 @@ class Cascade:
             out.append(math.sqrt(total))
         return tuple(out)
 
-    def _fallback(self, k: int, sol: Solution, rows_of, iterations: int, x, state, dt) -> StepResult:
+    def _fallback(self, k: int, sol: Solution, rows_of, iterations: int, x, state, dt, conflicts) -> StepResult:
         """Level k could not be solved: level 1 gives Δq = 0 ("failed"), a lower level the point of the levels
-        above ("relaxed", which meets every higher priority)."""
-        nv = self.nv
-        dq = np.zeros(nv) if k == 0 or x is None else x
-        for lp in self.plans[len(rows_of) :]:  # rows of the levels not reached, for the residuals
-            t = lp.terms
-            G, h = t.inequality_rows(state, dt) if lp.n_in else (None, None)
-            lower = upper = None
-            if lp.n_box:
-                lower, upper, _ = t.box(state, dt)
-            if lp.n_eq:
-                lp.Ec, lp.bc = t.task_rows(state)
-            A_eq, b_eq = t.equality_rows(state, dt) if lp.n_ec else (None, None)
-            rows_of.append((G, h, lower, upper, A_eq, b_eq))
+        above ("relaxed", which meets every higher priority; the conflicts name ``levelK`` after the first
+        level's own)."""
+        dq = np.zeros(self.nv) if k == 0 or x is None else x
         residuals = self.residuals(dq, rows_of)
         info = dict(zip(self._residual_names, residuals, strict=True))
         label = self.plans[k].terms.label
+        if k:
+            first, (_, h0, lower0, upper0) = self.plans[0], rows_of[0][:4]
+            outside = lower0 is not None and (
+                max(lower0.tolist()) > CONFLICT_TOL or min(upper0.tolist()) < -CONFLICT_TOL
+            )
+            violated = first.terms.violated_rows(h0, outside, state, dt) if (h0 is not None or outside) else []
+            conflicts = [*conflicts, *(n for n in violated if n not in conflicts)]
         return StepResult(
             dq,
             "failed" if k == 0 else "relaxed",
             max(iterations, 1),
             residuals,
-            (f"level{k + 1}",),
+            (*conflicts, f"level{k + 1}") if k else (f"level{k + 1}",),
             info,
             message=f"{label} has no solution ({sol.status}); " + ("Δq = 0" if k == 0 else "Δq of the levels above"),
         )

@@ -29,17 +29,28 @@ from typing import Any
 import numpy as np
 
 from qpik.kernels import qp as _qpk
+from qpik.problem.finite import first_nonfinite, nonfinite_step
 from qpik.problem.terms import CONFLICT_TOL, LevelTerms
 from qpik.result import StepResult
 from qpik.solvers import QPSolver, Solution, make_solver
 from qpik.state import KinematicState
 from qpik.vecmath import least
 
+#: the first solve's outcome when the box is empty (lower > upper: q past a joint limit by more than the
+#: velocity limits allow in one sample); some backends (daqp) do not check their bounds' consistency
+_EMPTY_BOX = Solution(np.zeros(0), "infeasible", 0, 0.0, "", "", "the box is empty (lower > upper)")
+
+
+def _empty(lo: np.ndarray, hi: np.ndarray) -> bool:
+    """Some lower bound exceeds its upper bound (Python floats: cheaper than numpy for a Δq)."""
+    return any(a > b for a, b in zip(lo.tolist(), hi.tolist(), strict=True))
+
 
 class SoftSolver:
-    """min ½xᵀHx + gᵀx with the inequality rows (and, with ``soft_box``, the softenable box) softened by
+    """min ½xᵀHx + gᵀx with ``rows`` inequality rows (and, with ``soft_box``, the softenable box) softened by
     slacks s ≥ 0 and the ``equalities`` rows by free slacks, all penalised by ½ρ‖s‖²; the softened box becomes
-    rows ±Δq ≤ ±bound with slacks. Slacks are ordered: inequalities, equalities, box."""
+    rows ±Δq ≤ ±bound with slacks. Slacks are ordered: inequalities, equalities, box. The inequality rows are
+    the level's active ones (finite h): an inactive row (h = +inf) gets neither a slack nor a place."""
 
     def __init__(self, solver_name: str, nv: int, rows: int, soft_box: bool, rho: float, equalities: int = 0):
         self.nv, self.rows, self.soft_box, self.n_eq = nv, rows, soft_box, equalities
@@ -115,6 +126,8 @@ class WeightedLevel:
         # block is Δq's, qpik.problem.terms)
         d = min((s.folds for s in terms.identity_tasks), default=nv)
         self._tail_diagonal = self._H.reshape(-1)[d * (nv + 1) :: nv + 1]
+        #: the last hard solve succeeded (its active set warm-starts the next one)
+        self._warm = False
         #: a fused evaluator of (H, g, G, h, lower, upper, outside), or None (qpik.planar)
         self.fused: Any = None
         self._lm_level = float(getattr(terms.level, "lm_damping", 0.0))
@@ -215,6 +228,11 @@ class WeightedLevel:
             H, g = self.objective(state)
             lo, hi, outside = self.terms.box(state, dt)
             G, h = self.terms.inequality_rows(state, dt) if self.m else (self._A0, self._l)
+        bad = first_nonfinite(self.nv, G, h, lo, hi, None, g)
+        if bad >= 0:  # a row no solver would enforce: refused before the solve
+            return nonfinite_step(self.terms, bad, G, h, lo, hi, state, dt, objective=True)
+        if outside and _empty(lo, hi):  # q past a limit by more than a sample's velocity: no hard solution
+            return self._relax(state, dt, H, g, G, h, lo, hi, outside, _EMPTY_BOX)
         if self.n_ec:
             sol = self.solver.solve(H, g, *self._with_equalities(state, dt, G, h), lo, hi)
             inside = outside or (self.m > 0 and min(h.tolist()) < 0.0)
@@ -225,6 +243,7 @@ class WeightedLevel:
             sol = self.solver.solve(H, g, self._A0, self._l, self._l, lo, hi)
             inside = outside
         if sol.ok:
+            self._warm = True
             dq = sol.x
             if inside:
                 conflicts = self.terms.violated_rows(h if self.m else None, outside, state, dt)
@@ -232,7 +251,28 @@ class WeightedLevel:
                     message = "recovering: rows violated at the current state: " + ", ".join(conflicts)
                     return StepResult(dq, "relaxed", sol.iterations, conflicts=tuple(conflicts), message=message)
             return StepResult(dq, "ok", sol.iterations)
+        warm, self._warm = self._warm, sol.ok
+        if sol.status == "infeasible" and warm:  # once more from a cold start: daqp's warm active set can call
+            self.solver.reset()  # a feasible problem infeasible (a cold start after a failure is not retried)
+            return self._retried(state, dt, H, g, G, h, lo, hi, outside, sol)
         return self._relax(state, dt, H, g, G, h, lo, hi, outside, sol)
+
+    def _retried(self, state, dt, H, g, G, h, lo, hi, outside, first: Solution) -> StepResult:
+        """The hard QP solved again from a cold start, then (still without a solution) the relaxations."""
+        if self.n_ec:
+            sol = self.solver.solve(H, g, *self._with_equalities(state, dt, G, h), lo, hi)
+        elif self.m:
+            sol = self.solver.solve(H, g, G, self._l, h, lo, hi)
+        else:
+            sol = self.solver.solve(H, g, self._A0, self._l, self._l, lo, hi)
+        if not sol.ok:
+            return self._relax(state, dt, H, g, G, h, lo, hi, outside, first)
+        if outside or (self.m and min(h.tolist()) < 0.0):
+            conflicts = self.terms.violated_rows(h if self.m else None, outside, state, dt)
+            if conflicts:
+                message = "recovering: rows violated at the current state: " + ", ".join(conflicts)
+                return StepResult(sol.x, "relaxed", sol.iterations, conflicts=tuple(conflicts), message=message)
+        return StepResult(sol.x, "ok", first.iterations + sol.iterations)
 
     def _with_equalities(self, state: KinematicState, dt: float, G, h) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(A, l, u) of the rows [G; A_eq] with l = [−inf; b_eq], u = [h; b_eq] (the workspace's buffers)."""
@@ -251,16 +291,23 @@ class WeightedLevel:
         t, nv, m, e = self.terms, self.nv, self.m, self.n_ec
         iterations = first.iterations
         H, g = H.copy(), g.copy()  # the buffers may be refilled by the box evaluation below
-        G, h, lo, hi = np.array(G), np.array(h), np.array(lo), np.array(hi)
+        lo, hi, h_all = np.array(lo), np.array(hi), np.array(h)
+        active = np.flatnonzero(h_all < np.inf) if m else np.zeros(0, dtype=int)  # the rows that may bind
+        k = len(active)
+        G, h = np.asarray(G)[active], h_all[active]  # copies of the active rows only
         A_eq, b_eq = (np.array(a) for a in t.equality_rows(state, dt)) if e else (None, None)
         split: Any = t.split_box(state, dt) if t.bounds else None
-        violated = t.violated_rows(h if m else None, outside, state, dt)
+        violated = t.violated_rows(h_all if m else None, outside, state, dt)
+        row_names = [t.row_names[i] for i in active.tolist()]
+        empty = _empty(lo, hi)
         for soft_box in (False, True):
             if soft_box and (split is None or not np.any(np.isfinite(split[0]) | np.isfinite(split[1]))):
                 break
+            if not soft_box and empty:  # the rows softened alone cannot help: the box itself excludes every Δq
+                continue
             soft = self._soft.get(soft_box)
-            if soft is None:
-                soft = self._soft[soft_box] = SoftSolver(self.solver_name, nv, m, soft_box, self.rho, e)
+            if soft is None or soft.rows != k:
+                soft = self._soft[soft_box] = SoftSolver(self.solver_name, nv, k, soft_box, self.rho, e)
             if soft_box:
                 sol = soft.solve(H, g, G, h, split[2], split[3], split[0], split[1], A_eq, b_eq)
             else:
@@ -270,12 +317,12 @@ class WeightedLevel:
                 continue
             dq = sol.x[:nv]
             s = sol.x[nv:]
-            names = [n for n, v in zip(t.row_names, s[:m].tolist(), strict=True) if v > CONFLICT_TOL]
-            names += [n for n, v in zip(t.equality_names, s[m : m + e].tolist(), strict=True) if abs(v) > CONFLICT_TOL]
+            names = [n for n, v in zip(row_names, s[:k].tolist(), strict=True) if v > CONFLICT_TOL]
+            names += [n for n, v in zip(t.equality_names, s[k : k + e].tolist(), strict=True) if abs(v) > CONFLICT_TOL]
             if soft_box:
-                box_names = t.box_names(state, dt)
-                wl = np.maximum(s[m + e : m + e + nv], s[m + e + nv :])
-                names += [n for n, v in zip(box_names, wl.tolist(), strict=True) if v > CONFLICT_TOL]
+                below, above = t.box_names(state, dt)
+                names += [n for n, v in zip(below, s[k + e + nv :].tolist(), strict=True) if v > CONFLICT_TOL]
+                names += [n for n, v in zip(above, s[k + e : k + e + nv].tolist(), strict=True) if v > CONFLICT_TOL]
             names += [n for n in violated if n not in names]
             what = (
                 ("inequalities, equalities and boxes" if soft_box else "inequalities and equalities")

@@ -9,7 +9,8 @@
               (urdf and srdf may be "package://example-robot-data/robots/..." for the installed
               example-robot-data, whose package folders are then added)
     [self_collision]  srdf (its disable_collisions are left out), enabled (default true),
-              exclude (more [link_a, link_b] pairs); turns collision on
+              exclude (bodies or [body_a, body_b] pairs left out), include (bodies or pairs checked even
+              where the adjacency or the SRDF would leave them out); turns collision on
     [task]    type = "position2d" | "position" | "pose" | "pose2d"     (default "position")
     [[obstacles]]  type = "circle": center [x, y], radius | "sphere": center [x, y, z], radius |
                    "box": center, size (full side lengths), rpy | "capsule"/"cylinder": center, axis,
@@ -64,7 +65,7 @@ ROBOT_KEYS = {
     "collision_bodies",
     "activation_distance",
 }
-SELF_COLLISION_KEYS = {"srdf", "enabled", "exclude"}
+SELF_COLLISION_KEYS = {"srdf", "enabled", "exclude", "include"}
 _ERD = "package://example-robot-data/"
 
 
@@ -142,17 +143,29 @@ def _robot_and_distances(
     if not isinstance(enabled, bool):
         raise ScenarioError(f"[self_collision] enabled must be true or false, got {enabled!r}")
     srdf = _file(base, self_spec["srdf"], "[self_collision] srdf") if "srdf" in self_spec else None
-    exclude = self_spec.get("exclude", [])
-    if not isinstance(exclude, list) or not all(
-        isinstance(p, list) and len(p) == 2 and all(isinstance(x, str) for x in p) for p in exclude
-    ):
-        raise ScenarioError(f"[self_collision] exclude must be a list of [link_a, link_b] pairs, got {exclude!r}")
+    exclude, include = (_pair_specs(self_spec.get(key, []), key) for key in ("exclude", "include"))
     bodies = robot_spec.get("collision_bodies")
     if bodies is not None:
         bodies = _strings(bodies, "[robot] collision_bodies")
     activation = _number(robot_spec.get("activation_distance", ACTIVATION_DISTANCE), "activation_distance")
-    factory = coal_distance_factory(bodies, activation, enabled, srdf, [tuple(p) for p in exclude])
+    factory = coal_distance_factory(bodies, activation, enabled, srdf, exclude, self_include=include)
     return robot, factory
+
+
+def _pair_specs(value: Any, key: str) -> list[Any]:
+    """[self_collision] exclude or include: body names and [body_a, body_b] pairs.
+
+    Raises:
+        ScenarioError: anything else.
+    """
+    if not isinstance(value, list) or not all(
+        isinstance(p, str) or (isinstance(p, list) and len(p) == 2 and all(isinstance(x, str) for x in p))
+        for p in value
+    ):
+        raise ScenarioError(
+            f"[self_collision] {key} must be a list of body names and [body_a, body_b] pairs, got {value!r}"
+        )
+    return [p if isinstance(p, str) else tuple(p) for p in value]
 
 
 def _path(spec: Mapping[str, Any]) -> CirclePath | WaypointsPath:
@@ -188,7 +201,7 @@ def load_scenario_file(path: str | FilePath) -> Scenario:
     obstacles = data.get("obstacles", [])
     if not isinstance(obstacles, list):
         raise ScenarioError("obstacles must be an array of tables ([[obstacles]])")
-    links = _links(robot, robot_spec, end_effector)
+    links = _links(robot, robot_spec, end_effector, bool(obstacles))
     controller = dict(_table(data, "controller", required=False))
     return Scenario(
         name=_string(data.get("name", file.stem), "name"),
@@ -220,6 +233,8 @@ def _read_toml(file: FilePath) -> dict[str, Any]:
         raise ScenarioError(f"TOML syntax error in {file}: {err}") from None
     except UnicodeDecodeError:
         raise ScenarioError(f"scenario file {file} is not UTF-8 text") from None
+    except RecursionError:
+        raise ScenarioError(f"scenario file {file} nests its arrays or tables too deeply to be read") from None
     _check_keys(data, TOP_KEYS, "the scenario file")
     return data
 
@@ -244,16 +259,31 @@ def _robot_section(data: Mapping[str, Any], robot_spec: Mapping[str, Any], base:
     return robot, distance_model, end_effector
 
 
-def _links(robot: Robot, robot_spec: Mapping[str, Any], end_effector: str) -> list[Segment]:
-    """The link segments: [robot] links as [frame, frame] pairs, or the chain to the end-effector."""
+def _links(robot: Robot, robot_spec: Mapping[str, Any], end_effector: str, obstacles: bool) -> list[Segment]:
+    """The link segments: [robot] links as [frame, frame] pairs, or the chain to the end-effector.
+
+    The links are what the controllers keep from the obstacles and what the metrics measure: with obstacles,
+    every link of the chain to the end-effector must carry one (a body left out could cross an obstacle
+    unseen, and the run still be called a success).
+    """
     links_spec = robot_spec.get("links")
+    chain = list(robot.chain_segments(end_effector))
     if links_spec is None:
-        return list(robot.chain_segments(end_effector))
+        return chain
     if not isinstance(links_spec, list) or not all(
         isinstance(p, list) and len(p) == 2 and all(isinstance(f, str) for f in p) for p in links_spec
     ):
         raise ScenarioError(f"[robot] links must be a list of [frame, frame] pairs, got {links_spec!r}")
-    return [robot.segment(a, b) for a, b in links_spec]
+    links = [robot.segment(a, b) for a, b in links_spec]
+    covered = {s.joint for s in links}
+    missing = [s.name for s in chain if s.joint not in covered]
+    if obstacles and missing:
+        raise ScenarioError(
+            f"[robot] links leave out the chain's link(s) {', '.join(missing)}: the controllers would not keep "
+            "them from the obstacles and the metrics would not measure them; list a segment on each (or leave "
+            "links out for the whole chain)"
+        )
+    return links
 
 
 def _string(value: Any, what: str) -> str:
